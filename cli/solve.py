@@ -1,0 +1,82 @@
+"""``cstr solve``: solve a task file, print a summary and write result files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import click
+
+from cstr.schemas.names import SOLVED, SOLVER_NAMES
+
+__all__ = ["solve"]
+
+
+@click.command()
+@click.argument("task_file", metavar="TASK", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    "outputs",
+    multiple=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the result to FILE (by extension: .json); may be repeated.",
+    metavar="FILE",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the result JSON to stdout.")
+@click.option(
+    "--solver",
+    type=click.Choice(SOLVER_NAMES),
+    default=None,
+    help="Solver to run instead of the task's own 'solver'.",
+)
+@click.option("--seed", type=int, default=None, help="Seed of every random choice.")
+@click.option(
+    "--allow-outside-files",
+    is_flag=True,
+    help="Accept mesh files outside the task file's folder.",
+)
+def solve(
+    task_file: Path,
+    outputs: tuple[Path, ...],
+    as_json: bool,
+    solver: str | None,
+    seed: int | None,
+    allow_outside_files: bool,
+) -> None:
+    """Solve TASK and print the solved poses, free DoF and constraint residuals.
+
+    Exit code 0 when solved, 1 when the task has no solution (the result file
+    still records the status and why), 2 for invalid input.
+    """
+    from cstr.cli.validate import echo_warnings
+    from cstr.cli.writers import check_outputs, write_result
+    from cstr.schemas.loader import load_task
+    from cstr.schemas.result import failure_to_dict, solution_to_dict
+    from cstr.solver.api import solve_task
+    from cstr.solver.errors import NoSolution
+
+    check_outputs(outputs, [task_file])
+    loaded = load_task(task_file, allow_outside_files=allow_outside_files)
+    echo_warnings(str(task_file), loaded.warnings)
+    name = solver or loaded.task.solver
+    result: dict[str, Any]
+    try:
+        solution = solve_task(loaded.task, loaded.path, solver=solver, seed=seed)
+    except NoSolution as err:
+        result = failure_to_dict(err, solver=name, task_file=task_file)
+    else:
+        result = solution_to_dict(solution, task_file)
+
+    for path in outputs:
+        write_result(path, result)
+    if as_json:
+        click.echo(json.dumps(result, indent=2, ensure_ascii=False, allow_nan=False))
+    else:
+        from cstr.cli.render import render_result
+
+        render_result(result)
+    if result["status"] != SOLVED:
+        click.echo(f"no solution ({result['status']}): {result.get('message', '')}", err=True)
+        raise click.exceptions.Exit(1)

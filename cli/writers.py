@@ -1,0 +1,117 @@
+"""Writers of result files, chosen by file extension, each writing atomically.
+
+A writer first writes a temporary file in the target's folder and then renames
+it over the target (:func:`os.replace`), so an interrupted or failed run never
+leaves a half-written result and never truncates an existing one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import IO, Any
+
+import click
+
+__all__ = [
+    "WRITERS",
+    "OutputError",
+    "check_outputs",
+    "dump_json",
+    "write_atomic",
+    "write_json",
+    "write_result",
+]
+
+
+class OutputError(click.ClickException):
+    """An output file cannot be written (exit code 2)."""
+
+    exit_code = 2
+
+
+def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+    """Write ``path`` through a temporary file in its folder, then rename it into place.
+
+    Args:
+        path: The file to create or replace.
+        write: Writes the whole content to the binary stream it is given.
+
+    Raises:
+        OSError: Writing or renaming failed; ``path`` is then unchanged and the
+            temporary file is removed.
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb") as stream:
+            write(stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def dump_json(result: Mapping[str, Any], stream: IO[bytes]) -> None:
+    """Write ``result`` as indented UTF-8 JSON (no NaN or infinity) to ``stream``."""
+    text = json.dumps(result, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+    stream.write(text.encode("utf-8"))
+
+
+def write_json(path: Path, result: Mapping[str, Any]) -> None:
+    """Write a result dict to ``path`` as JSON, atomically."""
+    write_atomic(path, lambda stream: dump_json(result, stream))
+
+
+WRITERS: dict[str, Callable[[Path, Mapping[str, Any]], None]] = {".json": write_json}
+"""File extension -> writer of a result dict (spec/task-format.md, "Result file")."""
+
+
+def check_outputs(outputs: Iterable[Path], inputs: Iterable[Path]) -> None:
+    """Refuse, before any work, outputs that cannot be written.
+
+    Args:
+        outputs: The ``-o`` paths.
+        inputs: Files the command reads; writing over them is refused.
+
+    Raises:
+        click.BadParameter: An unsupported extension, a missing folder, or an
+            output that is an input file (exit code 2).
+    """
+    supported = ", ".join(sorted(WRITERS))
+    protected = {p.resolve() for p in inputs}
+    for path in outputs:
+        if path.suffix.lower() not in WRITERS:
+            raise click.BadParameter(
+                f"cannot write '{path}': unsupported extension '{path.suffix}' "
+                f"(supported: {supported})",
+                param_hint="'-o' / '--output'",
+            )
+        if not path.parent.resolve().is_dir():
+            raise click.BadParameter(
+                f"cannot write '{path}': folder '{path.parent}' does not exist",
+                param_hint="'-o' / '--output'",
+            )
+        if path.resolve() in protected:
+            raise click.BadParameter(
+                f"'{path}' is an input file; refusing to overwrite it",
+                param_hint="'-o' / '--output'",
+            )
+
+
+def write_result(path: Path, result: Mapping[str, Any]) -> None:
+    """Write ``result`` with the writer for ``path``'s extension.
+
+    Raises:
+        OutputError: The file could not be written (it is left as it was).
+    """
+    writer = WRITERS[path.suffix.lower()]
+    try:
+        writer(path, result)
+    except OSError as err:
+        raise OutputError(f"cannot write '{path}': {err.strerror or err}") from err
