@@ -1,0 +1,1 @@
+"""The constraint engine: geometry, manifolds, constraints and the solvers."""

@@ -1,0 +1,39 @@
+"""The one entry point the CLI calls: solve a validated task with a chosen solver."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from cstr.solver.solution import Solution
+
+if TYPE_CHECKING:
+    from cstr.schemas.task import Task
+
+__all__ = ["solve_task"]
+
+
+def solve_task(
+    task: Task,
+    task_file: Path | None = None,
+    *,
+    solver: str | None = None,
+    seed: int | None = None,
+) -> Solution:
+    """Solve ``task`` with ``solver`` (default: the task's own ``solver`` field).
+
+    Returns a :class:`Solution` whose status says whether it was solved.
+    Raises :class:`cstr.solver.errors.NoSolution` subclasses for
+    inconsistent or unsupported constraint sets.
+    """
+    from cstr.solver.problem import build_problem
+
+    name = solver or task.solver
+    problem = build_problem(task, task_file)
+    if name == "exact":
+        from cstr.solver.exact import solve
+
+        return solve(problem)
+    from cstr.solver.errors import UnsupportedCombination
+
+    raise UnsupportedCombination([], f"the '{name}' solver is not available yet")

@@ -1,0 +1,352 @@
+"""The constraint catalogue: each constraint type decomposed once, for every solver.
+
+A geometric constraint between a feature ``f`` of the fixed side and ``c`` of
+the constrained side is separated (thesis Tables 2.2 and 3.1) into
+
+- rotation parts ``angle(v_f, v_c) = theta`` between a direction of ``f`` and
+  one of ``c`` (:class:`RotationPart`), and
+- translation parts "point ``q`` of ``c`` lies on shape ``S`` of ``f``"
+  (:class:`TranslationPart`), ``S`` being a translation submanifold of
+  Table 2.4 expressed in ``f``'s frame.
+
+Both are stated in the features' own frames; the exact solver maps them to
+the moving object (:mod:`cstr.solver.exact`). The same decomposition, with
+both features in the world frame, gives each constraint's residual
+(:func:`residual`): the largest rotation error (rad) or point-to-shape
+distance (m) over its parts.
+
+``DECOMPOSITIONS`` maps ``(geometries, type)`` to its rule: this table is the
+one place a constraint type is defined. Table 2.3's nullspace directions follow
+from the parts (a rotation part about ``v_f`` leaves rotation about ``v_f``
+free; a translation part leaves the shape's tangent directions free).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from types import MappingProxyType
+from typing import Mapping, NamedTuple
+
+import numpy as np
+
+from cstr.solver.errors import UnsupportedCombination
+from cstr.solver.geometry.features import Feature
+from cstr.solver.geometry.rotations import normalize
+from cstr.solver.manifolds.translation import (
+    Circle,
+    Cylinder,
+    Line,
+    Plane,
+    Point,
+    Sphere,
+    TranslationManifold,
+)
+from cstr.solver.problem import ConstraintSpec
+
+__all__ = [
+    "AffineSet",
+    "RotationPart",
+    "TranslationPart",
+    "Decomposition",
+    "DECOMPOSITIONS",
+    "decompose",
+    "residual",
+]
+
+_HALF_PI = np.pi / 2
+
+
+class AffineSet(NamedTuple):
+    """``{point + span(directions)}`` in one frame; ``directions`` is (k, 3), k in 0..2."""
+
+    point: np.ndarray
+    directions: np.ndarray
+
+
+class RotationPart(NamedTuple):
+    """``angle(v_f, v_c) = theta`` with ``v_f`` of the fixed and ``v_c`` of the constrained feature."""
+
+    v_fixed: np.ndarray
+    v_constrained: np.ndarray
+    theta: float
+
+
+class TranslationPart(NamedTuple):
+    """Point ``q`` (constrained feature's frame) lies on ``shape`` (fixed feature's frame).
+
+    ``slide`` is the set of points of the constrained feature that could stand
+    for ``q`` once the rotation parts hold (the feature itself: a plane, a line
+    or the point); ``core`` is the set of points of the fixed feature about
+    which ``shape`` is symmetric (a plane, an axis or a centre). The exact
+    solver picks its anchor point in these sets.
+    """
+
+    shape: TranslationManifold
+    q: np.ndarray
+    slide: AffineSet
+    core: AffineSet
+
+
+class Decomposition(NamedTuple):
+    """The separated parts of one constraint (thesis Table 3.1)."""
+
+    rotation: tuple[RotationPart, ...]
+    translation: tuple[TranslationPart, ...]
+
+
+Rule = Callable[[Feature, Feature, ConstraintSpec], Decomposition]
+
+_NONE = np.zeros((0, 3))
+
+
+def _point_set(p: np.ndarray) -> AffineSet:
+    return AffineSet(p, _NONE)
+
+
+def _line_set(p: np.ndarray, a: np.ndarray) -> AffineSet:
+    return AffineSet(p, a[None, :])
+
+
+def _plane_set(p: np.ndarray, n: np.ndarray) -> AffineSet:
+    from cstr.solver.geometry.rotations import perpendicular_basis
+
+    b1, b2 = perpendicular_basis(n)
+    return AffineSet(p, np.stack([b1, b2]))
+
+
+def _equal_value(spec: ConstraintSpec) -> float:
+    """The single value of a distance/angle constraint (``value``, or ``min == max``)."""
+    if spec.value is not None:
+        return float(spec.value)
+    if spec.lower is not None and spec.upper is not None and spec.lower == spec.upper:
+        return float(spec.lower)
+    raise UnsupportedCombination(
+        [spec.name],
+        f"{spec.type} with min/max bounds needs the inequality manifolds (Table 2.5 MinMax); "
+        "not available in the exact solver yet",
+    )
+
+
+def _same(spec: ConstraintSpec) -> float:
+    """Angle for 'directions the same' (0), or opposite with ``flip`` (pi)."""
+    return np.pi if spec.flip else 0.0
+
+
+def _opposite(spec: ConstraintSpec) -> float:
+    """Angle for 'directions opposite' (pi, the CAD mate), or the same with ``flip`` (0)."""
+    return 0.0 if spec.flip else np.pi
+
+
+def _angle_rule(spec: ConstraintSpec, theta: float) -> float:
+    """``angle`` type: to the constrained direction, or to its negation with ``flip``."""
+    return np.pi - theta if spec.flip else theta
+
+
+# --- rules: (f, c, spec) -> Decomposition ---------------------------------------------------
+
+
+def _rot(f_dir: np.ndarray, c_dir: np.ndarray, theta: float) -> tuple[RotationPart, ...]:
+    return (RotationPart(f_dir, c_dir, float(theta)),)
+
+
+def plane_plane_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+    """Planes touch: normals opposite (or equal with flip), c's point on f's plane."""
+    offset = _equal_value(spec) if spec.type == "distance" else 0.0
+    shape = Plane(f.point + offset * f.axis, f.axis)
+    return Decomposition(
+        _rot(f.axis, c.axis, _opposite(spec)),
+        (TranslationPart(shape, c.point, _plane_set(c.point, c.axis), _plane_set(f.point, f.axis)),),
+    )
+
+
+def directions(theta_of: Callable[[ConstraintSpec], float]) -> Rule:
+    """A rule with only a rotation part between the two features' axes."""
+
+    def rule(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+        return Decomposition(_rot(f.axis, c.axis, theta_of(spec)), ())
+
+    rule.__doc__ = "Rotation-only constraint between the features' directions."
+    return rule
+
+
+def _angle_value(spec: ConstraintSpec) -> float:
+    return _angle_rule(spec, _equal_value(spec))
+
+
+def _plane_line_angle(spec: ConstraintSpec) -> float:
+    # angle between a line and a plane a <=> angle(normal, direction) = pi/2 - a (Table 2.2)
+    return _angle_rule(spec, _HALF_PI - _equal_value(spec))
+
+
+def axis_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+    """Axes coincide (line coincident, cylinder/circle concentric about lines)."""
+    return Decomposition(
+        _rot(f.axis, c.axis, _same(spec)),
+        (TranslationPart(Line(f.point, f.axis), c.point, _line_set(c.point, c.axis),
+                         _line_set(f.point, f.axis)),),
+    )
+
+
+def axis_distance(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+    """Parallel axes at a distance: c's axis on a cylinder around f's axis (Table 3.1)."""
+    d = _equal_value(spec)
+    shape: TranslationManifold = Line(f.point, f.axis) if d == 0 else Cylinder(f.point, f.axis, d)
+    return Decomposition(
+        _rot(f.axis, c.axis, _same(spec)),
+        (TranslationPart(shape, c.point, _line_set(c.point, c.axis), _line_set(f.point, f.axis)),),
+    )
+
+
+def centres_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+    """Circles concentric: normals aligned and centres coincide."""
+    return Decomposition(
+        _rot(f.axis, c.axis, _same(spec)),
+        (TranslationPart(Point(f.point), c.point, _point_set(c.point), _point_set(f.point)),),
+    )
+
+
+def point_on(shape_of: Callable[[Feature, ConstraintSpec], TranslationManifold],
+             core_of: Callable[[Feature], AffineSet]) -> Rule:
+    """A rule with only a translation part: c's point on a shape built from f."""
+
+    def rule(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+        return Decomposition(
+            (), (TranslationPart(shape_of(f, spec), c.point, _point_set(c.point), core_of(f)),)
+        )
+
+    rule.__doc__ = "Translation-only constraint: the constrained point on a shape of the fixed feature."
+    return rule
+
+
+def _sphere_or_point(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
+    d = _equal_value(spec) if spec.type == "distance" else 0.0
+    return Point(f.point) if d == 0 else Sphere(f.point, d)
+
+
+def _line_or_cylinder(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
+    d = _equal_value(spec) if spec.type == "distance" else 0.0
+    return Line(f.point, f.axis) if d == 0 else Cylinder(f.point, f.axis, d)
+
+
+def _offset_plane(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
+    d = _equal_value(spec) if spec.type == "distance" else 0.0
+    return Plane(f.point + d * f.axis, f.axis)
+
+
+def _centre(f: Feature) -> AffineSet:
+    return _point_set(f.point)
+
+
+def _axis(f: Feature) -> AffineSet:
+    return _line_set(f.point, f.axis)
+
+
+def _plane(f: Feature) -> AffineSet:
+    return _plane_set(f.point, f.axis)
+
+
+def plane_line_in(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+    """Line in (or parallel at a distance to) the plane: direction normal to n, a point on the plane."""
+    return Decomposition(
+        _rot(f.axis, c.axis, _HALF_PI),
+        (TranslationPart(_offset_plane(f, spec), c.point, _line_set(c.point, c.axis), _plane(f)),),
+    )
+
+
+def frame_transform(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+    """The constrained frame equals the fixed frame times ``target``: a fixed pose (Table 3.3)."""
+    T = f.pose @ spec.target
+    R_goal, R_c = T[:3, :3], c.rotation
+    rot = tuple(RotationPart(R_goal[:, i], R_c[:, i], 0.0) for i in (0, 2))
+    return Decomposition(
+        rot, (TranslationPart(Point(T[:3, 3]), c.point, _point_set(c.point), _point_set(T[:3, 3])),)
+    )
+
+
+def _not_yet(reason: str) -> Rule:
+    def rule(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+        raise UnsupportedCombination([spec.name], reason)
+
+    rule.__doc__ = f"Not available in the exact solver yet: {reason}."
+    return rule
+
+
+_TANGENT = _not_yet(
+    "tangent constraints have a mixed rotation-translation manifold (Fig. 2.2i), "
+    "not available in the exact solver yet"
+)
+
+DECOMPOSITIONS: Mapping[tuple[str, str], Rule] = MappingProxyType(
+    {
+        ("point_point", "coincident"): point_on(_sphere_or_point, _centre),
+        ("point_point", "distance"): point_on(_sphere_or_point, _centre),
+        ("line_point", "coincident"): point_on(_line_or_cylinder, _axis),
+        ("line_point", "distance"): point_on(_line_or_cylinder, _axis),
+        ("plane_point", "coincident"): point_on(_offset_plane, _plane),
+        ("plane_point", "distance"): point_on(_offset_plane, _plane),
+        ("sphere_point", "coincident"): point_on(lambda f, s: Sphere(f.point, f.radius), _centre),
+        ("cylinder_point", "coincident"): point_on(
+            lambda f, s: Cylinder(f.point, f.axis, f.radius, f.height), _axis
+        ),
+        ("circle_point", "coincident"): point_on(
+            lambda f, s: Circle(f.point, f.axis, f.radius), _centre
+        ),
+        ("plane_plane", "coincident"): plane_plane_coincident,
+        ("plane_plane", "distance"): plane_plane_coincident,
+        ("plane_plane", "parallel"): directions(_same),
+        ("plane_plane", "perpendicular"): directions(lambda s: _HALF_PI),
+        ("plane_plane", "angle"): directions(_angle_value),
+        ("line_line", "coincident"): axis_coincident,
+        ("line_line", "parallel"): directions(_same),
+        ("line_line", "perpendicular"): directions(lambda s: _HALF_PI),
+        ("line_line", "angle"): directions(_angle_value),
+        ("line_line", "distance"): axis_distance,
+        ("cylinder_cylinder", "concentric"): axis_coincident,
+        ("cylinder_cylinder", "parallel"): directions(_same),
+        ("cylinder_cylinder", "perpendicular"): directions(lambda s: _HALF_PI),
+        ("cylinder_cylinder", "angle"): directions(_angle_value),
+        ("cylinder_cylinder", "distance"): axis_distance,
+        ("circle_circle", "concentric"): centres_coincident,
+        ("cylinder_line", "concentric"): axis_coincident,
+        ("line_cylinder", "concentric"): axis_coincident,
+        ("circle_line", "concentric"): axis_coincident,
+        ("cylinder_line", "tangent"): _TANGENT,
+        ("circle_line", "tangent"): _TANGENT,
+        ("plane_line", "coincident"): plane_line_in,
+        ("plane_line", "distance"): plane_line_in,
+        ("plane_line", "parallel"): directions(lambda s: _HALF_PI),
+        ("plane_line", "perpendicular"): directions(_same),
+        ("plane_line", "angle"): directions(_plane_line_angle),
+        ("frame_frame", "transform"): frame_transform,
+    }
+)
+
+
+def decompose(spec: ConstraintSpec, f: Feature | None = None, c: Feature | None = None) -> Decomposition:
+    """Separate ``spec`` into rotation and translation parts (Table 3.1).
+
+    ``f`` and ``c`` default to the constraint's features in their objects' frames.
+    """
+    rule = DECOMPOSITIONS.get((spec.geometries, spec.type))
+    if rule is None:
+        raise UnsupportedCombination(
+            [spec.name], f"no exact rule for {spec.geometries} {spec.type}"
+        )
+    return rule(spec.fixed if f is None else f, spec.constrained if c is None else c, spec)
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = normalize(a), normalize(b)
+    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
+
+
+def residual(spec: ConstraintSpec, f_world: Feature, c_world: Feature) -> float:
+    """Violation of ``spec`` with both features in the world frame: max over its parts.
+
+    Rotation parts contribute ``|angle(v_f, v_c) - theta|`` (rad), translation
+    parts the distance (m) from the point to the shape.
+    """
+    parts = decompose(spec, f_world, c_world)
+    errs = [abs(_angle(p.v_fixed, p.v_constrained) - p.theta) for p in parts.rotation]
+    errs += [float(p.shape.distance(p.q)) for p in parts.translation]
+    return max(errs, default=0.0)

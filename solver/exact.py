@@ -1,0 +1,260 @@
+"""The exact solver (thesis Algorithm 1): separate, combine, map to a manifold, project.
+
+For each moving object, in dependency order:
+
+1. every constraint that places it is separated into rotation and
+   translation parts (Table 3.1, :mod:`cstr.solver.constraints`), with the
+   other object's feature taken in the world frame at its (solved) pose;
+2. the rotation parts are combined into one rotation manifold and the
+   translation parts, for a given rotation, into one translation manifold of
+   an *anchor* point (Table 3.2, :mod:`cstr.solver.combination`);
+3. the initial pose is projected onto the resulting
+   :class:`~cstr.solver.manifolds.pose.PoseManifold` (Tables 2.4, 2.5).
+
+The anchor ``r`` is the point, in the body frame, closest to the body origin
+among the points shared by all the constrained features (the intersection
+of the constrained planes, lines and points; a least-squares compromise if
+they share none). The projection is the nearest pose in the metric
+``w * angle(R, R0) + |T r - T0 r|`` (any ``w``) when the anchor's
+translation manifold does not depend on the rotation; this holds for every
+constraint set whose features meet in a common point, line or plane (e.g.
+the assembly of thesis Fig. 3.7: plane and axis meet in one point).
+
+A constraint whose *fixed* feature belongs to the moving object (e.g. the
+merged Listings 3.1 and 3.2, where object 1 is fixed) is solved the same way,
+with its roles exchanged: the known object's point must lie on the moving
+object's shape.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from cstr.solver.combination import Tagged, combine_rotations, combine_translations
+from cstr.solver.constraints import AffineSet, decompose, residual
+from cstr.solver.errors import UnorderableObjects
+from cstr.solver.manifolds.pose import PoseManifold
+from cstr.solver.manifolds.translation import TranslationManifold
+from cstr.solver.problem import ConstraintSpec, Problem
+from cstr.solver.solution import ConstraintReport, Nullspace, ObjectSolution, Solution
+
+__all__ = ["ObjectManifold", "owner", "solve_order", "object_manifold", "solve"]
+
+
+class ObjectManifold(NamedTuple):
+    """The nullspace of one moving object and what went into it."""
+
+    object_id: int
+    manifold: PoseManifold
+    redundant: frozenset[int]  # indices of constraints implied by the others
+
+
+class _TransTerm(NamedTuple):
+    shape: TranslationManifold
+    q: np.ndarray
+    reversed: bool
+
+
+def owner(spec: ConstraintSpec, fixed_id: int) -> int:
+    """The object a constraint places: its constrained side, unless that is the fixed object."""
+    return spec.fixed_object if spec.constrained_object == fixed_id else spec.constrained_object
+
+
+def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
+    """Moving objects in an order where each is placed after the objects it depends on.
+
+    Returns ``[(object id, its constraints), ...]``, including objects with no
+    constraint (they keep their pose, 6 DoF).
+
+    Raises:
+        UnorderableObjects: the dependencies form a cycle.
+    """
+    by_owner: dict[int, list[ConstraintSpec]] = {
+        i: [] for i in problem.objects if i != problem.fixed_id
+    }
+    for spec in problem.constraints:
+        by_owner[owner(spec, problem.fixed_id)].append(spec)
+    deps = {
+        i: {
+            (s.fixed_object if s.constrained_object == i else s.constrained_object)
+            for s in specs
+        } - {problem.fixed_id}
+        for i, specs in by_owner.items()
+    }
+    done: set[int] = set()
+    order: list[tuple[int, list[ConstraintSpec]]] = []
+    pending = sorted(by_owner)
+    while pending:
+        ready = [i for i in pending if deps[i] <= done]
+        if not ready:
+            raise UnorderableObjects([problem.objects[i].label for i in pending])
+        for i in ready:
+            order.append((i, by_owner[i]))
+            done.add(i)
+        pending = [i for i in pending if i not in done]
+    return order
+
+
+def _anchor(sets: Sequence[AffineSet]) -> np.ndarray:
+    """Point closest to the origin in the intersection of affine sets (least squares)."""
+    rows, vals = [], []
+    for s in sets:
+        D = s.directions
+        # normals: orthonormal complement of the directions
+        if len(D) == 0:
+            N = np.eye(3)
+        else:
+            _, _, Vt = np.linalg.svd(D)
+            N = Vt[len(D):]
+        rows.append(N)
+        vals.append(N @ s.point)
+    if not rows:
+        return np.zeros(3)
+    A, b = np.vstack(rows), np.concatenate(vals)
+    return np.linalg.lstsq(A, b, rcond=1e-10)[0]
+
+
+def object_manifold(
+    object_id: int,
+    specs: Sequence[ConstraintSpec],
+    poses: dict[int, np.ndarray],
+    R_init: np.ndarray,
+) -> ObjectManifold:
+    """Build the pose manifold of one moving object (Algorithm 1 up to the projection).
+
+    Args:
+        object_id: the moving object.
+        specs: the constraints that place it.
+        poses: (4, 4) world poses of the objects already placed (and the fixed one).
+        R_init: (3, 3) the object's initial rotation; picks the reported branch and
+            the rotation at which the translation manifold is reported.
+
+    Raises:
+        InconsistentConstraints, UnsupportedCombination.
+    """
+    rot_parts: list[Tagged] = []
+    rot_owner: list[int] = []
+    terms: list[Tagged] = []
+    term_owner: list[int] = []
+    anchor_sets: list[AffineSet] = []
+    for spec in specs:
+        is_reversed = spec.constrained_object != object_id
+        other = spec.constrained_object if is_reversed else spec.fixed_object
+        T_other = poses[other]
+        if is_reversed:
+            f, c = spec.fixed, spec.constrained.transformed(T_other)
+        else:
+            f, c = spec.fixed.transformed(T_other), spec.constrained
+        parts = decompose(spec, f, c)
+        for p in parts.rotation:
+            w, b = (p.v_constrained, p.v_fixed) if is_reversed else (p.v_fixed, p.v_constrained)
+            rot_parts.append(Tagged((w, b, p.theta), spec.name))
+            rot_owner.append(spec.index)
+        for p in parts.translation:
+            terms.append(Tagged(_TransTerm(p.shape, p.q, is_reversed), spec.name))
+            term_owner.append(spec.index)
+            anchor_sets.append(p.core if is_reversed else p.slide)
+    rotation, rot_redundant = combine_rotations(rot_parts)
+    anchor = _anchor(anchor_sets)
+
+    def translation_parts(R: np.ndarray) -> list[Tagged]:
+        out = []
+        for tagged in terms:
+            term: _TransTerm = tagged.item
+            if term.reversed:  # u = q - R (x - r), x on the body shape
+                m = term.shape.mapped(-R, term.q + R @ anchor)
+            else:  # u = x + R (r - q), x on the world shape
+                m = term.shape.shifted(R @ (anchor - term.q))
+            out.append(Tagged(m, tagged.source))
+        return out
+
+    R_ref = rotation.project(R_init)
+    _, trans_redundant = combine_translations(translation_parts(R_ref))
+
+    def translation_at(R: np.ndarray) -> TranslationManifold:
+        return combine_translations(translation_parts(R))[0]
+
+    manifold = PoseManifold(rotation, translation_at, anchor, R_ref)
+    redundant = _fully_redundant(
+        [s.index for s in specs], rot_owner, rot_redundant, term_owner, trans_redundant
+    )
+    return ObjectManifold(object_id, manifold, redundant)
+
+
+def _fully_redundant(
+    indices: Sequence[int],
+    rot_owner: Sequence[int],
+    rot_redundant: set[int],
+    term_owner: Sequence[int],
+    term_redundant: set[int],
+) -> frozenset[int]:
+    """Constraints all of whose parts were found redundant."""
+    out = set()
+    for idx in indices:
+        mine = [k in rot_redundant for k, o in enumerate(rot_owner) if o == idx]
+        mine += [k in term_redundant for k, o in enumerate(term_owner) if o == idx]
+        if mine and all(mine):
+            out.add(idx)
+    return frozenset(out)
+
+
+def _nullspace(m: PoseManifold) -> Nullspace:
+    t_info = m.translation.info()
+    params = dict(t_info.params)
+    params["anchor"] = [float(x) for x in m.anchor]
+    return Nullspace(m.dof, m.rotation.info(), t_info._replace(params=params))
+
+
+def solve(problem: Problem) -> Solution:
+    """Solve every moving object of ``problem`` exactly (thesis Algorithm 1).
+
+    Returns a solved :class:`Solution`; contradictions and unsupported sets
+    raise :class:`~cstr.solver.errors.NoSolution` subclasses naming the
+    constraints or objects involved.
+    """
+    start = time.perf_counter()
+    poses = {problem.fixed_id: problem.objects[problem.fixed_id].T_world_object}
+    manifolds: dict[int, ObjectManifold] = {}
+    for obj_id, specs in solve_order(problem):
+        T0 = problem.objects[obj_id].T_world_object
+        om = object_manifold(obj_id, specs, poses, T0[:3, :3])
+        manifolds[obj_id] = om
+        poses[obj_id] = om.manifold.project(T0)
+    solve_ms = (time.perf_counter() - start) * 1e3
+    return _solution(problem, poses, manifolds, solve_ms)
+
+
+def _solution(
+    problem: Problem,
+    poses: dict[int, np.ndarray],
+    manifolds: dict[int, ObjectManifold],
+    solve_ms: float,
+) -> Solution:
+    objects = tuple(
+        ObjectSolution(
+            o.id, o.name, o.fixed, poses[o.id],
+            None if o.fixed else _nullspace(manifolds[o.id].manifold),
+        )
+        for o in problem.objects.values()
+    )
+    redundant = set().union(*(m.redundant for m in manifolds.values())) if manifolds else set()
+    reports = []
+    for spec in problem.constraints:
+        f = spec.fixed.transformed(poses[spec.fixed_object])
+        c = spec.constrained.transformed(poses[spec.constrained_object])
+        res = residual(spec, f, c)
+        reports.append(
+            ConstraintReport(
+                spec.index, spec.name, res, res <= problem.constraint_tol,
+                spec.index in redundant,
+                "redundant: implied by the other constraints" if spec.index in redundant else None,
+            )
+        )
+    dof = sum(m.manifold.dof for m in manifolds.values())
+    return Solution(
+        "solved", "exact", objects, tuple(reports), dof, None, {"solve_ms": solve_ms}
+    )

@@ -1,0 +1,1 @@
+"""Rigid-body geometry: rotations (thesis App. A), tolerances and features."""

@@ -1,0 +1,120 @@
+"""Separable pose manifolds: a rotation manifold times a translation manifold of an anchor.
+
+A pose ``T = (R, t)`` of a moving object is on the manifold when ``R`` is on
+the rotation manifold and the anchor point ``u = R r + t`` (``r`` fixed in the
+body frame) is on the translation manifold ``M_u``. ``M_u`` may depend on
+``R``; :class:`PoseManifold` keeps the function that builds it and caches the
+result when it does not (the common case, tested at construction).
+
+Projection (thesis Algorithm 1, "project on R, t manifolds"): ``R* =
+project_R(R)``, ``u* = project_u(R r + t)``, ``t* = u* - R* r``. This
+minimises ``w * angle(R*, R) + |u* - u|`` for any weight ``w`` whenever
+``M_u`` does not depend on the rotation, since both terms are then minimised
+independently (:func:`cstr.solver.geometry.rotations.pose_distance` with
+``anchor=r``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from cstr.solver.geometry.rotations import make_pose
+from cstr.solver.manifolds.rotation import RotationManifold
+from cstr.solver.manifolds.translation import TranslationManifold
+
+__all__ = ["PoseManifold"]
+
+
+class PoseManifold:
+    """Rotation manifold x anchor-translation manifold, vectorised over (N, 4, 4) poses.
+
+    Args:
+        rotation: the rotation manifold.
+        translation_at: ``R (3, 3) -> TranslationManifold`` of the anchor point.
+        anchor: (3,) the anchor point ``r`` in the body frame.
+        R_ref: (3, 3) a member rotation at which ``translation_at`` is built for reporting.
+    """
+
+    def __init__(
+        self,
+        rotation: RotationManifold,
+        translation_at: Callable[[np.ndarray], TranslationManifold],
+        anchor: np.ndarray,
+        R_ref: np.ndarray,
+    ) -> None:
+        self.rotation = rotation
+        self._translation_at = translation_at
+        self.anchor = np.array(anchor, dtype=float)
+        self.anchor.setflags(write=False)
+        self.translation = translation_at(R_ref)
+        self.rotation_invariant = self._check_invariant(R_ref)
+
+    def _check_invariant(self, R_ref: np.ndarray) -> bool:
+        if self.rotation.dof == 0:
+            return True
+        rng = np.random.default_rng(12345)
+        for R in self.rotation.sample(3, rng):
+            other = self._translation_at(R)
+            if type(other) is not type(self.translation):
+                return False
+            pts = self.translation.sample(6, rng, extent=1.0)
+            if not other.contains(pts, 1e-9).all():
+                return False
+        return True
+
+    @property
+    def dof(self) -> int:
+        """Free DoF of the pose: rotation DoF plus translation DoF."""
+        return self.rotation.dof + self.translation.dof
+
+    def translation_at(self, R: np.ndarray) -> TranslationManifold:
+        """The anchor's translation manifold for rotation ``R`` (3, 3)."""
+        return self.translation if self.rotation_invariant else self._translation_at(R)
+
+    def project(self, T: np.ndarray) -> np.ndarray:
+        """Closest poses on the manifold: (N, 4, 4) -> (N, 4, 4) (or (4, 4) -> (4, 4))."""
+        T = np.asarray(T, dtype=float)
+        R, t = T[..., :3, :3], T[..., :3, 3]
+        R_new = self.rotation.project(R)
+        u = R @ self.anchor + t
+        if self.rotation_invariant:
+            u_new = self.translation.project(u)
+        else:
+            flat_R = R_new.reshape(-1, 3, 3)
+            flat_u = u.reshape(-1, 3)
+            u_new = np.stack(
+                [self._translation_at(Ri).project(ui) for Ri, ui in zip(flat_R, flat_u)]
+            ).reshape(u.shape)
+        return make_pose(R_new, u_new - R_new @ self.anchor)
+
+    def distance(self, T: np.ndarray, weight: float = 1.0) -> np.ndarray:
+        """Pose distance (anchor metric, ``weight`` m/rad) to the projection: (N, 4, 4) -> (N,)."""
+        from cstr.solver.geometry.rotations import pose_distance
+
+        return pose_distance(self.project(T), T, weight, self.anchor)
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """``n`` poses on the manifold: -> (n, 4, 4)."""
+        R = self.rotation.sample(n, rng)
+        if self.rotation_invariant:
+            u = self.translation.sample(n, rng, extent)
+        else:
+            u = np.stack([self._translation_at(Ri).sample(1, rng, extent)[0] for Ri in R])
+        return make_pose(R, u - R @ self.anchor)
+
+    def contains(self, T: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """Mask of poses whose rotation and anchor are within ``tol`` of the manifold."""
+        T = np.asarray(T, dtype=float)
+        R, t = T[..., :3, :3], T[..., :3, 3]
+        ok_r = self.rotation.contains(R, tol)
+        u = R @ self.anchor + t
+        if self.rotation_invariant:
+            ok_t = self.translation.contains(u, tol)
+        else:
+            ok_t = np.array(
+                [self._translation_at(Ri).contains(ui, tol) for Ri, ui in
+                 zip(R.reshape(-1, 3, 3), u.reshape(-1, 3))]
+            ).reshape(ok_r.shape)
+        return ok_r & ok_t

@@ -1,0 +1,396 @@
+"""Translation submanifolds of thesis Table 2.4, vectorised over batches of points.
+
+Every manifold offers, for ``u`` of shape (N, 3) (or (3,)):
+
+- ``project(u)``: the closest point of the manifold (Table 2.4, geomProject);
+- ``distance(u)``: ``|u - project(u)|``, shape (N,);
+- ``contains(u, tol)``: boolean mask, shape (N,);
+- ``point_at(s)``: the parametric form, ``s`` of shape (N, dof);
+- ``sample(n, rng, extent)``: ``n`` points on the manifold, unbounded
+  directions drawn within ``[-extent, extent]`` of its reference point;
+- ``mapped(M, offset)`` / ``shifted(v)``: the image under ``x -> M x + offset``;
+- ``dof`` and ``info()`` (name, DoF, defining vectors for the result file).
+
+Where the projection is not unique (a point on a circle's axis, the centre of
+a sphere) a deterministic member is returned: the batch never fails on
+degenerate input.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from cstr.solver.geometry.rotations import normalize, perpendicular_basis
+from cstr.solver.geometry.tolerances import DEGENERATE_NORM
+from cstr.solver.solution import ManifoldInfo
+
+__all__ = [
+    "TranslationManifold",
+    "R3",
+    "Point",
+    "Line",
+    "Plane",
+    "Circle",
+    "Sphere",
+    "Cylinder",
+    "PointSet",
+]
+
+
+def _vec(v: np.ndarray) -> np.ndarray:
+    out = np.array(v, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+def _list(v: np.ndarray) -> list[float]:
+    return [float(x) for x in v]
+
+
+def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.sum(u * v, axis=-1)
+
+
+class TranslationManifold(ABC):
+    """A set of admissible positions of one point (thesis Section 2.4.4)."""
+
+    name: str = ""
+    dof: int = 0
+
+    @abstractmethod
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Closest points of the manifold: (N, 3) -> (N, 3)."""
+
+    @abstractmethod
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """Parametric form: (N, dof) parameters -> (N, 3) points."""
+
+    @abstractmethod
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> TranslationManifold:
+        """Image of the manifold under ``x -> M x + offset``, ``M`` (3, 3) orthogonal."""
+
+    def shifted(self, v: np.ndarray) -> TranslationManifold:
+        """The manifold translated by ``v`` (3,)."""
+        return self.mapped(np.eye(3), np.asarray(v, dtype=float))
+
+    @abstractmethod
+    def params(self) -> dict[str, object]:
+        """JSON-ready defining vectors for the result file."""
+
+    def distance(self, u: np.ndarray) -> np.ndarray:
+        """Distances to the manifold: (N, 3) -> (N,)."""
+        u = np.asarray(u, dtype=float)
+        return np.linalg.norm(u - self.project(u), axis=-1)
+
+    def contains(self, u: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """Mask of points within ``tol`` of the manifold: (N, 3) -> (N,) bool."""
+        return self.distance(u) <= tol
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """``n`` points on the manifold (parametric form with uniform parameters): -> (n, 3)."""
+        return self.point_at(self._sample_params(n, rng, extent))
+
+    def _sample_params(self, n: int, rng: np.random.Generator, extent: float) -> np.ndarray:
+        return rng.uniform(-extent, extent, size=(n, self.dof))
+
+    def info(self) -> ManifoldInfo:
+        """Name, DoF and defining vectors as reported in the result file."""
+        return ManifoldInfo(self.name, self.dof, self.params())
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{k}={v}" for k, v in self.params().items())
+        return f"{self.name}({inner})"
+
+
+class R3(TranslationManifold):
+    """All of R^3: the point is free (3 DoF)."""
+
+    name = "R3"
+    dof = 3
+
+    def __init__(self, origin: np.ndarray | None = None) -> None:
+        self.origin = _vec(np.zeros(3) if origin is None else origin)
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Every point is already on R^3."""
+        return np.array(u, dtype=float)
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``origin + s``."""
+        return self.origin + np.asarray(s, dtype=float)
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> R3:
+        """R^3 again (its sampling origin moves)."""
+        return R3(M @ self.origin + offset)
+
+    def params(self) -> dict[str, object]:
+        """No defining vectors."""
+        return {}
+
+
+class Point(TranslationManifold):
+    """A single point ``p`` (0 DoF)."""
+
+    name = "Point"
+    dof = 0
+
+    def __init__(self, p: np.ndarray) -> None:
+        self.p = _vec(p)
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """``p`` for every input."""
+        u = np.asarray(u, dtype=float)
+        return np.broadcast_to(self.p, u.shape).copy()
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``p`` for every (empty) parameter row."""
+        s = np.asarray(s, dtype=float)
+        return np.broadcast_to(self.p, s.shape[:-1] + (3,)).copy()
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Point:
+        """The image point."""
+        return Point(M @ self.p + offset)
+
+    def params(self) -> dict[str, object]:
+        """The point."""
+        return {"point": _list(self.p)}
+
+
+class Line(TranslationManifold):
+    """The line ``q(s) = p + s a`` (1 DoF)."""
+
+    name = "Line"
+    dof = 1
+
+    def __init__(self, p: np.ndarray, a: np.ndarray) -> None:
+        a = normalize(np.asarray(a, dtype=float))
+        p = np.asarray(p, dtype=float)
+        self.a = _vec(a)
+        self.p = _vec(p - np.dot(p, a) * a)  # the point closest to the origin
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """``p + ((u - p) . a) a`` (Table 2.4)."""
+        u = np.asarray(u, dtype=float)
+        return self.p + _dot(u - self.p, self.a)[..., None] * self.a
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``p + s a``."""
+        return self.p + np.asarray(s, dtype=float)[..., :1] * self.a
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Line:
+        """The image line."""
+        return Line(M @ self.p + offset, M @ self.a)
+
+    def params(self) -> dict[str, object]:
+        """Point and direction."""
+        return {"point": _list(self.p), "direction": _list(self.a)}
+
+
+class Plane(TranslationManifold):
+    """The plane through ``p`` with unit normal ``n`` (2 DoF)."""
+
+    name = "Plane"
+    dof = 2
+
+    def __init__(self, p: np.ndarray, n: np.ndarray) -> None:
+        n = normalize(np.asarray(n, dtype=float))
+        p = np.asarray(p, dtype=float)
+        self.n = _vec(n)
+        self.p = _vec(np.dot(p, n) * n)  # the point closest to the origin
+        b1, b2 = perpendicular_basis(n)
+        self.basis = _vec(np.stack([b1, b2]))
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """``u + ((p - u) . n) n`` (Table 2.4)."""
+        u = np.asarray(u, dtype=float)
+        return u + _dot(self.p - u, self.n)[..., None] * self.n
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``p + s1 n_perp1 + s2 n_perp2``."""
+        return self.p + np.asarray(s, dtype=float)[..., :2] @ self.basis
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Plane:
+        """The image plane."""
+        return Plane(M @ self.p + offset, M @ self.n)
+
+    def params(self) -> dict[str, object]:
+        """Point and normal."""
+        return {"point": _list(self.p), "normal": _list(self.n)}
+
+
+class Circle(TranslationManifold):
+    """The circle of centre ``p``, unit normal ``n`` and radius ``r`` (1 DoF)."""
+
+    name = "Circle"
+    dof = 1
+
+    def __init__(self, p: np.ndarray, n: np.ndarray, r: float) -> None:
+        self.p = _vec(p)
+        self.n = _vec(normalize(np.asarray(n, dtype=float)))
+        self.r = float(r)
+        b1, b2 = perpendicular_basis(self.n)
+        self.basis = _vec(np.stack([b1, b2]))
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """``p + r [proj_plane(u) - p]`` (Table 2.4); on the axis: a fixed member."""
+        u = np.asarray(u, dtype=float)
+        d = u - self.p
+        radial = d - _dot(d, self.n)[..., None] * self.n
+        nr = np.linalg.norm(radial, axis=-1, keepdims=True)
+        radial = np.where(nr > DEGENERATE_NORM, radial / np.where(nr > 0, nr, 1.0), self.basis[0])
+        return self.p + self.r * radial
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``p + r (cos s n_perp1 + sin s n_perp2)``."""
+        a = np.asarray(s, dtype=float)[..., 0]
+        return self.p + self.r * (
+            np.cos(a)[..., None] * self.basis[0] + np.sin(a)[..., None] * self.basis[1]
+        )
+
+    def _sample_params(self, n: int, rng: np.random.Generator, extent: float) -> np.ndarray:
+        return rng.uniform(-np.pi, np.pi, size=(n, 1))
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Circle:
+        """The image circle."""
+        return Circle(M @ self.p + offset, M @ self.n, self.r)
+
+    def params(self) -> dict[str, object]:
+        """Centre, normal and radius."""
+        return {"point": _list(self.p), "normal": _list(self.n), "radius": self.r}
+
+
+class Sphere(TranslationManifold):
+    """The sphere of centre ``p`` and radius ``r`` (2 DoF)."""
+
+    name = "Sphere"
+    dof = 2
+
+    def __init__(self, p: np.ndarray, r: float) -> None:
+        self.p = _vec(p)
+        self.r = float(r)
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """``p + r [u - p]`` (Table 2.4); at the centre: a fixed member."""
+        u = np.asarray(u, dtype=float)
+        d = u - self.p
+        nd = np.linalg.norm(d, axis=-1, keepdims=True)
+        d = np.where(nd > DEGENERATE_NORM, d / np.where(nd > 0, nd, 1.0), [1.0, 0.0, 0.0])
+        return self.p + self.r * d
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``p + r (cos a sin b, sin a sin b, cos b)`` with ``s = (a, b)``."""
+        s = np.asarray(s, dtype=float)
+        a, b = s[..., 0], s[..., 1]
+        d = np.stack([np.cos(a) * np.sin(b), np.sin(a) * np.sin(b), np.cos(b)], -1)
+        return self.p + self.r * d
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """``n`` points uniform on the sphere's surface."""
+        return self.p + self.r * normalize(rng.normal(size=(n, 3)))
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Sphere:
+        """The image sphere."""
+        return Sphere(M @ self.p + offset, self.r)
+
+    def params(self) -> dict[str, object]:
+        """Centre and radius."""
+        return {"point": _list(self.p), "radius": self.r}
+
+
+class Cylinder(TranslationManifold):
+    """The lateral surface of a cylinder (2 DoF): axis ``(p, a)``, radius ``r``.
+
+    ``h`` (optional) bounds it to ``|(q - p) . a| <= h / 2``.
+    """
+
+    name = "Cylinder"
+    dof = 2
+
+    def __init__(self, p: np.ndarray, a: np.ndarray, r: float, h: float | None = None) -> None:
+        self.p = _vec(p)
+        self.a = _vec(normalize(np.asarray(a, dtype=float)))
+        self.r = float(r)
+        self.h = None if h is None else float(h)
+        b1, b2 = perpendicular_basis(self.a)
+        self.basis = _vec(np.stack([b1, b2]))
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Axial part kept (clamped to the height), radial part scaled to ``r`` (Table 2.4)."""
+        u = np.asarray(u, dtype=float)
+        d = u - self.p
+        s = _dot(d, self.a)
+        radial = d - s[..., None] * self.a
+        if self.h is not None:
+            s = np.clip(s, -self.h / 2, self.h / 2)
+        nr = np.linalg.norm(radial, axis=-1, keepdims=True)
+        radial = np.where(nr > DEGENERATE_NORM, radial / np.where(nr > 0, nr, 1.0), self.basis[0])
+        return self.p + s[..., None] * self.a + self.r * radial
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``p + s a + r (cos alpha a_perp1 + sin alpha a_perp2)`` with ``s = (s, alpha)``."""
+        s = np.asarray(s, dtype=float)
+        ax, al = s[..., 0], s[..., 1]
+        return (
+            self.p
+            + ax[..., None] * self.a
+            + self.r * (np.cos(al)[..., None] * self.basis[0] + np.sin(al)[..., None] * self.basis[1])
+        )
+
+    def _sample_params(self, n: int, rng: np.random.Generator, extent: float) -> np.ndarray:
+        half = extent if self.h is None else self.h / 2
+        return np.stack(
+            [rng.uniform(-half, half, size=n), rng.uniform(-np.pi, np.pi, size=n)], -1
+        )
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Cylinder:
+        """The image cylinder."""
+        return Cylinder(M @ self.p + offset, M @ self.a, self.r, self.h)
+
+    def params(self) -> dict[str, object]:
+        """Axis point, direction, radius (and height)."""
+        out: dict[str, object] = {
+            "point": _list(self.p), "direction": _list(self.a), "radius": self.r,
+        }
+        if self.h is not None:
+            out["height"] = self.h
+        return out
+
+
+class PointSet(TranslationManifold):
+    """A finite set of points (0 DoF), e.g. a line crossing a sphere twice.
+
+    The projection picks the closest member (thesis Section 2.4.5: of several
+    candidate projections, the closest to the input is chosen).
+    """
+
+    name = "Points"
+    dof = 0
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.points = _vec(np.atleast_2d(points))
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """The member closest to each input."""
+        u = np.asarray(u, dtype=float)
+        d = np.linalg.norm(u[..., None, :] - self.points, axis=-1)
+        return self.points[np.argmin(d, axis=-1)]
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """The first member (the set has no continuous parameter)."""
+        s = np.asarray(s, dtype=float)
+        return np.broadcast_to(self.points[0], s.shape[:-1] + (3,)).copy()
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """Members drawn uniformly."""
+        return self.points[rng.integers(len(self.points), size=n)]
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> PointSet:
+        """Every member mapped."""
+        return PointSet(self.points @ M.T + offset)
+
+    def params(self) -> dict[str, object]:
+        """The members."""
+        return {"points": [_list(p) for p in self.points]}
+

@@ -1,0 +1,140 @@
+"""The solver's view of a task: objects, features and constraints as numpy data.
+
+:func:`build_problem` is the only place that reads the pydantic task model;
+everything downstream works on the NamedTuples defined here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from cstr.solver.catalogue import DIRECTED_KEY, split_geometries
+from cstr.solver.geometry.features import Feature, feature
+from cstr.solver.geometry.tolerances import REPORT_TOL
+
+if TYPE_CHECKING:
+    from cstr.schemas.task import Constraint as ConstraintModel
+    from cstr.schemas.task import Feature as FeatureModel
+    from cstr.schemas.task import Task
+
+__all__ = ["ObjectSpec", "ConstraintSpec", "Problem", "build_problem"]
+
+
+class ObjectSpec(NamedTuple):
+    """One object: its id, name, initial pose (4, 4) in the world frame and whether it is fixed."""
+
+    id: int
+    name: str | None
+    T_world_object: np.ndarray
+    fixed: bool
+    file: str | None = None
+
+    @property
+    def label(self) -> str:
+        """A name for messages: ``"bearing"`` or ``"object 1"``."""
+        return self.name or f"object {self.id}"
+
+
+class ConstraintSpec(NamedTuple):
+    """One constraint between a feature of the fixed side and one of the constrained side.
+
+    ``fixed``/``constrained`` are in the frames of objects ``fixed_object`` /
+    ``constrained_object``. ``value``/``lower``/``upper`` are the bounds
+    (metres or radians); ``target`` is the (4, 4) relative pose of a
+    ``transform`` constraint.
+    """
+
+    index: int
+    name: str
+    geometries: str
+    type: str
+    flip: bool
+    fixed: Feature
+    constrained: Feature
+    fixed_object: int
+    constrained_object: int
+    priority: int = 1
+    value: float | None = None
+    lower: float | None = None
+    upper: float | None = None
+    target: np.ndarray | None = None
+
+
+class Problem(NamedTuple):
+    """A whole task: objects by id, constraints in file order, tolerances."""
+
+    objects: dict[int, ObjectSpec]
+    constraints: tuple[ConstraintSpec, ...]
+    fixed_id: int
+    solver: str
+    constraint_tol: float = REPORT_TOL
+    task_file: Path | None = None
+    params: dict[str, float] | None = None
+
+
+def _feature(kind: str, f: FeatureModel) -> Feature:
+    key = DIRECTED_KEY[kind]
+    axis = None if key is None else getattr(f, key)
+    return feature(
+        kind,
+        point=None if f.point is None else np.asarray(f.point, dtype=float),
+        axis=None if axis is None else np.asarray(axis, dtype=float),
+        radius=f.radius,
+        height=f.height,
+        transformation=None if f.transformation is None else np.asarray(f.transformation),
+    )
+
+
+def _constraint(index: int, c: ConstraintModel) -> ConstraintSpec:
+    pair = split_geometries(c.geometries)
+    assert pair is not None  # validated by the schema
+    return ConstraintSpec(
+        index=index,
+        name=c.name or f"c{index}",
+        geometries=c.geometries,
+        type=c.type,
+        flip=c.flip,
+        fixed=_feature(pair[0], c.fixed),
+        constrained=_feature(pair[1], c.constrained),
+        fixed_object=c.fixed.pose_index,
+        constrained_object=c.constrained.pose_index,
+        priority=c.priority,
+        value=c.value,
+        lower=c.min,
+        upper=c.max,
+        target=None if c.transformation is None else np.asarray(c.transformation, dtype=float),
+    )
+
+
+def build_problem(task: Task, task_file: Path | None = None) -> Problem:
+    """Turn a validated task model into a :class:`Problem`.
+
+    Objects missing from ``objectPoses`` but named by a ``poseIndex`` start at
+    the identity. With a single object and no ``fixedPoseId``, the lowest id is
+    fixed.
+    """
+    objects: dict[int, ObjectSpec] = {}
+    ids = {c.fixed.pose_index for c in task.constraints} | {
+        c.constrained.pose_index for c in task.constraints
+    }
+    for o in task.object_poses:
+        objects[o.id] = ObjectSpec(
+            o.id, o.name, np.asarray(o.transformation, dtype=float), False, o.file
+        )
+    for i in sorted(ids - objects.keys()):
+        objects[i] = ObjectSpec(i, None, np.eye(4), False)
+    fixed_id = task.fixed_pose_id if task.fixed_pose_id is not None else min(objects)
+    objects[fixed_id] = objects[fixed_id]._replace(fixed=True)
+    params = task.solver_params
+    return Problem(
+        objects=objects,
+        constraints=tuple(_constraint(i, c) for i, c in enumerate(task.constraints)),
+        fixed_id=fixed_id,
+        solver=task.solver,
+        constraint_tol=params.constraint_tol,
+        task_file=task_file,
+        params=params.model_dump(by_alias=True),
+    )

@@ -1,0 +1,330 @@
+"""The exact solver (Algorithm 1) on every equality constraint type, against independent checks.
+
+Each case draws random features, a random pose of the fixed object (never
+only the identity) and a random initial pose of the moving one, solves, and
+checks with formulas written here (not the solver's own residuals) that the
+constraint holds; that projecting the solution again changes nothing; that
+no pose of the manifold is closer to the initial pose (anchor metric); and
+that the nullspace DoF is the one of thesis Tables 2.3 and 3.1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cstr.solver.errors import InconsistentConstraints, UnorderableObjects, UnsupportedCombination
+from cstr.solver.exact import object_manifold, solve
+from cstr.solver.geometry.features import feature
+from cstr.solver.geometry.rotations import (
+    make_pose,
+    normalize,
+    pose_distance,
+    random_rotations,
+    rotvec_to_matrix,
+)
+from cstr.solver.problem import ConstraintSpec, ObjectSpec, Problem
+
+seeds = st.integers(min_value=0, max_value=2**32 - 1)
+
+
+def _pose(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
+    return make_pose(random_rotations(1, rng)[0], rng.normal(size=3) * scale)
+
+
+def _feat(kind: str, rng: np.random.Generator):
+    p = rng.normal(size=3) * 0.3
+    a = rng.normal(size=3)
+    r = float(rng.uniform(0.05, 0.5))
+    if kind == "point":
+        return feature("point", p)
+    if kind in ("line", "plane"):
+        return feature(kind, p, a)
+    if kind in ("circle", "cylinder"):
+        return feature(kind, p, a, radius=r)
+    if kind == "sphere":
+        return feature("sphere", p, radius=r)
+    return feature("frame", transformation=_pose(rng, 0.3))
+
+
+class W(NamedTuple):
+    """A feature in the world frame, computed here independently of the solver."""
+
+    p: np.ndarray
+    a: np.ndarray | None
+    r: float | None
+    T: np.ndarray | None
+
+
+def _world(f, T: np.ndarray) -> W:
+    R, t = T[:3, :3], T[:3, 3]
+    Tf = None if f.kind != "frame" else T @ f.pose
+    return W(R @ f.point + t, None if f.axis is None else R @ f.axis, f.radius, Tf)
+
+
+def _off_line(p: np.ndarray, line: W) -> float:
+    return float(np.linalg.norm(np.cross(p - line.p, line.a)))
+
+
+def _ang(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = normalize(a), normalize(b)
+    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
+
+
+Check = Callable[[W, W, float | None, np.ndarray | None], float]
+
+
+class Case(NamedTuple):
+    geometries: str
+    type: str
+    dof: int
+    check: Check
+    bound: str | None = None  # "distance" or "angle": draw a value
+
+
+CASES = [
+    Case("plane_plane", "coincident", 3,
+         lambda f, c, v, T: max(_ang(c.a, -f.a), abs(np.dot(f.a, c.p - f.p)))),
+    Case("plane_plane", "distance", 3,
+         lambda f, c, v, T: max(_ang(c.a, -f.a), abs(np.dot(f.a, c.p - f.p) - v)), "distance"),
+    Case("plane_plane", "parallel", 4, lambda f, c, v, T: _ang(c.a, f.a)),
+    Case("plane_plane", "perpendicular", 5, lambda f, c, v, T: abs(np.dot(c.a, f.a))),
+    Case("plane_plane", "angle", 5, lambda f, c, v, T: abs(_ang(f.a, c.a) - v), "angle"),
+    Case("line_line", "coincident", 2,
+         lambda f, c, v, T: max(_ang(c.a, f.a), _off_line(c.p, f))),
+    Case("line_line", "parallel", 4, lambda f, c, v, T: _ang(c.a, f.a)),
+    Case("line_line", "distance", 3,
+         lambda f, c, v, T: max(_ang(c.a, f.a), abs(_off_line(c.p, f) - v)), "distance"),
+    Case("line_line", "perpendicular", 5, lambda f, c, v, T: abs(np.dot(c.a, f.a))),
+    Case("cylinder_cylinder", "concentric", 2,
+         lambda f, c, v, T: max(_ang(c.a, f.a), _off_line(c.p, f))),
+    Case("circle_circle", "concentric", 1,
+         lambda f, c, v, T: max(_ang(c.a, f.a), float(np.linalg.norm(c.p - f.p)))),
+    Case("point_point", "coincident", 3, lambda f, c, v, T: float(np.linalg.norm(c.p - f.p))),
+    Case("point_point", "distance", 5,
+         lambda f, c, v, T: abs(float(np.linalg.norm(c.p - f.p)) - v), "distance"),
+    Case("line_point", "coincident", 4, lambda f, c, v, T: _off_line(c.p, f)),
+    Case("line_point", "distance", 5, lambda f, c, v, T: abs(_off_line(c.p, f) - v), "distance"),
+    Case("plane_point", "coincident", 5, lambda f, c, v, T: abs(np.dot(f.a, c.p - f.p))),
+    Case("plane_point", "distance", 5,
+         lambda f, c, v, T: abs(np.dot(f.a, c.p - f.p) - v), "distance"),
+    Case("sphere_point", "coincident", 5,
+         lambda f, c, v, T: abs(float(np.linalg.norm(c.p - f.p)) - f.r)),
+    Case("cylinder_point", "coincident", 5, lambda f, c, v, T: abs(_off_line(c.p, f) - f.r)),
+    Case("circle_point", "coincident", 4,
+         lambda f, c, v, T: max(abs(np.dot(f.a, c.p - f.p)),
+                                abs(float(np.linalg.norm(c.p - f.p)) - f.r))),
+    Case("plane_line", "coincident", 4,
+         lambda f, c, v, T: max(abs(np.dot(f.a, c.a)), abs(np.dot(f.a, c.p - f.p)))),
+    Case("plane_line", "distance", 4,
+         lambda f, c, v, T: max(abs(np.dot(f.a, c.a)), abs(np.dot(f.a, c.p - f.p) - v)),
+         "distance"),
+    Case("plane_line", "parallel", 5, lambda f, c, v, T: abs(np.dot(f.a, c.a))),
+    Case("plane_line", "perpendicular", 4, lambda f, c, v, T: _ang(c.a, f.a)),
+    Case("frame_frame", "transform", 0,
+         lambda f, c, v, T: float(np.abs(c.T - f.T @ T).max())),
+]
+
+
+def _spec(i: int, case: Case, f, c, value=None, target=None, fo=0, co=1, flip=False):
+    return ConstraintSpec(
+        i, f"c{i}", case.geometries, case.type, flip, f, c, fo, co, value=value, target=target
+    )
+
+
+def _draw(case: Case, rng: np.random.Generator):
+    kf, kc = case.geometries.split("_")
+    f, c = _feat(kf, rng), _feat(kc, rng)
+    value = None
+    if case.bound == "distance":
+        value = float(rng.uniform(-0.5, 0.5) if "plane" in kf else rng.uniform(0.05, 0.6))
+    elif case.bound == "angle":
+        value = float(rng.uniform(0.1, np.pi - 0.1))
+    target = _pose(rng, 0.3) if case.type == "transform" else None
+    return f, c, value, target
+
+
+def _problem(specs, T_fixed, T_moving, fixed_id: int = 0) -> Problem:
+    objs = {
+        0: ObjectSpec(0, "a", T_fixed, fixed_id == 0),
+        1: ObjectSpec(1, "b", T_moving, fixed_id == 1),
+    }
+    return Problem(objs, tuple(specs), fixed_id, "exact")
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c.geometries}-{c.type}")
+@settings(max_examples=12, deadline=None)
+@given(seed=seeds)
+def test_single_constraint_is_satisfied_idempotent_nearest_with_table_dof(
+    case: Case, seed: int
+) -> None:
+    rng = np.random.default_rng(seed)
+    f, c, value, target = _draw(case, rng)
+    T_fixed, T0 = _pose(rng), _pose(rng)
+    spec = _spec(0, case, f, c, value, target)
+    sol = solve(_problem([spec], T_fixed, T0))
+    T = sol.objects[1].T_world_object
+    np.testing.assert_allclose(sol.objects[0].T_world_object, T_fixed)  # fixed stays
+    assert case.check(_world(f, T_fixed), _world(c, T), value, target) < 1e-9
+    assert sol.objects[1].nullspace.dof == case.dof == sol.dof
+    assert sol.constraints[0].satisfied and sol.constraints[0].residual < 1e-9
+    # projecting the solution again changes nothing
+    again = solve(_problem([spec], T_fixed, T)).objects[1].T_world_object
+    np.testing.assert_allclose(again, T, atol=1e-9)
+    # nearest: no pose of the manifold (random, and near the solution) is closer
+    m = object_manifold(1, [spec], {0: T_fixed}, T0[:3, :3]).manifold
+    near = m.project(T[None] @ make_pose(rotvec_to_matrix(rng.normal(size=(300, 3)) * 0.05),
+                                         rng.normal(size=(300, 3)) * 0.05))
+    far = m.sample(300, rng, extent=3.0)
+    for weight in (0.3, 1.0, 3.0):
+        d_sol = pose_distance(T, T0, weight, m.anchor)
+        d_other = pose_distance(np.concatenate([near, far]), T0, weight, m.anchor)
+        assert np.all(d_sol <= d_other + 1e-9)
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c.geometries}-{c.type}")
+@settings(max_examples=6, deadline=None)
+@given(seed=seeds)
+def test_constraint_on_the_fixed_objects_constrained_side(case: Case, seed: int) -> None:
+    """Roles exchanged: the moving object carries the constraint's *fixed* feature."""
+    rng = np.random.default_rng(seed)
+    f, c, value, target = _draw(case, rng)
+    T_a0, T_b = _pose(rng), _pose(rng)
+    spec = _spec(0, case, f, c, value, target)
+    sol = solve(_problem([spec], T_a0, T_b, fixed_id=1))  # object 1 (constrained side) fixed
+    T_a = sol.objects[0].T_world_object
+    np.testing.assert_allclose(sol.objects[1].T_world_object, T_b)
+    assert case.check(_world(f, T_a), _world(c, T_b), value, target) < 1e-9
+    assert sol.dof == case.dof
+    again = solve(_problem([spec], T_a, T_b, fixed_id=1)).objects[0].T_world_object
+    np.testing.assert_allclose(again, T_a, atol=1e-9)
+
+
+def _assembly_specs():
+    plane = Case("plane_plane", "coincident", 3, CASES[0].check)
+    cyl = Case("cylinder_cylinder", "concentric", 2, CASES[9].check)
+    return [
+        _spec(0, plane, feature("plane", [0, 0, 0], [0, 0, -1.0]),
+              feature("plane", [0, 0, 0], [0, 0, 1.0])),
+        _spec(1, cyl, feature("cylinder", [0, 0, 0], [0, 0, 1.0], radius=0.02),
+              feature("cylinder", [0, 0, 0.0], [0, 0, 1.0], radius=0.02)),
+    ]
+
+
+@settings(max_examples=20, deadline=None)
+@given(seeds)
+def test_assembly_leaves_one_rotation_about_the_axis(seed: int) -> None:
+    """Thesis Fig. 3.7: plane coincident + cylinder concentric -> OneParallel x Point."""
+    rng = np.random.default_rng(seed)
+    T_fixed, T0 = _pose(rng), _pose(rng)
+    sol = solve(_problem(_assembly_specs(), T_fixed, T0))
+    ns = sol.objects[1].nullspace
+    assert (ns.dof, ns.rotation.name, ns.translation.name) == (1, "OneParallel", "Point")
+    T_rel = np.linalg.inv(T_fixed) @ sol.objects[1].T_world_object
+    np.testing.assert_allclose(T_rel[:3, 3], 0, atol=1e-9)
+    np.testing.assert_allclose(T_rel[:3, 2], [0, 0, 1], atol=1e-9)
+    np.testing.assert_allclose(ns.rotation.params["axes"][0], -T_fixed[:3, 2], atol=1e-9)
+    assert not any(c.redundant for c in sol.constraints)
+
+
+def test_contradicting_planes_are_inconsistent_and_named() -> None:
+    case = CASES[0]
+    specs = [
+        _spec(0, case, feature("plane", [0, 0, 0], [0, 0, 1.0]),
+              feature("plane", [0, 0, 0], [0, 0, 1.0])),
+        _spec(1, case, feature("plane", [0, 0, 0.1], [0, 0, 1.0]),
+              feature("plane", [0, 0, 0], [0, 0, 1.0])),
+    ]
+    with pytest.raises(InconsistentConstraints) as err:
+        solve(_problem(specs, np.eye(4), _pose(np.random.default_rng(0))))
+    assert {err.value.first, err.value.second} == {"c0", "c1"}
+    assert err.value.status == "inconsistent"
+
+
+def test_repeated_constraint_is_reported_redundant() -> None:
+    specs = _assembly_specs()
+    dup = specs[0]._replace(index=2, name="c2")
+    sol = solve(_problem(specs + [dup], np.eye(4), _pose(np.random.default_rng(1))))
+    assert sol.dof == 1
+    assert [c.redundant for c in sol.constraints] == [False, False, True]
+    assert all(c.satisfied for c in sol.constraints)
+
+
+def test_three_plane_coincidences_fix_the_pose() -> None:
+    """Woodworking panel (Fig. 4.17): three mutually perpendicular planes -> 0 DoF."""
+    rng = np.random.default_rng(7)
+    T_fixed = _pose(rng)
+    case = CASES[0]
+    axes = np.eye(3)
+    specs = [
+        _spec(i, case, feature("plane", [0, 0, 0], axes[i]), feature("plane", [0.1, 0.2, 0.3],
+                                                                   -axes[i]))
+        for i in range(3)
+    ]
+    sol = solve(_problem(specs, T_fixed, _pose(rng)))
+    assert sol.dof == 0
+    ns = sol.objects[1].nullspace
+    assert (ns.rotation.name, ns.translation.name) == ("TwoParallel", "Point")
+    T_rel = np.linalg.inv(T_fixed) @ sol.objects[1].T_world_object
+    np.testing.assert_allclose(T_rel[:3, :3], np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(T_rel[:3, 3], [-0.1, -0.2, -0.3], atol=1e-9)
+
+
+def test_angle_mismatch_between_parallel_pairs_is_inconsistent() -> None:
+    case = CASES[2]  # plane_plane parallel
+    specs = [
+        _spec(0, case, feature("plane", [0, 0, 0], [0, 0, 1.0]), feature("plane", [0, 0, 0],
+                                                                        [0, 0, 1.0])),
+        # fixed normals 90 degrees apart, constrained normals 45 degrees apart
+        _spec(1, case, feature("plane", [0, 0, 0], [1.0, 0, 0]), feature("plane", [0, 0, 0],
+                                                                        [1.0, 0, 1.0])),
+    ]
+    with pytest.raises(InconsistentConstraints):
+        solve(_problem(specs, np.eye(4), np.eye(4)))
+
+
+def test_chain_of_objects_is_solved_in_dependency_order() -> None:
+    rng = np.random.default_rng(3)
+    case = CASES[11]  # point_point coincident
+    objs = {i: ObjectSpec(i, f"o{i}", _pose(rng), i == 0) for i in range(3)}
+    specs = (
+        # object 2 is placed on object 1, which is placed on the fixed object 0
+        ConstraintSpec(0, "c0", case.geometries, case.type, False, feature("point", [0, 0, 1.0]),
+                       feature("point", [0, 0, 0.0]), 1, 2),
+        ConstraintSpec(1, "c1", case.geometries, case.type, False, feature("point", [1.0, 0, 0]),
+                       feature("point", [0, 0, 0.0]), 0, 1),
+    )
+    sol = solve(Problem(objs, specs, 0, "exact"))
+    T1, T2 = sol.objects[1].T_world_object, sol.objects[2].T_world_object
+    np.testing.assert_allclose(T1[:3, 3], objs[0].T_world_object[:3, :3] @ [1, 0, 0]
+                               + objs[0].T_world_object[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(T2[:3, 3], T1[:3, :3] @ [0, 0, 1] + T1[:3, 3], atol=1e-9)
+    assert sol.dof == 6 and all(c.satisfied for c in sol.constraints)
+
+
+def test_cycle_between_moving_objects_is_reported() -> None:
+    case = CASES[11]
+    objs = {i: ObjectSpec(i, f"o{i}", np.eye(4), i == 0) for i in range(3)}
+    p = feature("point", [0, 0, 0.0])
+    specs = (
+        ConstraintSpec(0, "c0", case.geometries, case.type, False, p, p, 1, 2),
+        ConstraintSpec(1, "c1", case.geometries, case.type, False, p, p, 2, 1),
+    )
+    with pytest.raises(UnorderableObjects) as err:
+        solve(Problem(objs, specs, 0, "exact"))
+    assert set(err.value.objects) == {"o1", "o2"}
+
+
+def test_inequality_bounds_are_reported_unsupported_for_now() -> None:
+    case = CASES[1]
+    spec = ConstraintSpec(0, "gap", "plane_plane", "distance", False,
+                          feature("plane", [0, 0, 0], [0, 0, 1.0]),
+                          feature("plane", [0, 0, 0], [0, 0, 1.0]), 0, 1, lower=0.0, upper=0.1)
+    assert case.type == "distance"
+    with pytest.raises(UnsupportedCombination, match="gap"):
+        solve(_problem([spec], np.eye(4), np.eye(4)))
