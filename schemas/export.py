@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
-__all__ = ["SCHEMA_FILES", "json_schema", "render_schema", "write_schemas"]
+__all__ = ["SCHEMA_FILES", "json_schema", "main", "render_schema", "write_schemas"]
 
 SchemaKind = Literal["task", "result"]
 
@@ -52,3 +52,12 @@ def write_schemas(folder: Path) -> list[Path]:
         path.write_text(render_schema(kind), encoding="utf-8")  # type: ignore[arg-type]
         written.append(path)
     return written
+
+
+def main() -> None:
+    """Rewrite the committed schema files next to this module (``make schema``)."""
+    write_schemas(Path(__file__).resolve().parent)
+
+
+if __name__ == "__main__":
+    main()
