@@ -9,33 +9,42 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["format_rotation", "format_translation", "render_result"]
+__all__ = ["format_nullspace", "format_rotation", "format_translation", "render_result"]
+
+
+def _num(x: float) -> str:
+    """A short number for display: 4 significant digits, with rounding noise shown as 0."""
+    return "0" if abs(x) < 1e-9 else f"{x:.4g}"
 
 
 def format_translation(pose: Sequence[Sequence[float]]) -> str:
     """The translation of a 4x4 pose as ``x, y, z`` in metres."""
-    return ", ".join(f"{pose[i][3]:.4g}" for i in range(3))
+    return ", ".join(_num(pose[i][3]) for i in range(3))
 
 
 def format_rotation(pose: Sequence[Sequence[float]]) -> str:
     """The rotation of a 4x4 pose as an angle in degrees about a unit axis."""
     import numpy as np
-    from scipy.spatial.transform import Rotation
 
-    rotvec = Rotation.from_matrix(np.asarray(pose, dtype=float)[:3, :3]).as_rotvec(degrees=True)
+    from cstr.solver.geometry.rotations import matrix_to_rotvec
+
+    rotvec = np.degrees(matrix_to_rotvec(np.asarray(pose, dtype=float)[:3, :3]))
     angle = float(np.linalg.norm(rotvec))
-    if angle < 1e-9:
+    if angle < 1e-7:
         return "0°"
-    axis = ", ".join(f"{x:.3g}" for x in rotvec / angle)
+    axis = ", ".join(_num(x) for x in rotvec / angle)
     return f"{angle:.4g}° about [{axis}]"
 
 
-def _manifold_names(nullspace: Mapping[str, Any] | None) -> tuple[str, str]:
+def format_nullspace(nullspace: Mapping[str, Any] | None) -> str:
+    """An object's free motion as ``"1 DoF: OneParallel × Point"`` (empty when fixed)."""
     if nullspace is None:
-        return "", ""
+        return ""
     if "manifold" in nullspace:
-        return f"{nullspace['manifold']['manifold']} (mixed)", "(mixed)"
-    return nullspace["rotation"]["manifold"], nullspace["translation"]["manifold"]
+        names = f"{nullspace['manifold']['manifold']} (mixed)"
+    else:
+        names = f"{nullspace['rotation']['manifold']} × {nullspace['translation']['manifold']}"
+    return f"{nullspace['dof']} DoF: {names}"
 
 
 def render_result(result: Mapping[str, Any]) -> None:
@@ -45,10 +54,12 @@ def render_result(result: Mapping[str, Any]) -> None:
         result: A result dict as built by :func:`cstr.schemas.result.solution_to_dict`
             or :func:`cstr.schemas.result.failure_to_dict`.
     """
+    from rich import box
     from rich.console import Console
     from rich.table import Table
 
-    console = Console(highlight=False)
+    # User text (names, messages) may contain brackets: never read it as rich markup.
+    console = Console(highlight=False, markup=False)
     parts = [f"status: {result['status']}", f"solver: {result['solver']}"]
     if result.get("nullspace") is not None:
         parts.append(f"nullspace: {result['nullspace']['dof']} DoF")
@@ -57,34 +68,23 @@ def render_result(result: Mapping[str, Any]) -> None:
     console.print("  ".join(parts))
 
     if result.get("objects"):
-        table = Table(title="objects")
-        for column in (
-            "object",
-            "fixed",
-            "translation [m]",
-            "rotation",
-            "DoF",
-            "rotation mf.",
-            "translation mf.",
-        ):
-            table.add_column(column)
+        table = Table(title="objects", box=box.SIMPLE_HEAD, pad_edge=False)
+        table.add_column("object", no_wrap=True)
+        table.add_column("position (m)", no_wrap=True)
+        table.add_column("rotation", no_wrap=True)
+        table.add_column("nullspace", no_wrap=True)
         for obj in result["objects"]:
-            nullspace = obj.get("nullspace")
-            rotation_mf, translation_mf = _manifold_names(nullspace)
             label = str(obj["id"]) + (f" {obj['name']}" if obj.get("name") else "")
             table.add_row(
                 label,
-                "yes" if obj["fixed"] else "no",
                 format_translation(obj["transformation"]),
                 format_rotation(obj["transformation"]),
-                "" if nullspace is None else str(nullspace["dof"]),
-                rotation_mf,
-                translation_mf,
+                "fixed" if obj["fixed"] else format_nullspace(obj.get("nullspace")),
             )
         console.print(table)
 
     if result.get("constraints"):
-        table = Table(title="constraints")
+        table = Table(title="constraints", box=box.SIMPLE_HEAD, pad_edge=False)
         for column in ("#", "name", "residual", "satisfied"):
             table.add_column(column)
         for item in result["constraints"]:

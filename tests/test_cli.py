@@ -394,3 +394,20 @@ def test_installed_cstr_solves_the_thesis_listings(tmp_path: Path) -> None:
     assert data["task"] == "listings.json"
     assert [o["fixed"] for o in data["objects"]] == [False, True]
     assert all(c["satisfied"] for c in data["constraints"])
+
+
+# --- the summary -----------------------------------------------------------------------------
+
+
+def test_summary_shows_rotation_as_axis_angle_and_names_literally(tmp_path: Path) -> None:
+    from cstr.cli.render import format_rotation, format_translation
+
+    quarter_turn_z = [[0, -1, 0, 0.5], [1, 0, 0, 0], [0, 0, 1, -0.25], [0, 0, 0, 1]]
+    assert format_rotation(quarter_turn_z) == "90° about [0, 0, 1]"
+    assert format_translation(quarter_turn_z) == "0.5, 0, -0.25"
+    data = planes_task()
+    data["objectPoses"][1]["name"] = "[bold]box[/bold]"
+    result = run("solve", write_task(tmp_path, data))
+    assert result.exit_code == 0, result.output
+    assert "[bold]box[/bold]" in result.stdout
+    assert "1 DoF" not in result.stdout and "3 DoF: " in result.stdout
