@@ -8,9 +8,10 @@ The schemas validate task files against it and the solvers dispatch on it.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from enum import Enum
 from types import MappingProxyType
-from typing import Mapping, NamedTuple
+from typing import NamedTuple
 
 __all__ = [
     "Bounds",

@@ -15,15 +15,17 @@ plane-line -> point rows and their degenerate cases.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from types import MappingProxyType
-from typing import Mapping, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 from cstr.solver.errors import InconsistentConstraints, UnsupportedCombination
 from cstr.solver.geometry.rotations import (
+    angle_between,
     axis_angle_matrix,
+    cross,
     normalize,
     rotation_angle,
     two_vector_pair_rotation,
@@ -94,10 +96,6 @@ class DiscreteRotations(RotationManifold):
         return {"rotations": self.rotations.tolist()}
 
 
-def _angle(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
-
-
 class _RotState(NamedTuple):
     manifold: RotationManifold
     sources: tuple[str, ...]
@@ -121,9 +119,7 @@ def combine_rotations(
         The manifold and the indices (into ``parts``) of redundant parts.
     """
     redundant: set[int] = set()
-    order = sorted(
-        range(len(parts)), key=lambda i: 0 if _is_parallel(parts[i].item[2]) else 1
-    )
+    order = sorted(range(len(parts)), key=lambda i: 0 if _is_parallel(parts[i].item[2]) else 1)
     state: _RotState | None = None
     for i in order:
         w, b, theta = parts[i].item
@@ -150,12 +146,10 @@ def _is_parallel(theta: float) -> bool:
     return abs(theta) <= ANGLE_TOL or abs(theta - np.pi) <= ANGLE_TOL
 
 
-def _check_fixed(
-    rotations: np.ndarray, w: np.ndarray, b: np.ndarray, theta: float
-) -> np.ndarray:
+def _check_fixed(rotations: np.ndarray, w: np.ndarray, b: np.ndarray, theta: float) -> np.ndarray:
     """Mask of candidate rotations (K, 3, 3) with ``angle(w, R b) == theta``."""
     rb = rotations @ b
-    ang = np.arctan2(np.linalg.norm(np.cross(w, rb), axis=-1), rb @ w)
+    ang = np.arctan2(np.linalg.norm(cross(w, rb), axis=-1), rb @ w)
     return np.abs(ang - theta) <= 1e-7
 
 
@@ -171,7 +165,8 @@ def _add_rotation(
             return state, True
         if not ok.any():
             raise InconsistentConstraints(
-                state.sources[-1], name,
+                state.sources[-1],
+                name,
                 "the orientation fixed by the first cannot satisfy the direction "
                 "relation of the second",
             )
@@ -184,35 +179,41 @@ def _add_rotation(
         if abs(abs(cw) - 1) <= ANGLE_TOL**2 * 10 or _angle_par(w, w1):
             # angle(w, R b) = angle(s w1, R b) = angle(s b1, b): constant on the manifold
             s = np.sign(cw)
-            if abs(_angle(s * b1, b) - theta) <= 1e-7:
+            if abs(angle_between(s * b1, b) - theta) <= 1e-7:
                 return state, True
             raise InconsistentConstraints(
-                first, name,
+                first,
+                name,
                 "both relate directions about the same fixed axis but ask for different angles",
             )
         if _angle_par(b, b1):
             s = np.sign(cb)
-            if abs(_angle(w, s * w1) - theta) <= 1e-7:
+            if abs(angle_between(w, s * w1) - theta) <= 1e-7:
                 return state, True
             raise InconsistentConstraints(
-                first, name,
+                first,
+                name,
                 "both constrain the same body direction towards incompatible fixed directions",
             )
         if _is_parallel(theta):
-            if abs(_angle(w1, w) - _angle(b1, b)) > 1e-7:
+            if abs(angle_between(w1, w) - angle_between(b1, b)) > 1e-7:
                 raise InconsistentConstraints(
-                    first, name,
+                    first,
+                    name,
                     "the angle between the fixed directions differs from the angle "
                     "between the constrained ones",
                 )
             R = two_vector_pair_rotation(b1, b, w1, w)
             return _RotState(FixedRotation(R), state.sources + (name,)), False
-        return _RotState(_parallel_and_angle(m, w, b, theta, first, name),
-                         state.sources + (name,)), False
+        return _RotState(
+            _parallel_andangle_between(m, w, b, theta, first, name), state.sources + (name,)
+        ), False
     if isinstance(m, OneAngle):
         same = (
-            _angle_par(w, np.asarray(m.w)) and _angle_par(b, np.asarray(m.b))
-            and abs(_angle(w, m.w) - 0) <= 1e-7 and abs(_angle(b, m.b)) <= 1e-7
+            _angle_par(w, np.asarray(m.w))
+            and _angle_par(b, np.asarray(m.b))
+            and abs(angle_between(w, m.w) - 0) <= 1e-7
+            and abs(angle_between(b, m.b)) <= 1e-7
         )
         if same:
             if abs(theta - m.theta) <= 1e-7:
@@ -229,10 +230,10 @@ def _add_rotation(
 
 
 def _angle_par(a: np.ndarray, b: np.ndarray) -> bool:
-    return float(np.linalg.norm(np.cross(a, b))) <= ANGLE_TOL
+    return float(np.linalg.norm(cross(a, b))) <= ANGLE_TOL
 
 
-def _parallel_and_angle(
+def _parallel_andangle_between(
     m: OneParallel, w: np.ndarray, b: np.ndarray, theta: float, first: str, name: str
 ) -> RotationManifold:
     """Rotations ``R_AA(w1, phi) R_0`` of a OneParallel with ``angle(w, R b) = theta``.
@@ -246,13 +247,14 @@ def _parallel_and_angle(
     b_perp = bp - np.dot(k, bp) * k
     A = np.dot(w, k) * np.dot(k, bp)
     B = np.dot(w, b_perp)
-    C = np.dot(w, np.cross(k, b_perp))
+    C = np.dot(w, cross(k, b_perp))
     rho = float(np.hypot(B, C))
     x = (np.cos(theta) - A) / rho if rho > 0 else np.inf
     if abs(x) > 1 + 1e-9:
         raise InconsistentConstraints(
-            first, name, "no rotation about the first constraint's axis reaches the angle "
-            "asked by the second",
+            first,
+            name,
+            "no rotation about the first constraint's axis reaches the angle asked by the second",
         )
     x = float(np.clip(x, -1.0, 1.0))
     base = np.arctan2(C, B)
@@ -264,7 +266,9 @@ def _parallel_and_angle(
 
 # --- translation -------------------------------------------------------------------------
 
-TransRule = Callable[[TranslationManifold, TranslationManifold], "TranslationManifold | bool | None"]
+TransRule = Callable[
+    [TranslationManifold, TranslationManifold], "TranslationManifold | bool | None"
+]
 """A rule returns the intersection, ``True`` if the second adds nothing (redundant),
 ``False`` if the two are disjoint (inconsistent), or ``None`` if it has no answer."""
 
@@ -286,7 +290,9 @@ def _affine_normals(m: TranslationManifold) -> tuple[np.ndarray, np.ndarray]:
     raise TypeError(m)
 
 
-def intersect_affine(m1: TranslationManifold, m2: TranslationManifold) -> TranslationManifold | bool:
+def intersect_affine(
+    m1: TranslationManifold, m2: TranslationManifold
+) -> TranslationManifold | bool:
     """Intersection of two affine sets (point, line, plane) by least squares.
 
     Rows of both normal systems are stacked; the rank of the stack gives the
@@ -359,8 +365,10 @@ def _line_quadric_points(line: Line, m: TranslationManifold) -> TranslationManif
     elif isinstance(m, Cylinder):
         if abs(abs(float(np.dot(a, m.a))) - 1) <= ANGLE_TOL:
             dist = float(np.linalg.norm((p - m.p) - np.dot(p - m.p, m.a) * m.a))
-            return True if abs(dist - m.r) <= LENGTH_TOL * 10 and m.h is None else (
-                False if abs(dist - m.r) > LENGTH_TOL * 10 else None
+            return (
+                True
+                if abs(dist - m.r) <= LENGTH_TOL * 10 and m.h is None
+                else (False if abs(dist - m.r) > LENGTH_TOL * 10 else None)
             )
         d = p - m.p
         a_perp = a - np.dot(a, m.a) * m.a
@@ -495,7 +503,8 @@ def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, 
             continue
         if result is False:
             raise InconsistentConstraints(
-                sources[-1], name,
+                sources[-1],
+                name,
                 f"their positions do not meet ({current.name} and {nxt.name} are disjoint)",
             )
         current = result

@@ -23,15 +23,15 @@ free; a translation part leaves the shape's tangent directions free).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from types import MappingProxyType
-from typing import Mapping, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 from cstr.solver.errors import UnsupportedCombination
 from cstr.solver.geometry.features import Feature
-from cstr.solver.geometry.rotations import normalize
+from cstr.solver.geometry.rotations import angle_between, perpendicular_basis
 from cstr.solver.manifolds.translation import (
     Circle,
     Cylinder,
@@ -64,7 +64,7 @@ class AffineSet(NamedTuple):
 
 
 class RotationPart(NamedTuple):
-    """``angle(v_f, v_c) = theta`` with ``v_f`` of the fixed and ``v_c`` of the constrained feature."""
+    """``angle(v_f, v_c) = theta``: ``v_f`` of the fixed, ``v_c`` of the constrained feature."""
 
     v_fixed: np.ndarray
     v_constrained: np.ndarray
@@ -79,12 +79,18 @@ class TranslationPart(NamedTuple):
     or the point); ``core`` is the set of points of the fixed feature about
     which ``shape`` is symmetric (a plane, an axis or a centre). The exact
     solver picks its anchor point in these sets.
+
+    The constraint's own rotation parts always carry ``slide`` into the
+    shape's symmetry directions. ``pinned_reversed`` says whether they also fix
+    the shape's orientation, which matters when the fixed feature is on the
+    moving object (then the shape turns with it).
     """
 
     shape: TranslationManifold
     q: np.ndarray
     slide: AffineSet
     core: AffineSet
+    pinned_reversed: bool = True
 
 
 class Decomposition(NamedTuple):
@@ -108,8 +114,6 @@ def _line_set(p: np.ndarray, a: np.ndarray) -> AffineSet:
 
 
 def _plane_set(p: np.ndarray, n: np.ndarray) -> AffineSet:
-    from cstr.solver.geometry.rotations import perpendicular_basis
-
     b1, b2 = perpendicular_basis(n)
     return AffineSet(p, np.stack([b1, b2]))
 
@@ -155,7 +159,11 @@ def plane_plane_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Deco
     shape = Plane(f.point + offset * f.axis, f.axis)
     return Decomposition(
         _rot(f.axis, c.axis, _opposite(spec)),
-        (TranslationPart(shape, c.point, _plane_set(c.point, c.axis), _plane_set(f.point, f.axis)),),
+        (
+            TranslationPart(
+                shape, c.point, _plane_set(c.point, c.axis), _plane_set(f.point, f.axis)
+            ),
+        ),
     )
 
 
@@ -182,8 +190,14 @@ def axis_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decompositi
     """Axes coincide (line coincident, cylinder/circle concentric about lines)."""
     return Decomposition(
         _rot(f.axis, c.axis, _same(spec)),
-        (TranslationPart(Line(f.point, f.axis), c.point, _line_set(c.point, c.axis),
-                         _line_set(f.point, f.axis)),),
+        (
+            TranslationPart(
+                Line(f.point, f.axis),
+                c.point,
+                _line_set(c.point, c.axis),
+                _line_set(f.point, f.axis),
+            ),
+        ),
     )
 
 
@@ -205,16 +219,30 @@ def centres_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decompos
     )
 
 
-def point_on(shape_of: Callable[[Feature, ConstraintSpec], TranslationManifold],
-             core_of: Callable[[Feature], AffineSet]) -> Rule:
+def point_on(
+    shape_of: Callable[[Feature, ConstraintSpec], TranslationManifold],
+    core_of: Callable[[Feature], AffineSet],
+) -> Rule:
     """A rule with only a translation part: c's point on a shape built from f."""
 
     def rule(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+        shape = shape_of(f, spec)
         return Decomposition(
-            (), (TranslationPart(shape_of(f, spec), c.point, _point_set(c.point), core_of(f)),)
+            (),
+            (
+                TranslationPart(
+                    shape,
+                    c.point,
+                    _point_set(c.point),
+                    core_of(f),
+                    isinstance(shape, (Point, Sphere)),
+                ),
+            ),
         )
 
-    rule.__doc__ = "Translation-only constraint: the constrained point on a shape of the fixed feature."
+    rule.__doc__ = (
+        "Translation-only constraint: the constrained point on a shape of the fixed feature."
+    )
     return rule
 
 
@@ -246,10 +274,14 @@ def _plane(f: Feature) -> AffineSet:
 
 
 def plane_line_in(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
-    """Line in (or parallel at a distance to) the plane: direction normal to n, a point on the plane."""
+    """Line in (or parallel at a distance to) the plane: direction normal to n, a point on it."""
     return Decomposition(
         _rot(f.axis, c.axis, _HALF_PI),
-        (TranslationPart(_offset_plane(f, spec), c.point, _line_set(c.point, c.axis), _plane(f)),),
+        (
+            TranslationPart(
+                _offset_plane(f, spec), c.point, _line_set(c.point, c.axis), _plane(f), False
+            ),
+        ),
     )
 
 
@@ -322,7 +354,9 @@ DECOMPOSITIONS: Mapping[tuple[str, str], Rule] = MappingProxyType(
 )
 
 
-def decompose(spec: ConstraintSpec, f: Feature | None = None, c: Feature | None = None) -> Decomposition:
+def decompose(
+    spec: ConstraintSpec, f: Feature | None = None, c: Feature | None = None
+) -> Decomposition:
     """Separate ``spec`` into rotation and translation parts (Table 3.1).
 
     ``f`` and ``c`` default to the constraint's features in their objects' frames.
@@ -335,11 +369,6 @@ def decompose(spec: ConstraintSpec, f: Feature | None = None, c: Feature | None 
     return rule(spec.fixed if f is None else f, spec.constrained if c is None else c, spec)
 
 
-def _angle(a: np.ndarray, b: np.ndarray) -> float:
-    a, b = normalize(a), normalize(b)
-    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
-
-
 def residual(spec: ConstraintSpec, f_world: Feature, c_world: Feature) -> float:
     """Violation of ``spec`` with both features in the world frame: max over its parts.
 
@@ -347,6 +376,6 @@ def residual(spec: ConstraintSpec, f_world: Feature, c_world: Feature) -> float:
     parts the distance (m) from the point to the shape.
     """
     parts = decompose(spec, f_world, c_world)
-    errs = [abs(_angle(p.v_fixed, p.v_constrained) - p.theta) for p in parts.rotation]
+    errs = [abs(float(angle_between(p.v_fixed, p.v_constrained)) - p.theta) for p in parts.rotation]
     errs += [float(p.shape.distance(p.q)) for p in parts.translation]
     return max(errs, default=0.0)

@@ -95,6 +95,7 @@ class UnorderableObjects(NoSolution):
     def __init__(self, objects: Sequence[str]) -> None:
         self.objects = tuple(objects)
         super().__init__(
-            "the exact solver cannot order objects " + ", ".join(self.objects)
+            "the exact solver cannot order objects "
+            + ", ".join(self.objects)
             + ": their constraints form a cycle (use the 'hybrid' solver)"
         )

@@ -37,6 +37,8 @@ import numpy as np
 from cstr.solver.combination import Tagged, combine_rotations, combine_translations
 from cstr.solver.constraints import AffineSet, decompose, residual
 from cstr.solver.errors import UnorderableObjects
+from cstr.solver.geometry.rotations import cross, normalize, perpendicular_basis
+from cstr.solver.geometry.tolerances import LENGTH_TOL
 from cstr.solver.manifolds.pose import PoseManifold
 from cstr.solver.manifolds.translation import TranslationManifold
 from cstr.solver.problem import ConstraintSpec, Problem
@@ -51,12 +53,14 @@ class ObjectManifold(NamedTuple):
     object_id: int
     manifold: PoseManifold
     redundant: frozenset[int]  # indices of constraints implied by the others
+    T_solved: np.ndarray  # (4, 4) the initial pose projected onto the manifold
 
 
 class _TransTerm(NamedTuple):
     shape: TranslationManifold
     q: np.ndarray
     reversed: bool
+    pinned: bool
 
 
 def owner(spec: ConstraintSpec, fixed_id: int) -> int:
@@ -79,10 +83,8 @@ def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
     for spec in problem.constraints:
         by_owner[owner(spec, problem.fixed_id)].append(spec)
     deps = {
-        i: {
-            (s.fixed_object if s.constrained_object == i else s.constrained_object)
-            for s in specs
-        } - {problem.fixed_id}
+        i: {(s.fixed_object if s.constrained_object == i else s.constrained_object) for s in specs}
+        - {problem.fixed_id}
         for i, specs in by_owner.items()
     }
     done: set[int] = set()
@@ -99,30 +101,35 @@ def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
     return order
 
 
-def _anchor(sets: Sequence[AffineSet]) -> np.ndarray:
-    """Point closest to the origin in the intersection of affine sets (least squares)."""
+def _anchor(sets: Sequence[AffineSet]) -> tuple[np.ndarray, bool]:
+    """Point closest to the origin in the intersection of affine sets (least squares).
+
+    Returns the point and whether it lies in every set.
+    """
     rows, vals = [], []
     for s in sets:
         D = s.directions
-        # normals: orthonormal complement of the directions
+        # normals: orthonormal complement of the (orthonormal) directions
         if len(D) == 0:
             N = np.eye(3)
+        elif len(D) == 1:
+            N = np.stack(perpendicular_basis(D[0]))
         else:
-            _, _, Vt = np.linalg.svd(D)
-            N = Vt[len(D):]
+            N = normalize(cross(D[0], D[1]))[None, :]
         rows.append(N)
         vals.append(N @ s.point)
     if not rows:
-        return np.zeros(3)
+        return np.zeros(3), True
     A, b = np.vstack(rows), np.concatenate(vals)
-    return np.linalg.lstsq(A, b, rcond=1e-10)[0]
+    r = np.linalg.lstsq(A, b, rcond=1e-10)[0]
+    return r, bool(np.max(np.abs(A @ r - b)) <= LENGTH_TOL)
 
 
 def object_manifold(
     object_id: int,
     specs: Sequence[ConstraintSpec],
     poses: dict[int, np.ndarray],
-    R_init: np.ndarray,
+    T_init: np.ndarray,
 ) -> ObjectManifold:
     """Build the pose manifold of one moving object (Algorithm 1 up to the projection).
 
@@ -130,8 +137,8 @@ def object_manifold(
         object_id: the moving object.
         specs: the constraints that place it.
         poses: (4, 4) world poses of the objects already placed (and the fixed one).
-        R_init: (3, 3) the object's initial rotation; picks the reported branch and
-            the rotation at which the translation manifold is reported.
+        T_init: (4, 4) the object's initial pose, projected onto the manifold; its
+            rotation picks the branch at which the translation manifold is reported.
 
     Raises:
         InconsistentConstraints, UnsupportedCombination.
@@ -155,11 +162,12 @@ def object_manifold(
             rot_parts.append(Tagged((w, b, p.theta), spec.name))
             rot_owner.append(spec.index)
         for p in parts.translation:
-            terms.append(Tagged(_TransTerm(p.shape, p.q, is_reversed), spec.name))
+            pinned = p.pinned_reversed if is_reversed else True
+            terms.append(Tagged(_TransTerm(p.shape, p.q, is_reversed, pinned), spec.name))
             term_owner.append(spec.index)
             anchor_sets.append(p.core if is_reversed else p.slide)
     rotation, rot_redundant = combine_rotations(rot_parts)
-    anchor = _anchor(anchor_sets)
+    anchor, shared = _anchor(anchor_sets)
 
     def translation_parts(R: np.ndarray) -> list[Tagged]:
         out = []
@@ -172,17 +180,23 @@ def object_manifold(
             out.append(Tagged(m, tagged.source))
         return out
 
-    R_ref = rotation.project(R_init)
-    _, trans_redundant = combine_translations(translation_parts(R_ref))
+    R_ref = rotation.project(T_init[:3, :3])
+    translation, trans_redundant = combine_translations(translation_parts(R_ref))
 
     def translation_at(R: np.ndarray) -> TranslationManifold:
         return combine_translations(translation_parts(R))[0]
 
-    manifold = PoseManifold(rotation, translation_at, anchor, R_ref)
+    # the anchor's manifold ignores the rotation when the anchor is shared by all
+    # features and every shape's orientation is fixed by its own rotation parts
+    invariant = shared and all(t.item.pinned for t in terms)
+    manifold = PoseManifold(rotation, translation_at, anchor, R_ref, invariant, translation)
     redundant = _fully_redundant(
         [s.index for s in specs], rot_owner, rot_redundant, term_owner, trans_redundant
     )
-    return ObjectManifold(object_id, manifold, redundant)
+    u = manifold.translation_at(R_ref).project(T_init[:3, :3] @ anchor + T_init[:3, 3])
+    T_solved = np.eye(4)
+    T_solved[:3, :3], T_solved[:3, 3] = R_ref, u - R_ref @ anchor
+    return ObjectManifold(object_id, manifold, redundant, T_solved)
 
 
 def _fully_redundant(
@@ -221,9 +235,9 @@ def solve(problem: Problem) -> Solution:
     manifolds: dict[int, ObjectManifold] = {}
     for obj_id, specs in solve_order(problem):
         T0 = problem.objects[obj_id].T_world_object
-        om = object_manifold(obj_id, specs, poses, T0[:3, :3])
+        om = object_manifold(obj_id, specs, poses, T0)
         manifolds[obj_id] = om
-        poses[obj_id] = om.manifold.project(T0)
+        poses[obj_id] = om.T_solved
     solve_ms = (time.perf_counter() - start) * 1e3
     return _solution(problem, poses, manifolds, solve_ms)
 
@@ -236,7 +250,10 @@ def _solution(
 ) -> Solution:
     objects = tuple(
         ObjectSolution(
-            o.id, o.name, o.fixed, poses[o.id],
+            o.id,
+            o.name,
+            o.fixed,
+            poses[o.id],
             None if o.fixed else _nullspace(manifolds[o.id].manifold),
         )
         for o in problem.objects.values()
@@ -249,12 +266,13 @@ def _solution(
         res = residual(spec, f, c)
         reports.append(
             ConstraintReport(
-                spec.index, spec.name, res, res <= problem.constraint_tol,
+                spec.index,
+                spec.name,
+                res,
+                res <= problem.constraint_tol,
                 spec.index in redundant,
                 "redundant: implied by the other constraints" if spec.index in redundant else None,
             )
         )
     dof = sum(m.manifold.dof for m in manifolds.values())
-    return Solution(
-        "solved", "exact", objects, tuple(reports), dof, None, {"solve_ms": solve_ms}
-    )
+    return Solution("solved", "exact", objects, tuple(reports), dof, None, {"solve_ms": solve_ms})

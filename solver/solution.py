@@ -6,7 +6,8 @@ The CLI turns a :class:`Solution` into the result file of spec/task-format.md
 
 from __future__ import annotations
 
-from typing import Any, Mapping, NamedTuple
+from collections.abc import Mapping
+from typing import Any, NamedTuple
 
 import numpy as np
 

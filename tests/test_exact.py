@@ -177,7 +177,9 @@ def test_single_constraint_is_satisfied_idempotent_nearest_with_table_dof(
     again = solve(_problem([spec], T_fixed, T)).objects[1].T_world_object
     np.testing.assert_allclose(again, T, atol=1e-9)
     # nearest: no pose of the manifold (random, and near the solution) is closer
-    m = object_manifold(1, [spec], {0: T_fixed}, T0[:3, :3]).manifold
+    m = object_manifold(1, [spec], {0: T_fixed}, T0).manifold
+    assert m.rotation_invariant and m.check_invariant()
+    np.testing.assert_allclose(m.project(T0), T, atol=1e-12)
     near = m.project(T[None] @ make_pose(rotvec_to_matrix(rng.normal(size=(300, 3)) * 0.05),
                                          rng.normal(size=(300, 3)) * 0.05))
     far = m.sample(300, rng, extent=3.0)

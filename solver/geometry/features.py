@@ -71,6 +71,9 @@ def feature(
     p = np.asarray(point, dtype=float)
     a = None if axis is None else normalize(np.asarray(axis, dtype=float))
     return Feature(
-        kind, p, a, None if radius is None else float(radius),
+        kind,
+        p,
+        a,
+        None if radius is None else float(radius),
         None if height is None else float(height),
     )

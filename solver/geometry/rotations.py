@@ -8,11 +8,14 @@ act on column vectors: ``v_world = R_world_body @ v_body``. Quaternions are
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cstr.solver.geometry.tolerances import DEGENERATE_NORM
 
 __all__ = [
+    "cross",
     "normalize",
     "any_perpendicular",
     "perpendicular_basis",
@@ -26,16 +29,36 @@ __all__ = [
     "quaternion_to_matrix",
     "matrix_to_quaternion",
     "rotation_angle",
+    "angle_between",
     "pose_distance",
     "random_rotations",
     "make_pose",
 ]
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products ``a x b``: (..., 3) x (..., 3) -> (..., 3) (broadcasting).
+
+    Written out component-wise: several times faster than ``np.cross`` on
+    single vectors and small batches, which dominate the exact solver.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.ndim == 1 and b.ndim == 1:
+        (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
 def normalize(v: np.ndarray) -> np.ndarray:
     """Unit vectors along ``v``: (..., 3) -> (..., 3). Zero vectors stay zero."""
     v = np.asarray(v, dtype=float)
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    if v.ndim == 1:
+        n1 = math.sqrt(float(v @ v))
+        return v / n1 if n1 > DEGENERATE_NORM else np.zeros(3)
+    n = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
     return np.divide(v, n, out=np.zeros_like(v), where=n > DEGENERATE_NORM)
 
 
@@ -46,10 +69,8 @@ def any_perpendicular(v: np.ndarray) -> np.ndarray:
     result is well conditioned for every input direction.
     """
     v = np.asarray(v, dtype=float)
-    idx = np.argmin(np.abs(v), axis=-1)
-    e = np.zeros(v.shape)
-    np.put_along_axis(e, idx[..., None], 1.0, axis=-1)
-    return normalize(np.cross(v, e))
+    e = np.eye(3)[np.argmin(np.abs(v), axis=-1)]
+    return normalize(cross(v, e))
 
 
 def perpendicular_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -59,7 +80,7 @@ def perpendicular_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     n = normalize(n)
     p1 = any_perpendicular(n)
-    return p1, np.cross(n, p1)
+    return p1, cross(n, p1)
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -167,26 +188,46 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     s = np.sqrt(np.maximum(1.0 + cand[..., 0], 0.0)) * 2.0
     sw = np.where(s > 0, s, 1.0)
     qw = np.stack(
-        [(R[..., 2, 1] - R[..., 1, 2]) / sw, (R[..., 0, 2] - R[..., 2, 0]) / sw,
-         (R[..., 1, 0] - R[..., 0, 1]) / sw, 0.25 * s], -1,
+        [
+            (R[..., 2, 1] - R[..., 1, 2]) / sw,
+            (R[..., 0, 2] - R[..., 2, 0]) / sw,
+            (R[..., 1, 0] - R[..., 0, 1]) / sw,
+            0.25 * s,
+        ],
+        -1,
     )
     sx = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 0.0)) * 2.0
     sxs = np.where(sx > 0, sx, 1.0)
     qx = np.stack(
-        [0.25 * sx, (R[..., 0, 1] + R[..., 1, 0]) / sxs, (R[..., 0, 2] + R[..., 2, 0]) / sxs,
-         (R[..., 2, 1] - R[..., 1, 2]) / sxs], -1,
+        [
+            0.25 * sx,
+            (R[..., 0, 1] + R[..., 1, 0]) / sxs,
+            (R[..., 0, 2] + R[..., 2, 0]) / sxs,
+            (R[..., 2, 1] - R[..., 1, 2]) / sxs,
+        ],
+        -1,
     )
     sy = np.sqrt(np.maximum(1.0 + m11 - m00 - m22, 0.0)) * 2.0
     sys_ = np.where(sy > 0, sy, 1.0)
     qy = np.stack(
-        [(R[..., 0, 1] + R[..., 1, 0]) / sys_, 0.25 * sy, (R[..., 1, 2] + R[..., 2, 1]) / sys_,
-         (R[..., 0, 2] - R[..., 2, 0]) / sys_], -1,
+        [
+            (R[..., 0, 1] + R[..., 1, 0]) / sys_,
+            0.25 * sy,
+            (R[..., 1, 2] + R[..., 2, 1]) / sys_,
+            (R[..., 0, 2] - R[..., 2, 0]) / sys_,
+        ],
+        -1,
     )
     sz = np.sqrt(np.maximum(1.0 + m22 - m00 - m11, 0.0)) * 2.0
     szs = np.where(sz > 0, sz, 1.0)
     qz = np.stack(
-        [(R[..., 0, 2] + R[..., 2, 0]) / szs, (R[..., 1, 2] + R[..., 2, 1]) / szs, 0.25 * sz,
-         (R[..., 1, 0] - R[..., 0, 1]) / szs], -1,
+        [
+            (R[..., 0, 2] + R[..., 2, 0]) / szs,
+            (R[..., 1, 2] + R[..., 2, 1]) / szs,
+            0.25 * sz,
+            (R[..., 1, 0] - R[..., 0, 1]) / szs,
+        ],
+        -1,
     )
     q = np.choose(k[..., None], [qw, qx, qy, qz])
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
@@ -202,8 +243,10 @@ def two_vector_pair_rotation(
     that of ``(d, e)`` (b onto e when the pairs have the same angle).
 
     Args:
-        a, b: (..., 3) non-parallel source vectors.
-        d, e: (..., 3) non-parallel target vectors.
+        a: (..., 3) first source vector.
+        b: (..., 3) second source vector, not parallel to ``a``.
+        d: (..., 3) first target vector.
+        e: (..., 3) second target vector, not parallel to ``d``.
 
     Returns:
         (..., 3, 3) rotation matrices.
@@ -211,8 +254,8 @@ def two_vector_pair_rotation(
     a, d = normalize(a), normalize(d)
     ba = normalize(b - np.sum(a * b, -1, keepdims=True) * a)
     ed = normalize(e - np.sum(d * e, -1, keepdims=True) * d)
-    src = np.stack([a, ba, np.cross(a, ba)], -1)
-    dst = np.stack([d, ed, np.cross(d, ed)], -1)
+    src = np.stack([a, ba, cross(a, ba)], -1)
+    dst = np.stack([d, ed, cross(d, ed)], -1)
     return dst @ np.swapaxes(src, -1, -2)
 
 
@@ -223,13 +266,24 @@ def minimal_rotation(v_from: np.ndarray, v_to: np.ndarray) -> np.ndarray:
     opposite vectors any perpendicular axis is used (every one is minimal).
     """
     v_from, v_to = normalize(v_from), normalize(v_to)
-    axis = np.cross(v_from, v_to)
+    axis = cross(v_from, v_to)
     s = np.linalg.norm(axis, axis=-1)
     c = np.sum(v_from * v_to, -1)
     angle = np.arctan2(s, c)
     fallback = any_perpendicular(v_from)
     axis = np.where((s > DEGENERATE_NORM)[..., None], normalize(axis), fallback)
     return axis_angle_matrix(axis, angle)
+
+
+def angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle (rad, in [0, pi]) between directions: (..., 3) x (..., 3) -> (...).
+
+    Uses ``atan2(|a x b|, a . b)``, accurate for nearly parallel vectors.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    c = cross(a, b)
+    return np.arctan2(np.sqrt(np.sum(c * c, axis=-1)), np.sum(a * b, axis=-1))
 
 
 def rotation_angle(R1: np.ndarray, R2: np.ndarray | None = None) -> np.ndarray:
@@ -255,7 +309,8 @@ def pose_distance(
     minimises (thesis Section 3.4.2; see :mod:`cstr.solver.exact`).
 
     Args:
-        T1, T2: (..., 4, 4) poses.
+        T1: (..., 4, 4) poses.
+        T2: (..., 4, 4) poses.
         weight: metres per radian of rotation.
         anchor: (3,) body point, or None for the origin.
 

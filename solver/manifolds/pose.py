@@ -35,6 +35,9 @@ class PoseManifold:
         translation_at: ``R (3, 3) -> TranslationManifold`` of the anchor point.
         anchor: (3,) the anchor point ``r`` in the body frame.
         R_ref: (3, 3) a member rotation at which ``translation_at`` is built for reporting.
+        rotation_invariant: whether ``translation_at`` gives the same manifold for
+            every member rotation; None tests it numerically.
+        translation: the manifold ``translation_at(R_ref)`` if already built.
     """
 
     def __init__(
@@ -43,19 +46,24 @@ class PoseManifold:
         translation_at: Callable[[np.ndarray], TranslationManifold],
         anchor: np.ndarray,
         R_ref: np.ndarray,
+        rotation_invariant: bool | None = None,
+        translation: TranslationManifold | None = None,
     ) -> None:
         self.rotation = rotation
         self._translation_at = translation_at
         self.anchor = np.array(anchor, dtype=float)
         self.anchor.setflags(write=False)
-        self.translation = translation_at(R_ref)
-        self.rotation_invariant = self._check_invariant(R_ref)
+        self.translation = translation_at(R_ref) if translation is None else translation
+        if rotation_invariant is None:
+            rotation_invariant = self.check_invariant()
+        self.rotation_invariant = rotation_invariant or rotation.dof == 0
 
-    def _check_invariant(self, R_ref: np.ndarray) -> bool:
+    def check_invariant(self, samples: int = 4, seed: int = 12345) -> bool:
+        """Test numerically that the anchor's manifold is the same for member rotations."""
         if self.rotation.dof == 0:
             return True
-        rng = np.random.default_rng(12345)
-        for R in self.rotation.sample(3, rng):
+        rng = np.random.default_rng(seed)
+        for R in self.rotation.sample(samples, rng):
             other = self._translation_at(R)
             if type(other) is not type(self.translation):
                 return False
@@ -85,7 +93,10 @@ class PoseManifold:
             flat_R = R_new.reshape(-1, 3, 3)
             flat_u = u.reshape(-1, 3)
             u_new = np.stack(
-                [self._translation_at(Ri).project(ui) for Ri, ui in zip(flat_R, flat_u)]
+                [
+                    self._translation_at(Ri).project(ui)
+                    for Ri, ui in zip(flat_R, flat_u, strict=True)
+                ]
             ).reshape(u.shape)
         return make_pose(R_new, u_new - R_new @ self.anchor)
 
@@ -114,7 +125,9 @@ class PoseManifold:
             ok_t = self.translation.contains(u, tol)
         else:
             ok_t = np.array(
-                [self._translation_at(Ri).contains(ui, tol) for Ri, ui in
-                 zip(R.reshape(-1, 3, 3), u.reshape(-1, 3))]
+                [
+                    self._translation_at(Ri).contains(ui, tol)
+                    for Ri, ui in zip(R.reshape(-1, 3, 3), u.reshape(-1, 3), strict=True)
+                ]
             ).reshape(ok_r.shape)
         return ok_r & ok_t

@@ -20,12 +20,14 @@ that angle.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from functools import cached_property
 
 import numpy as np
 
 from cstr.solver.geometry.rotations import (
     any_perpendicular,
     axis_angle_matrix,
+    cross,
     minimal_rotation,
     normalize,
     random_rotations,
@@ -118,7 +120,10 @@ class OneParallel(RotationManifold):
     def __init__(self, w: np.ndarray, b: np.ndarray) -> None:
         self.w = _mat(normalize(w))
         self.b = _mat(normalize(b))
-        self._base = _mat(minimal_rotation(self.b, self.w))
+
+    @cached_property
+    def _base(self) -> np.ndarray:
+        return _mat(minimal_rotation(self.b, self.w))
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """``R_AA(w_R, alpha_R) R``: turn ``R b`` onto ``w`` by the smallest rotation."""
@@ -173,15 +178,18 @@ class OneAngle(RotationManifold):
         self.w = _mat(normalize(w))
         self.b = _mat(normalize(b))
         self.theta = float(theta)
+
+    @cached_property
+    def _base(self) -> np.ndarray:
         k0 = any_perpendicular(self.w)
         cone = axis_angle_matrix(k0, self.theta) @ self.w  # one direction on the cone
-        self._base = _mat(minimal_rotation(self.b, cone))
+        return _mat(minimal_rotation(self.b, cone))
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """Turn ``R b`` in the plane of ``(w, R b)`` until its angle to ``w`` is ``theta``."""
         R = np.asarray(R, dtype=float)
         a = R @ self.b
-        k = np.cross(self.w, a)
+        k = cross(self.w, a)
         s = np.linalg.norm(k, axis=-1)
         alpha = np.arctan2(s, a @ self.w)
         k = np.where(

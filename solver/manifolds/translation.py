@@ -19,6 +19,7 @@ degenerate input.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from functools import cached_property
 
 import numpy as np
 
@@ -78,6 +79,24 @@ class TranslationManifold(ABC):
     @abstractmethod
     def params(self) -> dict[str, object]:
         """JSON-ready defining vectors for the result file."""
+
+    @cached_property
+    def basis(self) -> np.ndarray:
+        """(2, 3) unit vectors perpendicular to the manifold's axis (``axis``), right-handed."""
+        return _vec(np.stack(perpendicular_basis(self.axis)))
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The manifold's normal or axis direction (3,), for those that have one."""
+        raise AttributeError(f"{self.name} has no axis")
+
+    def _unit_radial(self, radial: np.ndarray) -> np.ndarray:
+        """Unit vectors along ``radial`` (..., 3); a fixed perpendicular where it is zero."""
+        nr = np.sqrt(np.sum(radial * radial, axis=-1, keepdims=True))
+        ok = nr > DEGENERATE_NORM
+        if ok.all():
+            return radial / nr
+        return np.where(ok, radial / np.where(ok, nr, 1.0), self.basis[0])
 
     def distance(self, u: np.ndarray) -> np.ndarray:
         """Distances to the manifold: (N, 3) -> (N,)."""
@@ -199,8 +218,11 @@ class Plane(TranslationManifold):
         p = np.asarray(p, dtype=float)
         self.n = _vec(n)
         self.p = _vec(np.dot(p, n) * n)  # the point closest to the origin
-        b1, b2 = perpendicular_basis(n)
-        self.basis = _vec(np.stack([b1, b2]))
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The normal."""
+        return self.n
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """``u + ((p - u) . n) n`` (Table 2.4)."""
@@ -230,16 +252,18 @@ class Circle(TranslationManifold):
         self.p = _vec(p)
         self.n = _vec(normalize(np.asarray(n, dtype=float)))
         self.r = float(r)
-        b1, b2 = perpendicular_basis(self.n)
-        self.basis = _vec(np.stack([b1, b2]))
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The normal."""
+        return self.n
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """``p + r [proj_plane(u) - p]`` (Table 2.4); on the axis: a fixed member."""
         u = np.asarray(u, dtype=float)
         d = u - self.p
         radial = d - _dot(d, self.n)[..., None] * self.n
-        nr = np.linalg.norm(radial, axis=-1, keepdims=True)
-        radial = np.where(nr > DEGENERATE_NORM, radial / np.where(nr > 0, nr, 1.0), self.basis[0])
+        radial = self._unit_radial(radial)
         return self.p + self.r * radial
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
@@ -313,8 +337,11 @@ class Cylinder(TranslationManifold):
         self.a = _vec(normalize(np.asarray(a, dtype=float)))
         self.r = float(r)
         self.h = None if h is None else float(h)
-        b1, b2 = perpendicular_basis(self.a)
-        self.basis = _vec(np.stack([b1, b2]))
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The axis direction."""
+        return self.a
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """Axial part kept (clamped to the height), radial part scaled to ``r`` (Table 2.4)."""
@@ -324,8 +351,7 @@ class Cylinder(TranslationManifold):
         radial = d - s[..., None] * self.a
         if self.h is not None:
             s = np.clip(s, -self.h / 2, self.h / 2)
-        nr = np.linalg.norm(radial, axis=-1, keepdims=True)
-        radial = np.where(nr > DEGENERATE_NORM, radial / np.where(nr > 0, nr, 1.0), self.basis[0])
+        radial = self._unit_radial(radial)
         return self.p + s[..., None] * self.a + self.r * radial
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
@@ -335,14 +361,13 @@ class Cylinder(TranslationManifold):
         return (
             self.p
             + ax[..., None] * self.a
-            + self.r * (np.cos(al)[..., None] * self.basis[0] + np.sin(al)[..., None] * self.basis[1])
+            + self.r
+            * (np.cos(al)[..., None] * self.basis[0] + np.sin(al)[..., None] * self.basis[1])
         )
 
     def _sample_params(self, n: int, rng: np.random.Generator, extent: float) -> np.ndarray:
         half = extent if self.h is None else self.h / 2
-        return np.stack(
-            [rng.uniform(-half, half, size=n), rng.uniform(-np.pi, np.pi, size=n)], -1
-        )
+        return np.stack([rng.uniform(-half, half, size=n), rng.uniform(-np.pi, np.pi, size=n)], -1)
 
     def mapped(self, M: np.ndarray, offset: np.ndarray) -> Cylinder:
         """The image cylinder."""
@@ -351,7 +376,9 @@ class Cylinder(TranslationManifold):
     def params(self) -> dict[str, object]:
         """Axis point, direction, radius (and height)."""
         out: dict[str, object] = {
-            "point": _list(self.p), "direction": _list(self.a), "radius": self.r,
+            "point": _list(self.p),
+            "direction": _list(self.a),
+            "radius": self.r,
         }
         if self.h is not None:
             out["height"] = self.h
@@ -393,4 +420,3 @@ class PointSet(TranslationManifold):
     def params(self) -> dict[str, object]:
         """The members."""
         return {"points": [_list(p) for p in self.points]}
-
