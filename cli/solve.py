@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +50,7 @@ def solve(
     still records the status and why), 2 for invalid input.
     """
     from cstr.cli.validate import echo_warnings
-    from cstr.cli.writers import check_outputs, write_result
+    from cstr.cli.writers import check_outputs, format_json, write_result
     from cstr.schemas.loader import load_task
     from cstr.schemas.result import failure_to_dict, solution_to_dict
     from cstr.solver.api import solve_task
@@ -72,7 +71,7 @@ def solve(
     for path in outputs:
         write_result(path, result)
     if as_json:
-        click.echo(json.dumps(result, indent=2, ensure_ascii=False, allow_nan=False))
+        click.echo(format_json(result))
     else:
         from cstr.cli.render import render_result
 

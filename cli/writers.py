@@ -21,6 +21,7 @@ __all__ = [
     "OutputError",
     "check_outputs",
     "dump_json",
+    "format_json",
     "write_atomic",
     "write_json",
     "write_result",
@@ -57,10 +58,31 @@ def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> None:
         raise
 
 
+def format_json(value: Any, indent: int = 2, _level: int = 0) -> str:
+    """JSON text with one key or list item per line, but lists of numbers on one line.
+
+    A 4x4 pose then reads as four rows. NaN and infinity are refused (ValueError),
+    since they are not JSON.
+    """
+    pad = " " * (indent * (_level + 1))
+    end = " " * (indent * _level)
+    if isinstance(value, Mapping) and value:
+        items = (
+            f"{pad}{json.dumps(str(k), ensure_ascii=False)}: {format_json(v, indent, _level + 1)}"
+            for k, v in value.items()
+        )
+        return "{\n" + ",\n".join(items) + "\n" + end + "}"
+    if isinstance(value, (list, tuple)) and any(
+        isinstance(v, (Mapping, list, tuple)) for v in value
+    ):
+        items = (pad + format_json(v, indent, _level + 1) for v in value)
+        return "[\n" + ",\n".join(items) + "\n" + end + "]"
+    return json.dumps(value, ensure_ascii=False, allow_nan=False)
+
+
 def dump_json(result: Mapping[str, Any], stream: IO[bytes]) -> None:
-    """Write ``result`` as indented UTF-8 JSON (no NaN or infinity) to ``stream``."""
-    text = json.dumps(result, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
-    stream.write(text.encode("utf-8"))
+    """Write ``result`` as UTF-8 JSON text (:func:`format_json`) to ``stream``."""
+    stream.write((format_json(result) + "\n").encode("utf-8"))
 
 
 def write_json(path: Path, result: Mapping[str, Any]) -> None:

@@ -411,3 +411,12 @@ def test_summary_shows_rotation_as_axis_angle_and_names_literally(tmp_path: Path
     assert result.exit_code == 0, result.output
     assert "[bold]box[/bold]" in result.stdout
     assert "1 DoF" not in result.stdout and "3 DoF: " in result.stdout
+
+
+def test_result_json_keeps_matrix_rows_on_one_line() -> None:
+    value = {"a": [[1.0, 0.0], [0.5, -2.0]], "b": {"c": [], "d": {}}, "e": "ü", "f": [{"g": None}]}
+    text = writers.format_json(value)
+    assert json.loads(text) == value
+    assert "\n    [1.0, 0.0],\n    [0.5, -2.0]\n" in text
+    with pytest.raises(ValueError):
+        writers.format_json({"residual": float("nan")})
