@@ -30,7 +30,9 @@ __all__ = ["solve"]
     default=None,
     help="Solver to run instead of the task's own 'solver'.",
 )
-@click.option("--seed", type=int, default=None, help="Seed of every random choice.")
+@click.option(
+    "--seed", type=int, default=None, help="Seed for every random choice (reproducible runs)."
+)
 @click.option(
     "--allow-outside-files",
     is_flag=True,
