@@ -302,18 +302,17 @@ def intersect_affine(
     N2, v2 = _affine_normals(m2)
     A = np.vstack([N1, N2])
     b = np.concatenate([v1, v2])
-    U, S, Vt = np.linalg.svd(A)
+    U, S, Vt = np.linalg.svd(A, full_matrices=False)
     rank = int(np.sum(S > 1e-9))
     x = Vt[:rank].T @ ((U[:, :rank].T @ b) / S[:rank])
     if np.max(np.abs(A @ x - b)) > LENGTH_TOL * 10:
         return False
-    r1 = np.linalg.matrix_rank(N1, tol=1e-9)
-    if rank == r1:
+    if rank == len(N1):  # the rows of N1 are orthonormal: its rank is its length
         return True
     if rank == 3:
         return Point(x)
     if rank == 2:
-        return Line(x, Vt[2])
+        return Line(x, cross(Vt[0], Vt[1]))
     return Plane(x, Vt[0])  # pragma: no cover - rank 1 means both are the same plane
 
 

@@ -57,10 +57,13 @@ _HALF_PI = np.pi / 2
 
 
 class AffineSet(NamedTuple):
-    """``{point + span(directions)}`` in one frame; ``directions`` is (k, 3), k in 0..2."""
+    """``{x : N x = N point}`` in one frame; ``normals`` N is (k, 3) orthonormal, k in 1..3.
+
+    A point has 3 normals, a line 2, a plane 1.
+    """
 
     point: np.ndarray
-    directions: np.ndarray
+    normals: np.ndarray
 
 
 class RotationPart(NamedTuple):
@@ -102,20 +105,20 @@ class Decomposition(NamedTuple):
 
 Rule = Callable[[Feature, Feature, ConstraintSpec], Decomposition]
 
-_NONE = np.zeros((0, 3))
+_EYE = np.eye(3)
+_EYE.setflags(write=False)
 
 
 def _point_set(p: np.ndarray) -> AffineSet:
-    return AffineSet(p, _NONE)
+    return AffineSet(p, _EYE)
 
 
 def _line_set(p: np.ndarray, a: np.ndarray) -> AffineSet:
-    return AffineSet(p, a[None, :])
+    return AffineSet(p, np.stack(perpendicular_basis(a)))
 
 
 def _plane_set(p: np.ndarray, n: np.ndarray) -> AffineSet:
-    b1, b2 = perpendicular_basis(n)
-    return AffineSet(p, np.stack([b1, b2]))
+    return AffineSet(p, n[None, :])
 
 
 def _equal_value(spec: ConstraintSpec) -> float:

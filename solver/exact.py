@@ -35,9 +35,9 @@ from typing import NamedTuple
 import numpy as np
 
 from cstr.solver.combination import Tagged, combine_rotations, combine_translations
-from cstr.solver.constraints import AffineSet, decompose, residual
+from cstr.solver.constraints import AffineSet, decompose
 from cstr.solver.errors import UnorderableObjects
-from cstr.solver.geometry.rotations import cross, normalize, perpendicular_basis
+from cstr.solver.geometry.rotations import angle_between
 from cstr.solver.geometry.tolerances import LENGTH_TOL
 from cstr.solver.manifolds.pose import PoseManifold
 from cstr.solver.manifolds.translation import TranslationManifold
@@ -54,6 +54,7 @@ class ObjectManifold(NamedTuple):
     manifold: PoseManifold
     redundant: frozenset[int]  # indices of constraints implied by the others
     T_solved: np.ndarray  # (4, 4) the initial pose projected onto the manifold
+    residuals: dict[int, float]  # constraint index -> violation at T_solved (m or rad)
 
 
 class _TransTerm(NamedTuple):
@@ -106,21 +107,13 @@ def _anchor(sets: Sequence[AffineSet]) -> tuple[np.ndarray, bool]:
 
     Returns the point and whether it lies in every set.
     """
-    rows, vals = [], []
-    for s in sets:
-        D = s.directions
-        # normals: orthonormal complement of the (orthonormal) directions
-        if len(D) == 0:
-            N = np.eye(3)
-        elif len(D) == 1:
-            N = np.stack(perpendicular_basis(D[0]))
-        else:
-            N = normalize(cross(D[0], D[1]))[None, :]
-        rows.append(N)
-        vals.append(N @ s.point)
-    if not rows:
+    if not sets:
         return np.zeros(3), True
-    A, b = np.vstack(rows), np.concatenate(vals)
+    if len(sets) == 1:  # the foot of the origin on {x : N x = N p}
+        N, p = sets[0].normals, sets[0].point
+        return N.T @ (N @ p), True
+    A = np.vstack([s.normals for s in sets])
+    b = np.concatenate([s.normals @ s.point for s in sets])
     r = np.linalg.lstsq(A, b, rcond=1e-10)[0]
     return r, bool(np.max(np.abs(A @ r - b)) <= LENGTH_TOL)
 
@@ -196,7 +189,36 @@ def object_manifold(
     u = manifold.translation_at(R_ref).project(T_init[:3, :3] @ anchor + T_init[:3, 3])
     T_solved = np.eye(4)
     T_solved[:3, :3], T_solved[:3, 3] = R_ref, u - R_ref @ anchor
-    return ObjectManifold(object_id, manifold, redundant, T_solved)
+    residuals = _residuals(T_solved, rot_parts, rot_owner, terms, term_owner)
+    return ObjectManifold(object_id, manifold, redundant, T_solved, residuals)
+
+
+def _residuals(
+    T: np.ndarray,
+    rot_parts: Sequence[Tagged],
+    rot_owner: Sequence[int],
+    terms: Sequence[Tagged],
+    term_owner: Sequence[int],
+) -> dict[int, float]:
+    """Each constraint's violation at pose ``T``: the largest over its parts.
+
+    The same quantities as :func:`cstr.solver.constraints.residual`, evaluated on
+    the parts already separated for this object instead of separating again.
+    """
+    R, t = T[:3, :3], T[:3, 3]
+    out: dict[int, float] = {}
+    for part, idx in zip(rot_parts, rot_owner, strict=True):
+        w, b, theta = part.item
+        err = abs(float(angle_between(w, R @ b)) - theta)
+        out[idx] = max(out.get(idx, 0.0), err)
+    for tagged, idx in zip(terms, term_owner, strict=True):
+        term: _TransTerm = tagged.item
+        if term.reversed:
+            err = float(term.shape.mapped(R, t).distance(term.q))
+        else:
+            err = float(term.shape.distance(R @ term.q + t))
+        out[idx] = max(out.get(idx, 0.0), err)
+    return out
 
 
 def _fully_redundant(
@@ -259,11 +281,12 @@ def _solution(
         for o in problem.objects.values()
     )
     redundant = set().union(*(m.redundant for m in manifolds.values())) if manifolds else set()
+    residuals: dict[int, float] = {}
+    for m in manifolds.values():
+        residuals.update(m.residuals)
     reports = []
     for spec in problem.constraints:
-        f = spec.fixed.transformed(poses[spec.fixed_object])
-        c = spec.constrained.transformed(poses[spec.constrained_object])
-        res = residual(spec, f, c)
+        res = residuals[spec.index]
         reports.append(
             ConstraintReport(
                 spec.index,

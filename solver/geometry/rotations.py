@@ -69,6 +69,17 @@ def any_perpendicular(v: np.ndarray) -> np.ndarray:
     result is well conditioned for every input direction.
     """
     v = np.asarray(v, dtype=float)
+    if v.ndim == 1:
+        x, y, z = v.tolist()
+        ax, ay, az = abs(x), abs(y), abs(z)
+        if ax <= ay and ax <= az:  # cross with e_x
+            c = (0.0, z, -y)
+        elif ay <= az:  # cross with e_y
+            c = (-z, 0.0, x)
+        else:  # cross with e_z
+            c = (y, -x, 0.0)
+        n = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+        return np.array(c) / n if n > DEGENERATE_NORM else np.zeros(3)
     e = np.eye(3)[np.argmin(np.abs(v), axis=-1)]
     return normalize(cross(v, e))
 
@@ -106,6 +117,8 @@ def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray | float) -> np.ndarray
     u = np.asarray(axis, dtype=float)
     phi = np.asarray(angle, dtype=float)
     c, s = np.cos(phi), np.sin(phi)
+    if u.ndim == 1 and phi.ndim == 0:
+        return _axis_angle_matrix_1(u.tolist(), float(phi))
     a = 1.0 - c
     ux, uy, uz = u[..., 0], u[..., 1], u[..., 2]
     return np.stack(
@@ -115,6 +128,20 @@ def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray | float) -> np.ndarray
             np.stack([a * ux * uz - uy * s, a * uy * uz + ux * s, a * uz * uz + c], -1),
         ],
         -2,
+    )
+
+
+def _axis_angle_matrix_1(u: list[float], phi: float) -> np.ndarray:
+    """Eq. (A.1) for one axis (list of 3 floats) and angle: plain floats, no array overhead."""
+    ux, uy, uz = u
+    c, s = math.cos(phi), math.sin(phi)
+    a = 1.0 - c
+    return np.array(
+        [
+            [a * ux * ux + c, a * ux * uy - uz * s, a * ux * uz + uy * s],
+            [a * ux * uy + uz * s, a * uy * uy + c, a * uy * uz - ux * s],
+            [a * ux * uz - uy * s, a * uy * uz + ux * s, a * uz * uz + c],
+        ]
     )
 
 
@@ -266,6 +293,16 @@ def minimal_rotation(v_from: np.ndarray, v_to: np.ndarray) -> np.ndarray:
     opposite vectors any perpendicular axis is used (every one is minimal).
     """
     v_from, v_to = normalize(v_from), normalize(v_to)
+    if v_from.ndim == 1 and v_to.ndim == 1:
+        fx, fy, fz = v_from.tolist()
+        tx, ty, tz = v_to.tolist()
+        ax, ay, az = fy * tz - fz * ty, fz * tx - fx * tz, fx * ty - fy * tx
+        s1 = math.sqrt(ax * ax + ay * ay + az * az)
+        if s1 > DEGENERATE_NORM:
+            axis1 = [ax / s1, ay / s1, az / s1]
+        else:
+            axis1 = any_perpendicular(v_from).tolist()
+        return _axis_angle_matrix_1(axis1, math.atan2(s1, fx * tx + fy * ty + fz * tz))
     axis = cross(v_from, v_to)
     s = np.linalg.norm(axis, axis=-1)
     c = np.sum(v_from * v_to, -1)
