@@ -9,7 +9,7 @@ The schemas validate task files against it and the solvers dispatch on it.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from enum import Enum
+from enum import StrEnum
 from types import MappingProxyType
 from typing import NamedTuple
 
@@ -24,7 +24,7 @@ __all__ = [
 ]
 
 
-class Bounds(str, Enum):
+class Bounds(StrEnum):
     """What numeric bounds a constraint type takes."""
 
     NONE = "none"  # no value/min/max allowed

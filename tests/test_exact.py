@@ -330,3 +330,87 @@ def test_inequality_bounds_are_reported_unsupported_for_now() -> None:
     assert case.type == "distance"
     with pytest.raises(UnsupportedCombination, match="gap"):
         solve(_problem([spec], np.eye(4), np.eye(4)))
+
+
+def _case(geometries: str, type_: str) -> Case:
+    return next(c for c in CASES if (c.geometries, c.type) == (geometries, type_))
+
+
+COMBOS = [
+    # (constraints as (geometries, type, fixed feature, constrained feature, value), DoF)
+    pytest.param(
+        [("plane_point", "coincident", ("plane", [0, 0, 0.1], [0, 0, 1]), ("point", [0.1, 0, 0]),
+          None),
+         ("point_point", "distance", ("point", [0.2, 0, 0]), ("point", [0.1, 0, 0]), 0.3)],
+        3 + 1, id="plane-and-sphere-make-a-circle"),
+    pytest.param(
+        [("plane_point", "coincident", ("plane", [0, 0, 0.1], [0, 0, 1]), ("point", [0, 0, 0]),
+          None),
+         ("line_point", "distance", ("line", [0.3, 0, 0], [0, 0, 1]), ("point", [0, 0, 0]),
+          0.2)],
+        3 + 1, id="plane-and-perpendicular-cylinder-make-a-circle"),
+    pytest.param(
+        [("line_point", "coincident", ("line", [0, 0, 0], [1, 0, 0]), ("point", [0, 0.1, 0]),
+          None),
+         ("point_point", "distance", ("point", [0.1, 0.1, 0]), ("point", [0, 0.1, 0]), 0.4)],
+        3 + 0, id="line-and-sphere-make-two-points"),
+    pytest.param(
+        [("plane_point", "coincident", ("plane", [0, 0, 0], n), ("point", [0.05, 0, 0]), None)
+         for n in ([0, 0, 1], [0, 1, 1], [1, 0, 0])],
+        3 + 0, id="three-planes-make-a-point"),
+    pytest.param(
+        [("plane_plane", "coincident", ("plane", [0, 0, 0], [0, 0, 1]),
+          ("plane", [0, 0, 0], [0, 0, -1]), None),
+         ("plane_plane", "angle", ("plane", [0, 0, 0], [1, 0, 0]),
+          ("plane", [0, 0, 0], [1, 0, 0]), 0.6)],
+        0 + 2, id="parallel-and-angle-make-two-rotations"),
+    pytest.param(
+        [("plane_line", "coincident", ("plane", [0, 0, 0], [0, 0, 1]),
+          ("line", [0, 0, 0], [1, 0, 0]), None),
+         ("plane_line", "perpendicular", ("plane", [0, 0, 0], [1, 0, 0]),
+          ("line", [0, 0, 0], [1, 0, 0]), None)],
+        1 + 2, id="line-in-plane-and-perpendicular-to-another"),
+]
+
+
+def _spec_from(i: int, item) -> ConstraintSpec:
+    geometries, type_, f, c, value = item
+    return ConstraintSpec(
+        i, f"c{i}", geometries, type_, False, feature(f[0], *f[1:]), feature(c[0], *c[1:]),
+        0, 1, value=value,
+    )
+
+
+@pytest.mark.parametrize("items, dof", COMBOS)
+@settings(max_examples=15, deadline=None)
+@given(seed=seeds)
+def test_combination_rules(items, dof: int, seed: int) -> None:
+    """Table 3.2: combined constraints all hold, DoF as expected, projection idempotent."""
+    rng = np.random.default_rng(seed)
+    T_fixed, T0 = _pose(rng), _pose(rng)
+    specs = [_spec_from(i, it) for i, it in enumerate(items)]
+    sol = solve(_problem(specs, T_fixed, T0))
+    T = sol.objects[1].T_world_object
+    for spec in specs:
+        check = _case(spec.geometries, spec.type).check
+        assert check(_world(spec.fixed, T_fixed), _world(spec.constrained, T), spec.value,
+                     None) < 1e-9
+    assert sol.dof == dof
+    again = solve(_problem(specs, T_fixed, T)).objects[1].T_world_object
+    np.testing.assert_allclose(again, T, atol=1e-9)
+    # of the candidate solutions, the closest one is returned
+    m = object_manifold(1, specs, {0: T_fixed}, T0).manifold
+    others = m.sample(200, rng, extent=2.0)
+    d = pose_distance(others, T0, 1.0, m.anchor)
+    if m.rotation_invariant:
+        assert pose_distance(T, T0, 1.0, m.anchor) <= d.min() + 1e-9
+
+
+def test_two_points_on_a_line_farther_apart_than_the_sphere_is_inconsistent() -> None:
+    items = [
+        ("line_point", "coincident", ("line", [0, 0, 0], [1, 0, 0]), ("point", [0, 0, 0]), None),
+        ("point_point", "distance", ("point", [0, 1.0, 0]), ("point", [0, 0, 0]), 0.5),
+    ]
+    with pytest.raises(InconsistentConstraints) as err:
+        solve(_problem([_spec_from(i, it) for i, it in enumerate(items)], np.eye(4), np.eye(4)))
+    assert {err.value.first, err.value.second} == {"c0", "c1"}

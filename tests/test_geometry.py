@@ -30,9 +30,9 @@ seeds = st.integers(min_value=0, max_value=2**32 - 1)
 
 
 def _is_rotation(R: np.ndarray) -> bool:
-    I = np.broadcast_to(np.eye(3), R.shape)
+    eye = np.broadcast_to(np.eye(3), R.shape)
     return bool(
-        np.allclose(R @ np.swapaxes(R, -1, -2), I, atol=1e-12)
+        np.allclose(R @ np.swapaxes(R, -1, -2), eye, atol=1e-12)
         and np.allclose(np.linalg.det(R), 1.0, atol=1e-12)
     )
 
@@ -127,7 +127,10 @@ def test_pose_distance_axioms(seed: int) -> None:
     T = make_pose(random_rotations(3, rng), rng.normal(size=(3, 3)))
     anchor = rng.normal(size=3)
     for w in (0.1, 1.0, 5.0):
-        d = lambda a, b: float(pose_distance(T[a], T[b], w, anchor))  # noqa: E731
+
+        def d(a: int, b: int, w: float = w) -> float:
+            return float(pose_distance(T[a], T[b], w, anchor))
+
         assert d(0, 0) == pytest.approx(0.0, abs=1e-12)
         assert d(0, 1) == pytest.approx(d(1, 0), abs=1e-12)
         assert d(0, 2) <= d(0, 1) + d(1, 2) + 1e-12

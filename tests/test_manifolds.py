@@ -1,4 +1,4 @@
-"""Translation and rotation submanifolds (Tables 2.4, 2.5): membership, idempotence, nearest point."""
+"""Submanifolds of Tables 2.4 and 2.5: membership, idempotent and nearest projection."""
 
 from __future__ import annotations
 

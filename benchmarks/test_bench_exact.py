@@ -1,0 +1,79 @@
+"""Exact solver speed: per-solve time on the bundled tasks, batched projection throughput.
+
+Run with ``make bench`` (``pytest benchmarks --benchmark-only``). Targets of
+issue 2 on the 2-core reference machine: median <= 0.1 ms per solve for 1-3
+constraints (thesis C++: 0.05-0.06 ms), >= 1e6 points or rotations per second
+for batched projection. Figures go in the closing notes, not in assertions.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cstr.schemas.loader import load_task
+from cstr.solver.exact import object_manifold, solve
+from cstr.solver.geometry.rotations import make_pose, normalize, random_rotations
+from cstr.solver.manifolds.rotation import SO3, FixedRotation, OneAngle, OneParallel
+from cstr.solver.manifolds.translation import Circle, Cylinder, Line, Plane, Point, Sphere
+from cstr.solver.problem import build_problem
+
+TASKS = Path(__file__).resolve().parent.parent / "tasks"
+N = 100_000
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in TASKS.glob("*.json")))
+def test_exact_solve(benchmark, name: str) -> None:
+    loaded = load_task(TASKS / name)
+    problem = build_problem(loaded.task, loaded.path)
+    benchmark.group = "exact solve (per task)"
+    sol = benchmark(solve, problem)
+    assert sol.status == "solved"
+
+
+def _translation():
+    rng = np.random.default_rng(0)
+    p, a = rng.normal(size=3), normalize(rng.normal(size=3))
+    return {
+        "Point": Point(p), "Line": Line(p, a), "Plane": Plane(p, a), "Circle": Circle(p, a, 0.3),
+        "Sphere": Sphere(p, 0.3), "Cylinder": Cylinder(p, a, 0.3),
+    }
+
+
+def _rotation():
+    rng = np.random.default_rng(1)
+    w, b = normalize(rng.normal(size=(2, 3)))
+    return {
+        "SO3": SO3(), "OneParallel": OneParallel(w, b), "OneAngle": OneAngle(w, b, 0.7),
+        "TwoParallel": FixedRotation(random_rotations(1, rng)[0]),
+    }
+
+
+@pytest.mark.parametrize("name", list(_translation()))
+def test_project_points(benchmark, name: str) -> None:
+    m = _translation()[name]
+    u = np.random.default_rng(2).normal(size=(N, 3))
+    benchmark.group = f"project {N} points"
+    benchmark.extra_info["per_second"] = "see ops: N / mean"
+    benchmark(m.project, u)
+
+
+@pytest.mark.parametrize("name", list(_rotation()))
+def test_project_rotations(benchmark, name: str) -> None:
+    m = _rotation()[name]
+    R = random_rotations(N, np.random.default_rng(3))
+    benchmark.group = f"project {N} rotations"
+    benchmark(m.project, R)
+
+
+def test_project_poses_assembly(benchmark) -> None:
+    loaded = load_task(TASKS / "assembly.json")
+    problem = build_problem(loaded.task, loaded.path)
+    T0 = problem.objects[1].T_world_object
+    m = object_manifold(1, list(problem.constraints), {0: np.eye(4)}, T0).manifold
+    rng = np.random.default_rng(4)
+    T = make_pose(random_rotations(N, rng), rng.normal(size=(N, 3)))
+    benchmark.group = f"project {N} poses"
+    benchmark(m.project, T)
