@@ -21,14 +21,13 @@ from typing import NamedTuple
 
 import numpy as np
 
+from cstr.solver.affine import AffineAccumulator, affine_rows
 from cstr.solver.errors import InconsistentConstraints, UnsupportedCombination
+from cstr.solver.geometry import vec3 as v3
 from cstr.solver.geometry.rotations import (
-    angle_between,
     axis_angle_matrix,
     cross,
-    normalize,
     rotation_angle,
-    two_vector_pair_rotation,
 )
 from cstr.solver.geometry.tolerances import ANGLE_TOL, LENGTH_TOL
 from cstr.solver.manifolds.rotation import (
@@ -96,11 +95,6 @@ class DiscreteRotations(RotationManifold):
         return {"rotations": self.rotations.tolist()}
 
 
-class _RotState(NamedTuple):
-    manifold: RotationManifold
-    sources: tuple[str, ...]
-
-
 def combine_rotations(
     parts: Sequence[Tagged],
 ) -> tuple[RotationManifold, set[int]]:
@@ -113,7 +107,8 @@ def combine_rotations(
     fixed set is checked for consistency.
 
     Args:
-        parts: ``Tagged(RotationPart-like (w, b, theta), constraint name)``.
+        parts: ``Tagged((w, b, theta), constraint name)`` with unit (3,) ``w``
+            (world) and ``b`` (body) directions, asking ``angle(w, R b) = theta``.
 
     Returns:
         The manifold and the indices (into ``parts``) of redundant parts.
@@ -122,73 +117,77 @@ def combine_rotations(
     order = sorted(range(len(parts)), key=lambda i: 0 if _is_parallel(parts[i].item[2]) else 1)
     state: _RotState | None = None
     for i in order:
-        w, b, theta = parts[i].item
-        w, b = normalize(np.asarray(w, float)), normalize(np.asarray(b, float))
+        w_arr, b_arr, theta = parts[i].item
+        w, b = v3.vec(w_arr), v3.vec(b_arr)
+        theta = float(theta)
         name = parts[i].source
         if _is_parallel(theta) and theta > _HALF:
-            b, theta = -b, 0.0  # angle pi to b == angle 0 to -b
+            b, theta = v3.scale(-1.0, b), 0.0  # angle pi to b == angle 0 to -b
         if state is None:
-            if _is_parallel(theta):
-                state = _RotState(OneParallel(w, b), (name,))
-            else:
-                state = _RotState(OneAngle(w, b, theta), (name,))
+            manifold = OneParallel(w, b) if _is_parallel(theta) else OneAngle(w, b, theta)
+            state = _RotState(manifold, (name,), w, b)
             continue
-        state, was_redundant = _add_rotation(state, w, b, float(theta), name)
+        state, was_redundant = _add_rotation(state, w, b, theta, name)
         if was_redundant:
             redundant.add(i)
     return (SO3() if state is None else state.manifold), redundant
 
 
+class _RotState(NamedTuple):
+    manifold: RotationManifold
+    sources: tuple[str, ...]
+    w: v3.Vec  # the first part's directions, as float tuples
+    b: v3.Vec
+
+
 _HALF = np.pi / 2
+_SAME_ANGLE = 1e-7  # rad: two angles this close are equal when checking consistency
 
 
 def _is_parallel(theta: float) -> bool:
     return abs(theta) <= ANGLE_TOL or abs(theta - np.pi) <= ANGLE_TOL
 
 
-def _check_fixed(rotations: np.ndarray, w: np.ndarray, b: np.ndarray, theta: float) -> np.ndarray:
-    """Mask of candidate rotations (K, 3, 3) with ``angle(w, R b) == theta``."""
-    rb = rotations @ b
-    ang = np.arctan2(np.linalg.norm(cross(w, rb), axis=-1), rb @ w)
-    return np.abs(ang - theta) <= 1e-7
+def _parallel(a: v3.Vec, b: v3.Vec) -> bool:
+    return v3.norm(v3.cross(a, b)) <= ANGLE_TOL
 
 
 def _add_rotation(
-    state: _RotState, w: np.ndarray, b: np.ndarray, theta: float, name: str
+    state: _RotState, w: v3.Vec, b: v3.Vec, theta: float, name: str
 ) -> tuple[_RotState, bool]:
     m = state.manifold
     first = state.sources[0]
+    grown = state.sources + (name,)
     if isinstance(m, (FixedRotation, DiscreteRotations)):
-        cands = m.R[None] if isinstance(m, FixedRotation) else m.rotations
-        ok = _check_fixed(cands, w, b, theta)
-        if ok.all():
+        cands = [m.R] if isinstance(m, FixedRotation) else list(m.rotations)
+        ok = [abs(v3.angle(w, v3.matvec(R.tolist(), b)) - theta) <= _SAME_ANGLE for R in cands]
+        if all(ok):
             return state, True
-        if not ok.any():
+        if not any(ok):
             raise InconsistentConstraints(
                 state.sources[-1],
                 name,
                 "the orientation fixed by the first cannot satisfy the direction "
                 "relation of the second",
             )
-        kept = cands[ok]
-        man = FixedRotation(kept[0]) if len(kept) == 1 else DiscreteRotations(kept)
-        return _RotState(man, state.sources + (name,)), False
+        kept = [R for R, good in zip(cands, ok, strict=True) if good]
+        man = FixedRotation(kept[0]) if len(kept) == 1 else DiscreteRotations(np.stack(kept))
+        return state._replace(manifold=man, sources=grown), False
+    w1, b1 = state.w, state.b
     if isinstance(m, OneParallel):
-        w1, b1 = np.asarray(m.w), np.asarray(m.b)
-        cw, cb = float(np.dot(w, w1)), float(np.dot(b, b1))
-        if abs(abs(cw) - 1) <= ANGLE_TOL**2 * 10 or _angle_par(w, w1):
+        if _parallel(w, w1):
             # angle(w, R b) = angle(s w1, R b) = angle(s b1, b): constant on the manifold
-            s = np.sign(cw)
-            if abs(angle_between(s * b1, b) - theta) <= 1e-7:
+            s = 1.0 if v3.dot(w, w1) > 0 else -1.0
+            if abs(v3.angle(v3.scale(s, b1), b) - theta) <= _SAME_ANGLE:
                 return state, True
             raise InconsistentConstraints(
                 first,
                 name,
                 "both relate directions about the same fixed axis but ask for different angles",
             )
-        if _angle_par(b, b1):
-            s = np.sign(cb)
-            if abs(angle_between(w, s * w1) - theta) <= 1e-7:
+        if _parallel(b, b1):
+            s = 1.0 if v3.dot(b, b1) > 0 else -1.0
+            if abs(v3.angle(w, v3.scale(s, w1)) - theta) <= _SAME_ANGLE:
                 return state, True
             raise InconsistentConstraints(
                 first,
@@ -196,27 +195,20 @@ def _add_rotation(
                 "both constrain the same body direction towards incompatible fixed directions",
             )
         if _is_parallel(theta):
-            if abs(angle_between(w1, w) - angle_between(b1, b)) > 1e-7:
+            if abs(v3.angle(w1, w) - v3.angle(b1, b)) > _SAME_ANGLE:
                 raise InconsistentConstraints(
                     first,
                     name,
                     "the angle between the fixed directions differs from the angle "
                     "between the constrained ones",
                 )
-            R = two_vector_pair_rotation(b1, b, w1, w)
-            return _RotState(FixedRotation(R), state.sources + (name,)), False
-        return _RotState(
-            _parallel_andangle_between(m, w, b, theta, first, name), state.sources + (name,)
-        ), False
+            R = v3.two_vector_pair_rotation(b1, b, w1, w)
+            return state._replace(manifold=FixedRotation(R), sources=grown), False
+        man = _parallel_and_angle(m, np.array(w), np.array(b), theta, first, name)
+        return state._replace(manifold=man, sources=grown), False
     if isinstance(m, OneAngle):
-        same = (
-            _angle_par(w, np.asarray(m.w))
-            and _angle_par(b, np.asarray(m.b))
-            and abs(angle_between(w, m.w) - 0) <= 1e-7
-            and abs(angle_between(b, m.b)) <= 1e-7
-        )
-        if same:
-            if abs(theta - m.theta) <= 1e-7:
+        if _parallel(w, w1) and _parallel(b, b1) and v3.dot(w, w1) > 0 and v3.dot(b, b1) > 0:
+            if abs(theta - m.theta) <= _SAME_ANGLE:
                 return state, True
             raise InconsistentConstraints(
                 first, name, "the same pair of directions is asked for two different angles"
@@ -229,11 +221,7 @@ def _add_rotation(
     raise AssertionError(f"unexpected rotation manifold {m!r}")  # pragma: no cover
 
 
-def _angle_par(a: np.ndarray, b: np.ndarray) -> bool:
-    return float(np.linalg.norm(cross(a, b))) <= ANGLE_TOL
-
-
-def _parallel_andangle_between(
+def _parallel_and_angle(
     m: OneParallel, w: np.ndarray, b: np.ndarray, theta: float, first: str, name: str
 ) -> RotationManifold:
     """Rotations ``R_AA(w1, phi) R_0`` of a OneParallel with ``angle(w, R b) = theta``.
@@ -273,47 +261,41 @@ TransRule = Callable[
 ``False`` if the two are disjoint (inconsistent), or ``None`` if it has no answer."""
 
 
-def _affine_normals(m: TranslationManifold) -> tuple[np.ndarray, np.ndarray]:
-    """(k, 3) unit normals N and values N p so that the set is ``{x : N x = N p}``."""
+def _rows(m: TranslationManifold) -> list:
+    """Equations ``n . x = v`` of an affine manifold (point, line or plane)."""
     if isinstance(m, Point):
-        N = np.eye(3)
-        return N, N @ m.p
+        return affine_rows("point", m.p, None)
     if isinstance(m, Line):
-        from cstr.solver.geometry.rotations import perpendicular_basis
+        return affine_rows("line", m.p, m.a)
+    return affine_rows("plane", m.p, m.n)
 
-        b1, b2 = perpendicular_basis(m.a)
-        N = np.stack([b1, b2])
-        return N, N @ m.p
-    if isinstance(m, Plane):
-        N = m.n[None, :]
-        return N, N @ m.p
-    raise TypeError(m)
+
+def _affine_result(acc: AffineAccumulator) -> TranslationManifold:
+    """The manifold of an accumulated intersection: R3, plane, line or point by its rank."""
+    if acc.rank == 0:
+        return R3()
+    if acc.rank == 1:
+        return Plane(acc.point(), acc.normal())
+    if acc.rank == 2:
+        return Line(acc.point(), acc.free_direction())
+    return Point(acc.point())
 
 
 def intersect_affine(
     m1: TranslationManifold, m2: TranslationManifold
 ) -> TranslationManifold | bool:
-    """Intersection of two affine sets (point, line, plane) by least squares.
+    """Intersection of two affine sets (point, line, plane): the manifold, True or False.
 
-    Rows of both normal systems are stacked; the rank of the stack gives the
-    kind of the intersection, the residual whether it is empty.
+    True means ``m2`` contains ``m1`` (redundant), False that they are disjoint.
     """
-    N1, v1 = _affine_normals(m1)
-    N2, v2 = _affine_normals(m2)
-    A = np.vstack([N1, N2])
-    b = np.concatenate([v1, v2])
-    U, S, Vt = np.linalg.svd(A, full_matrices=False)
-    rank = int(np.sum(S > 1e-9))
-    x = Vt[:rank].T @ ((U[:, :rank].T @ b) / S[:rank])
-    if np.max(np.abs(A @ x - b)) > LENGTH_TOL * 10:
+    acc = AffineAccumulator()
+    acc.add(_rows(m1), "1")
+    status, _ = acc.add(_rows(m2), "2")
+    if status == "contradicts":
         return False
-    if rank == len(N1):  # the rows of N1 are orthonormal: its rank is its length
+    if status == "redundant":
         return True
-    if rank == 3:
-        return Point(x)
-    if rank == 2:
-        return Line(x, cross(Vt[0], Vt[1]))
-    return Plane(x, Vt[0])  # pragma: no cover - rank 1 means both are the same plane
+    return _affine_result(acc)
 
 
 def _point_in(m1: TranslationManifold, m2: TranslationManifold) -> bool:
@@ -467,7 +449,12 @@ def _points_filter_keep(m1: TranslationManifold, m2: TranslationManifold):
 
 
 def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, set[int]]:
-    """Intersect translation manifolds of one anchor point (Table 3.2), lowest DoF first.
+    """Intersect translation manifolds of one anchor point (Table 3.2).
+
+    The affine parts (points, lines, planes) are intersected together first,
+    equation by equation (:class:`~cstr.solver.affine.AffineAccumulator`); the
+    curved ones (circles, spheres, cylinders, point sets) are then folded in
+    pairwise through ``TRANSLATION_RULES``.
 
     Args:
         parts: ``Tagged(TranslationManifold, constraint name)``, all in the world frame.
@@ -480,12 +467,32 @@ def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, 
         UnsupportedCombination: no rule for a pair yet.
     """
     redundant: set[int] = set()
-    if not parts:
-        return R3(), redundant
-    order = sorted(range(len(parts)), key=lambda i: (parts[i].item.dof, _curved(parts[i].item)))
-    current: TranslationManifold = parts[order[0]].item
-    sources = [parts[order[0]].source]
-    for i in order[1:]:
+    acc = AffineAccumulator()
+    sources: list[str] = []
+    curved: list[int] = []
+    for i, part in enumerate(parts):
+        m = part.item
+        if not isinstance(m, _AFFINE):
+            curved.append(i)
+            continue
+        status, other = acc.add(_rows(m), part.source)
+        if status == "contradicts":
+            raise InconsistentConstraints(
+                other, part.source, f"their positions do not meet ({m.name} misses the others)"
+            )
+        if status == "redundant":
+            redundant.add(i)
+        else:
+            sources.append(part.source)
+    current = _affine_result(acc)
+    if not curved:
+        return current, redundant
+    curved.sort(key=lambda i: parts[i].item.dof)
+    if acc.rank == 0:
+        first = curved.pop(0)
+        current = parts[first].item
+        sources.append(parts[first].source)
+    for i in curved:
         nxt: TranslationManifold = parts[i].item
         name = parts[i].source
         rule = _rule_for(current, nxt)
@@ -509,7 +516,3 @@ def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, 
         current = result
         sources.append(name)
     return current, redundant
-
-
-def _curved(m: TranslationManifold) -> int:
-    return 0 if isinstance(m, _AFFINE) else 1

@@ -34,11 +34,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from cstr.solver.affine import AffineAccumulator
 from cstr.solver.combination import Tagged, combine_rotations, combine_translations
 from cstr.solver.constraints import AffineSet, decompose
 from cstr.solver.errors import UnorderableObjects
-from cstr.solver.geometry.rotations import angle_between
-from cstr.solver.geometry.tolerances import LENGTH_TOL
+from cstr.solver.geometry import vec3 as v3
 from cstr.solver.manifolds.pose import PoseManifold
 from cstr.solver.manifolds.translation import TranslationManifold
 from cstr.solver.problem import ConstraintSpec, Problem
@@ -103,19 +103,18 @@ def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
 
 
 def _anchor(sets: Sequence[AffineSet]) -> tuple[np.ndarray, bool]:
-    """Point closest to the origin in the intersection of affine sets (least squares).
+    """Point closest to the origin in the intersection of affine sets.
 
-    Returns the point and whether it lies in every set.
+    Returns the point and whether every set contains it (False when the sets
+    share no point: then the point satisfies the first consistent equations).
     """
-    if not sets:
-        return np.zeros(3), True
-    if len(sets) == 1:  # the foot of the origin on {x : N x = N p}
-        N, p = sets[0].normals, sets[0].point
-        return N.T @ (N @ p), True
-    A = np.vstack([s.normals for s in sets])
-    b = np.concatenate([s.normals @ s.point for s in sets])
-    r = np.linalg.lstsq(A, b, rcond=1e-10)[0]
-    return r, bool(np.max(np.abs(A @ r - b)) <= LENGTH_TOL)
+    acc = AffineAccumulator()
+    shared = True
+    for s in sets:
+        p = s.point.tolist()
+        rows = [(tuple(n), n[0] * p[0] + n[1] * p[1] + n[2] * p[2]) for n in s.normals.tolist()]
+        shared &= acc.add(rows, "")[0] != "contradicts"
+    return acc.point(), shared
 
 
 def object_manifold(
@@ -186,7 +185,7 @@ def object_manifold(
     redundant = _fully_redundant(
         [s.index for s in specs], rot_owner, rot_redundant, term_owner, trans_redundant
     )
-    u = manifold.translation_at(R_ref).project(T_init[:3, :3] @ anchor + T_init[:3, 3])
+    u = translation.project(T_init[:3, :3] @ anchor + T_init[:3, 3])
     T_solved = np.eye(4)
     T_solved[:3, :3], T_solved[:3, 3] = R_ref, u - R_ref @ anchor
     residuals = _residuals(T_solved, rot_parts, rot_owner, terms, term_owner)
@@ -206,10 +205,11 @@ def _residuals(
     the parts already separated for this object instead of separating again.
     """
     R, t = T[:3, :3], T[:3, 3]
+    R_list = R.tolist()
     out: dict[int, float] = {}
     for part, idx in zip(rot_parts, rot_owner, strict=True):
         w, b, theta = part.item
-        err = abs(float(angle_between(w, R @ b)) - theta)
+        err = abs(v3.angle(v3.vec(w), v3.matvec(R_list, v3.vec(b))) - theta)
         out[idx] = max(out.get(idx, 0.0), err)
     for tagged, idx in zip(terms, term_owner, strict=True):
         term: _TransTerm = tagged.item

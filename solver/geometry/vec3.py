@@ -1,0 +1,97 @@
+"""Single 3-vectors as plain float tuples: the scalar twin of :mod:`rotations`.
+
+The exact solver's constraint processing works on a handful of vectors per
+solve, where numpy's per-call cost (about a microsecond) dominates the
+arithmetic. These functions do the same maths on ``(x, y, z)`` tuples; the
+tests check them against the batched numpy versions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "Vec",
+    "vec",
+    "dot",
+    "cross",
+    "norm",
+    "unit",
+    "scale",
+    "add",
+    "sub",
+    "angle",
+    "matvec",
+    "two_vector_pair_rotation",
+]
+
+Vec = tuple[float, float, float]
+
+
+def vec(v: np.ndarray | Vec) -> Vec:
+    """A float tuple from a (3,) array or sequence."""
+    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
+    return (float(x), float(y), float(z))
+
+
+def dot(a: Vec, b: Vec) -> float:
+    """``a . b``."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross(a: Vec, b: Vec) -> Vec:
+    """``a x b``."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def norm(a: Vec) -> float:
+    """``|a|``."""
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def unit(a: Vec) -> Vec:
+    """``a / |a|`` (the zero vector stays zero)."""
+    n = norm(a)
+    return (a[0] / n, a[1] / n, a[2] / n) if n > 0 else (0.0, 0.0, 0.0)
+
+
+def scale(s: float, a: Vec) -> Vec:
+    """``s a``."""
+    return (s * a[0], s * a[1], s * a[2])
+
+
+def add(a: Vec, b: Vec) -> Vec:
+    """``a + b``."""
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def sub(a: Vec, b: Vec) -> Vec:
+    """``a - b``."""
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def angle(a: Vec, b: Vec) -> float:
+    """Angle (rad, in [0, pi]) between ``a`` and ``b``, as ``atan2(|a x b|, a . b)``."""
+    return math.atan2(norm(cross(a, b)), dot(a, b))
+
+
+def matvec(R: list[list[float]], a: Vec) -> Vec:
+    """``R a`` with ``R`` as nested lists (3 x 3)."""
+    r0, r1, r2 = R
+    return (
+        r0[0] * a[0] + r0[1] * a[1] + r0[2] * a[2],
+        r1[0] * a[0] + r1[1] * a[1] + r1[2] * a[2],
+        r2[0] * a[0] + r2[1] * a[1] + r2[2] * a[2],
+    )
+
+
+def two_vector_pair_rotation(a: Vec, b: Vec, d: Vec, e: Vec) -> np.ndarray:
+    """R_vv((a, b) -> (d, e)) of thesis eqs. (A.2)-(A.4) for one pair of pairs: (3, 3)."""
+    a, d = unit(a), unit(d)
+    ba = unit(sub(b, scale(dot(a, b), a)))
+    ed = unit(sub(e, scale(dot(d, e), d)))
+    src = np.array([a, ba, cross(a, ba)])  # rows: the source basis
+    dst = np.array([d, ed, cross(d, ed)])
+    return dst.T @ src
