@@ -49,6 +49,13 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except (click.exceptions.ClickException, click.exceptions.Exit, click.Abort):
             raise
+        except BrokenPipeError:
+            # the reader went away (`cstr solve --json t.json | head`): not an error of ours
+            import os
+            import sys
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            ctx.exit(0)
         except (Exception, KeyboardInterrupt) as err:
             code, message = _exit_code(err)
             if ctx.params.get("debug"):

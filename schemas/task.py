@@ -34,6 +34,7 @@ from cstr.schemas.names import SOLVER_NAMES
 from cstr.solver.catalogue import (
     CONSTRAINT_TYPES,
     FEATURE_KEYS,
+    SIGNED_DISTANCE,
     Bounds,
     constraint_types_for,
     split_geometries,
@@ -372,6 +373,16 @@ class Constraint(BaseModel):
                 issues.append((("value",), "give either 'value' or 'min'/'max', not both"))
             if self.min is not None and self.max is not None and self.min > self.max:
                 issues.append((("min",), f"min ({self.min:g}) is greater than max ({self.max:g})"))
+            if self.type == "distance" and self.geometries not in SIGNED_DISTANCE:
+                issues.extend(
+                    (
+                        (key,),
+                        f"a {self.geometries} distance is not signed: it must be >= 0, "
+                        f"got {getattr(self, key):g}",
+                    )
+                    for key in given
+                    if getattr(self, key) < 0
+                )
             if self.type == "angle":
                 issues.extend(
                     ((key,), f"an angle must be in [0, pi] radians, got {getattr(self, key):g}")

@@ -19,6 +19,7 @@ __all__ = [
     "FeatureKeys",
     "CONSTRAINT_TYPES",
     "DIRECTED_KEY",
+    "SIGNED_DISTANCE",
     "constraint_types_for",
     "split_geometries",
 ]
@@ -119,6 +120,11 @@ CONSTRAINT_TYPES: Mapping[str, Mapping[str, Bounds]] = MappingProxyType(
     }
 )
 """Geometry pair -> {constraint type -> bounds it takes} (thesis Tables 2.2, 3.3)."""
+
+
+SIGNED_DISTANCE: frozenset[str] = frozenset({"plane_point", "plane_plane", "plane_line"})
+"""Pairs whose ``distance`` is signed along the fixed plane's normal (thesis Table 3.3);
+every other distance is Euclidean and must not be negative."""
 
 
 def split_geometries(geometries: str) -> tuple[str, str] | None:

@@ -112,21 +112,14 @@ def _constraint(index: int, c: ConstraintModel) -> ConstraintSpec:
 def build_problem(task: Task, task_file: Path | None = None) -> Problem:
     """Turn a validated task model into a :class:`Problem`.
 
-    Objects missing from ``objectPoses`` but named by a ``poseIndex`` start at
-    the identity. With a single object and no ``fixedPoseId``, the lowest id is
-    fixed.
+    Objects implied only by a ``poseIndex`` (no ``objectPoses``) start at the
+    identity. A task with a single object has it fixed.
     """
-    objects: dict[int, ObjectSpec] = {}
-    ids = {c.fixed.pose_index for c in task.constraints} | {
-        c.constrained.pose_index for c in task.constraints
+    objects = {
+        o.id: ObjectSpec(o.id, o.name, np.asarray(o.transformation, dtype=float), False, o.file)
+        for o in task.objects
     }
-    for o in task.object_poses:
-        objects[o.id] = ObjectSpec(
-            o.id, o.name, np.asarray(o.transformation, dtype=float), False, o.file
-        )
-    for i in sorted(ids - objects.keys()):
-        objects[i] = ObjectSpec(i, None, np.eye(4), False)
-    fixed_id = task.fixed_pose_id if task.fixed_pose_id is not None else min(objects)
+    fixed_id = task.fixed_pose_id if task.fixed_pose_id is not None else next(iter(objects))
     objects[fixed_id] = objects[fixed_id]._replace(fixed=True)
     params = task.solver_params
     return Problem(

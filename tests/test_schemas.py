@@ -321,6 +321,11 @@ REJECTIONS = {
         "constraints[0].min",
         "min (0.3) is greater than max (0.1)",
     ),
+    "negative euclidean distance": (
+        _replace_constraint(_points({"value": -0.1})),
+        "constraints[0].value",
+        "a point_point distance is not signed: it must be >= 0, got -0.1",
+    ),
     "angle above pi": (
         _replace_constraint(_planes(type="angle", max=4.0)),
         "constraints[0].max",
