@@ -15,6 +15,7 @@ plane-line -> point rows and their degenerate cases.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from types import MappingProxyType
 from typing import NamedTuple
@@ -27,14 +28,18 @@ from cstr.solver.geometry import vec3 as v3
 from cstr.solver.geometry.rotations import (
     axis_angle_matrix,
     cross,
+    normalize,
     rotation_angle,
 )
 from cstr.solver.geometry.tolerances import ANGLE_TOL, LENGTH_TOL
+from cstr.solver.manifolds.bounded import Annulus, Ellipse, Polytope, Shell, ThickCylinder
 from cstr.solver.manifolds.rotation import (
     SO3,
     FixedRotation,
     OneAngle,
+    OneAngleMinMax,
     OneParallel,
+    OneParallelArc,
     RotationManifold,
 )
 from cstr.solver.manifolds.translation import (
@@ -98,39 +103,167 @@ class DiscreteRotations(RotationManifold):
 def combine_rotations(
     parts: Sequence[Tagged],
 ) -> tuple[RotationManifold, set[int]]:
-    """Fold rotation parts ``(w, b, theta)`` into one rotation manifold.
+    """Fold rotation parts ``(w, b, lo, hi)`` into one rotation manifold.
 
     Rules (Tables 2.5, 3.2): none -> SO3; one parallel pair -> OneParallel;
     two non-parallel parallel pairs -> TwoParallel (R_vv, eq. A.4); an angle
     part -> OneAngle; an angle part on a OneParallel -> at most two rotations
-    (closed form of ``A + B cos(phi) + C sin(phi) = cos(theta)``); any part on a
-    fixed set is checked for consistency.
+    (closed form of ``A + B cos(phi) + C sin(phi) = cos(theta)``); an angle band
+    alone -> OneAngleMinMax, on a OneParallel -> an arc of it (OneParallelArc);
+    any part on a fixed set is checked for consistency. Equalities are folded
+    before bands.
 
     Args:
-        parts: ``Tagged((w, b, theta), constraint name)`` with unit (3,) ``w``
-            (world) and ``b`` (body) directions, asking ``angle(w, R b) = theta``.
+        parts: ``Tagged((w, b, lo, hi), constraint name)`` with unit (3,) ``w``
+            (world) and ``b`` (body) directions, asking ``lo <= angle(w, R b) <= hi``.
 
     Returns:
         The manifold and the indices (into ``parts``) of redundant parts.
     """
     redundant: set[int] = set()
-    order = sorted(range(len(parts)), key=lambda i: 0 if _is_parallel(parts[i].item[2]) else 1)
+
+    def rank(i: int) -> int:
+        _, _, lo, hi = parts[i].item
+        if hi - lo > ANGLE_TOL:
+            return 2
+        return 0 if _is_parallel(lo) else 1
+
     state: _RotState | None = None
-    for i in order:
-        w_arr, b_arr, theta = parts[i].item
+    for i in sorted(range(len(parts)), key=rank):
+        w_arr, b_arr, lo, hi = parts[i].item
         w, b = v3.vec(w_arr), v3.vec(b_arr)
-        theta = float(theta)
+        lo, hi = float(lo), float(hi)
         name = parts[i].source
-        if _is_parallel(theta) and theta > _HALF:
-            b, theta = v3.scale(-1.0, b), 0.0  # angle pi to b == angle 0 to -b
-        if state is None:
-            manifold = OneParallel(w, b) if _is_parallel(theta) else OneAngle(w, b, theta)
-            state = _RotState(manifold, (name,), w, b)
-            continue
-        state, was_redundant = _add_rotation(state, w, b, theta, name)
+        if hi - lo > ANGLE_TOL:
+            if lo <= 0.0 and hi >= np.pi:
+                redundant.add(i)  # every angle is allowed
+                continue
+            if state is None:
+                state = _RotState(OneAngleMinMax(w, b, lo, hi), (name,), w, b)
+                continue
+            state, was_redundant = _add_band(state, w, b, lo, hi, name)
+        else:
+            theta = lo
+            if _is_parallel(theta) and theta > _HALF:
+                b, theta = v3.scale(-1.0, b), 0.0  # angle pi to b == angle 0 to -b
+            if state is None:
+                manifold = OneParallel(w, b) if _is_parallel(theta) else OneAngle(w, b, theta)
+                state = _RotState(manifold, (name,), w, b)
+                continue
+            state, was_redundant = _add_rotation(state, w, b, theta, name)
         if was_redundant:
             redundant.add(i)
     return (SO3() if state is None else state.manifold), redundant
+
+
+def _add_band(
+    state: _RotState, w: v3.Vec, b: v3.Vec, lo: float, hi: float, name: str
+) -> tuple[_RotState, bool]:
+    """Add ``lo <= angle(w, R b) <= hi`` to the rotation set folded so far."""
+    m = state.manifold
+    first = state.sources[0]
+    grown = state.sources + (name,)
+
+    def inside(angle: float) -> bool:
+        return lo - _SAME_ANGLE <= angle <= hi + _SAME_ANGLE
+
+    if isinstance(m, (FixedRotation, DiscreteRotations)):
+        cands = [m.R] if isinstance(m, FixedRotation) else list(m.rotations)
+        ok = [inside(v3.angle(w, v3.matvec(R.tolist(), b))) for R in cands]
+        if all(ok):
+            return state, True
+        if not any(ok):
+            raise InconsistentConstraints(
+                state.sources[-1], name, "the fixed orientation leaves the allowed angle range"
+            )
+        kept = [R for R, good in zip(cands, ok, strict=True) if good]
+        man = FixedRotation(kept[0]) if len(kept) == 1 else DiscreteRotations(np.stack(kept))
+        return state._replace(manifold=man, sources=grown), False
+    if isinstance(m, (OneParallel, OneParallelArc)):
+        base = m if isinstance(m, OneParallel) else m.base
+        w1, b1 = state.w, state.b
+        if _parallel(w, w1) or _parallel(b, b1):
+            if _parallel(w, w1):
+                s = 1.0 if v3.dot(w, w1) > 0 else -1.0
+                ang = v3.angle(v3.scale(s, b1), b)
+            else:
+                s = 1.0 if v3.dot(b, b1) > 0 else -1.0
+                ang = v3.angle(w, v3.scale(s, w1))
+            if inside(ang):
+                return state, True
+            raise InconsistentConstraints(
+                first, name, "the angle they fix together lies outside the allowed range"
+            )
+        arcs = _band_on_circle(base, np.array(w), np.array(b), lo, hi)
+        if isinstance(m, OneParallelArc):
+            arcs = _intersect_intervals(m.intervals, arcs)
+        if not arcs:
+            raise InconsistentConstraints(
+                first, name, "no rotation about the first constraint's axis reaches the range"
+            )
+        if arcs == [(-np.pi, np.pi)]:
+            return state, True
+        return state._replace(manifold=OneParallelArc(base, arcs), sources=grown), False
+    if isinstance(m, OneAngleMinMax) and _parallel(w, state.w) and _parallel(b, state.b):
+        if v3.dot(w, state.w) > 0 and v3.dot(b, state.b) > 0:
+            lo2, hi2 = max(lo, m.theta_min), min(hi, m.theta_max)
+            if lo2 > hi2 + _SAME_ANGLE:
+                raise InconsistentConstraints(first, name, "their angle ranges do not overlap")
+            man = OneAngleMinMax(m.w, m.b, lo2, max(lo2, hi2))
+            return state._replace(manifold=man, sources=grown), False
+    raise UnsupportedCombination(
+        [first, name],
+        "two independent angle constraints need the TwoAngle rotation manifolds (Table 2.5), "
+        "not available in the exact solver yet",
+    )
+
+
+def _band_on_circle(
+    m: OneParallel, w: np.ndarray, b: np.ndarray, lo: float, hi: float
+) -> list[tuple[float, float]]:
+    """Intervals of ``phi`` in [-pi, pi] where ``lo <= angle(w, R_AA(w1, phi) R_0 b) <= hi``."""
+    k = np.asarray(m.w)
+    R0 = np.asarray(m.rotation_at(np.zeros((1,)))).reshape(3, 3)
+    bp = R0 @ b
+    b_perp = bp - np.dot(k, bp) * k
+    A = float(np.dot(w, k) * np.dot(k, bp))
+    B = float(np.dot(w, b_perp))
+    C = float(np.dot(w, cross(k, b_perp)))
+    rho = float(np.hypot(B, C))
+    base = float(np.arctan2(C, B))
+    cuts = [-np.pi, np.pi]
+    for c in (np.cos(lo), np.cos(hi)):
+        if rho > 0 and abs((c - A) / rho) <= 1:
+            d = float(np.arccos((c - A) / rho))
+            cuts += [
+                float(np.angle(np.exp(1j * (base + d)))),
+                float(np.angle(np.exp(1j * (base - d)))),
+            ]
+    cuts = sorted(cuts)
+    out: list[tuple[float, float]] = []
+    for a, z in zip(cuts[:-1], cuts[1:], strict=True):
+        if z - a <= 1e-12:
+            continue
+        mid = (a + z) / 2
+        ang = float(np.arccos(np.clip(A + B * np.cos(mid) + C * np.sin(mid), -1, 1)))
+        if lo - 1e-12 <= ang <= hi + 1e-12:
+            if out and abs(out[-1][1] - a) <= 1e-12:
+                out[-1] = (out[-1][0], z)
+            else:
+                out.append((a, z))
+    return out
+
+
+def _intersect_intervals(
+    a: list[tuple[float, float]], b: list[tuple[float, float]]
+) -> list[tuple[float, float]]:
+    out = []
+    for a0, a1 in a:
+        for b0, b1 in b:
+            lo, hi = max(a0, b0), min(a1, b1)
+            if hi > lo:
+                out.append((lo, hi))
+    return sorted(out)
 
 
 class _RotState(NamedTuple):
@@ -398,6 +531,66 @@ def _sphere_sphere(s1: Sphere, s2: Sphere) -> TranslationManifold | bool | None:
     return Circle(s1.p + x * n, n, float(np.sqrt(r2)))
 
 
+def _plane_thick_cylinder(pl: Plane, cy: ThickCylinder) -> TranslationManifold | bool | None:
+    """Plane normal to a thick cylinder's axis -> annulus (Table 3.2, circle row with bounds)."""
+    c = abs(float(np.dot(pl.n, cy.a)))
+    if abs(c - 1) > ANGLE_TOL:
+        return None  # an elliptic annulus: no manifold for it yet
+    s = float(np.dot(pl.p - cy.p, cy.a))
+    if not cy.s_min - LENGTH_TOL <= s <= cy.s_max + LENGTH_TOL:
+        return False
+    return Annulus(cy.p + s * cy.a, cy.a, cy.r_min, cy.r_max)
+
+
+def _plane_cylinder_any(pl: Plane, cy: Cylinder) -> TranslationManifold | bool | None:
+    """Plane and cylinder surface: a circle when normal to the axis, else an ellipse."""
+    c = abs(float(np.dot(pl.n, cy.a)))
+    if abs(c - 1) <= ANGLE_TOL or c <= ANGLE_TOL:
+        return _plane_cylinder(pl, cy)
+    if cy.h is not None:
+        return None
+    t = float(np.dot(pl.p - cy.p, pl.n) / np.dot(cy.a, pl.n))
+    centre = cy.p + t * cy.a
+    minor = normalize(cross(cy.a, pl.n))
+    major = cross(pl.n, minor)
+    return Ellipse(centre, pl.n, major, cy.r / c, cy.r)
+
+
+def _plane_shell(pl: Plane, sh: Shell) -> TranslationManifold | bool:
+    """Plane through a spherical shell -> annulus (or disc)."""
+    d = abs(float(np.dot(sh.p - pl.p, pl.n)))
+    if d > sh.r_max + LENGTH_TOL:
+        return False
+    centre = sh.p - float(np.dot(sh.p - pl.p, pl.n)) * pl.n
+    r_lo = float(np.sqrt(max(sh.r_min**2 - d**2, 0.0)))
+    r_hi = float(np.sqrt(max(sh.r_max**2 - d**2, 0.0)))
+    return Point(centre) if r_hi <= LENGTH_TOL else Annulus(centre, pl.n, r_lo, r_hi)
+
+
+def _slab_along_axis(sl: Polytope, cy: TranslationManifold) -> TranslationManifold | bool | None:
+    """A slab normal to a (thick) cylinder's axis bounds it axially (Table 3.2, last row)."""
+    if len(sl.E) or len(sl.N) != 1:
+        return None
+    n = sl.N[0]
+    c = float(np.dot(n, cy.a))
+    if abs(abs(c) - 1) > ANGLE_TOL:
+        return None
+    base = float(np.dot(n, cy.p))
+    lo, hi = (sl.lo[0] - base) / c, (sl.hi[0] - base) / c
+    lo, hi = min(lo, hi), max(lo, hi)
+    if isinstance(cy, ThickCylinder):
+        if hi < cy.s_min - LENGTH_TOL or lo > cy.s_max + LENGTH_TOL:
+            return False
+        return cy.with_axial_bounds(lo, hi)
+    half = math.inf if cy.h is None else cy.h / 2
+    lo, hi = max(lo, -half), min(hi, half)
+    if lo > hi + LENGTH_TOL:
+        return False
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return None
+    return Cylinder(cy.p + (lo + hi) / 2 * cy.a, cy.a, cy.r, hi - lo)
+
+
 def _same_shape(m1: TranslationManifold, m2: TranslationManifold) -> bool:
     """True if two curved manifolds of one type are the same set (redundant)."""
     pts = m2.sample(8, np.random.default_rng(0), extent=1.0)
@@ -416,8 +609,12 @@ TRANSLATION_RULES: Mapping[tuple[type, type], Callable] = MappingProxyType(
         **{(a, b): intersect_affine for a in _AFFINE for b in _AFFINE if Point not in (a, b)},
         (Plane, Sphere): _plane_sphere,
         (Sphere, Plane): _swap(_plane_sphere),
-        (Plane, Cylinder): _plane_cylinder,
-        (Cylinder, Plane): _swap(_plane_cylinder),
+        (Plane, Cylinder): _plane_cylinder_any,
+        (Cylinder, Plane): _swap(_plane_cylinder_any),
+        (Plane, ThickCylinder): _plane_thick_cylinder,
+        (Plane, Shell): _plane_shell,
+        (Polytope, ThickCylinder): _slab_along_axis,
+        (Polytope, Cylinder): _slab_along_axis,
         (Line, Sphere): _line_quadric_points,
         (Line, Cylinder): _line_quadric_points,
         (Line, Circle): _line_quadric_points,
@@ -448,6 +645,69 @@ def _points_filter_keep(m1: TranslationManifold, m2: TranslationManifold):
     return m1 if res is True else res
 
 
+def _with_slabs(
+    acc: AffineAccumulator,
+    slabs: list[tuple[int, np.ndarray, float, float]],
+    parts: Sequence[Tagged],
+    redundant: set[int],
+    sources: list[str],
+) -> TranslationManifold:
+    """Cut the accumulated affine set by slabs (Table 3.2 min-max rows, Fig. 3.5).
+
+    A slab whose normal is fixed on the affine set is checked (redundant or
+    contradicting); parallel slabs are merged; a slab squeezed to one value
+    becomes an equality. The rest bound a :class:`Polytope`.
+    """
+    kept: list[tuple[int, np.ndarray, float, float]] = []
+    for i, n, lo, hi in slabs:
+        name = parts[i].source
+        for j, (k, n2, lo2, hi2) in enumerate(kept):
+            c = float(n @ n2)
+            if abs(abs(c) - 1) <= ANGLE_TOL:  # parallel: intersect the intervals along n2
+                a, b = (lo, hi) if c > 0 else (-hi, -lo)
+                new_lo, new_hi = max(lo2, a), min(hi2, b)
+                if new_lo > new_hi + 10 * LENGTH_TOL:
+                    raise InconsistentConstraints(
+                        parts[k].source, name, "their bands do not overlap"
+                    )
+                if (new_lo, new_hi) == (lo2, hi2):
+                    redundant.add(i)
+                kept[j] = (k, n2, new_lo, max(new_lo, new_hi))
+                break
+        else:
+            kept.append((i, np.asarray(n, dtype=float), float(lo), float(hi)))
+    open_slabs = []
+    for i, n, lo, hi in kept:
+        name = parts[i].source
+        if hi - lo <= LENGTH_TOL:  # squeezed to a plane
+            status, other = acc.add([(tuple(n.tolist()), (lo + hi) / 2)], name)
+            if status == "contradicts":
+                raise InconsistentConstraints(other, name, "their positions do not meet")
+            continue
+        open_slabs.append((i, n, lo, hi))
+    E = np.array([e for e, _ in acc.basis]).reshape(-1, 3)
+    x = acc.point()
+    final_n, final_lo, final_hi = [], [], []
+    for i, n, lo, hi in open_slabs:
+        free = n - E.T @ (E @ n) if len(E) else n
+        if np.linalg.norm(free) <= ANGLE_TOL:  # constant on the affine set
+            val = float(n @ x)
+            if not lo - 10 * LENGTH_TOL <= val <= hi + 10 * LENGTH_TOL:
+                raise InconsistentConstraints(
+                    acc.basis[-1][1],
+                    parts[i].source,
+                    "the band excludes every position the other constraint allows",
+                )
+            redundant.add(i)
+            continue
+        final_n.append(n)
+        final_lo.append(lo)
+        final_hi.append(hi)
+    if not final_n:
+        return _affine_result(acc)
+    return Polytope(E, x, np.array(final_n), np.array(final_lo), np.array(final_hi))
+
+
 def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, set[int]]:
     """Intersect translation manifolds of one anchor point (Table 3.2).
 
@@ -470,8 +730,18 @@ def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, 
     acc = AffineAccumulator()
     sources: list[str] = []
     curved: list[int] = []
+    slabs: list[tuple[int, np.ndarray, float, float]] = []
     for i, part in enumerate(parts):
         m = part.item
+        if isinstance(m, Polytope):
+            eq = [(tuple(e.tolist()), float(e @ m.p)) for e in m.E]
+            status, other = acc.add(eq, part.source) if eq else ("redundant", None)
+            if status == "contradicts":
+                raise InconsistentConstraints(other, part.source, "their positions do not meet")
+            slabs += [(i, n, lo, hi) for n, lo, hi in zip(m.N, m.lo, m.hi, strict=True)]
+            if status == "reduced":
+                sources.append(part.source)
+            continue
         if not isinstance(m, _AFFINE):
             curved.append(i)
             continue
@@ -484,11 +754,11 @@ def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, 
             redundant.add(i)
         else:
             sources.append(part.source)
-    current = _affine_result(acc)
+    current = _with_slabs(acc, slabs, parts, redundant, sources)
     if not curved:
         return current, redundant
     curved.sort(key=lambda i: parts[i].item.dof)
-    if acc.rank == 0:
+    if acc.rank == 0 and not slabs:
         first = curved.pop(0)
         current = parts[first].item
         sources.append(parts[first].source)

@@ -23,6 +23,7 @@ free; a translation part leaves the shape's tangent directions free).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import NamedTuple
@@ -32,6 +33,7 @@ import numpy as np
 from cstr.solver.errors import UnsupportedCombination
 from cstr.solver.geometry.features import Feature
 from cstr.solver.geometry.rotations import angle_between, perpendicular_basis
+from cstr.solver.manifolds.bounded import Polytope, Shell, ThickCylinder
 from cstr.solver.manifolds.translation import (
     Circle,
     Cylinder,
@@ -49,6 +51,7 @@ __all__ = [
     "TranslationPart",
     "Decomposition",
     "DECOMPOSITIONS",
+    "bounds",
     "decompose",
     "residual",
 ]
@@ -67,11 +70,19 @@ class AffineSet(NamedTuple):
 
 
 class RotationPart(NamedTuple):
-    """``angle(v_f, v_c) = theta``: ``v_f`` of the fixed, ``v_c`` of the constrained feature."""
+    """``lo <= angle(v_f, v_c) <= hi``: ``v_f`` of the fixed, ``v_c`` of the constrained feature.
+
+    ``lo == hi`` for an equality (parallel: 0, opposite: pi, perpendicular: pi/2).
+    """
 
     v_fixed: np.ndarray
     v_constrained: np.ndarray
-    theta: float
+    lo: float
+    hi: float
+
+    def violation(self, angle: float) -> float:
+        """How far ``angle`` (rad) lies outside ``[lo, hi]``."""
+        return max(self.lo - angle, angle - self.hi, 0.0)
 
 
 class TranslationPart(NamedTuple):
@@ -121,45 +132,82 @@ def _plane_set(p: np.ndarray, n: np.ndarray) -> AffineSet:
     return AffineSet(p, n[None, :])
 
 
-def _equal_value(spec: ConstraintSpec) -> float:
-    """The single value of a distance/angle constraint (``value``, or ``min == max``)."""
+def bounds(spec: ConstraintSpec, signed: bool = False) -> tuple[float, float]:
+    """``(lo, hi)`` of a distance/angle constraint: ``value`` twice, or ``min``/``max``.
+
+    A missing ``min`` is ``-inf`` for a signed distance and 0 otherwise; a
+    missing ``max`` is ``+inf``. Types without bounds give ``(0, 0)``.
+    """
     if spec.value is not None:
-        return float(spec.value)
-    if spec.lower is not None and spec.upper is not None and spec.lower == spec.upper:
-        return float(spec.lower)
-    raise UnsupportedCombination(
-        [spec.name],
-        f"{spec.type} with min/max bounds needs the inequality manifolds (Table 2.5 MinMax); "
-        "not available in the exact solver yet",
-    )
+        return float(spec.value), float(spec.value)
+    if spec.lower is None and spec.upper is None:
+        return 0.0, 0.0
+    lo = spec.lower if spec.lower is not None else (-math.inf if signed else 0.0)
+    hi = spec.upper if spec.upper is not None else math.inf
+    return float(lo), float(hi)
 
 
-def _same(spec: ConstraintSpec) -> float:
+def _same(spec: ConstraintSpec) -> tuple[float, float]:
     """Angle for 'directions the same' (0), or opposite with ``flip`` (pi)."""
-    return np.pi if spec.flip else 0.0
+    return (np.pi, np.pi) if spec.flip else (0.0, 0.0)
 
 
-def _opposite(spec: ConstraintSpec) -> float:
+def _opposite(spec: ConstraintSpec) -> tuple[float, float]:
     """Angle for 'directions opposite' (pi, the CAD mate), or the same with ``flip`` (0)."""
-    return 0.0 if spec.flip else np.pi
+    return (0.0, 0.0) if spec.flip else (np.pi, np.pi)
 
 
-def _angle_rule(spec: ConstraintSpec, theta: float) -> float:
+def _perpendicular(spec: ConstraintSpec) -> tuple[float, float]:
+    return _HALF_PI, _HALF_PI
+
+
+def _angle_range(spec: ConstraintSpec) -> tuple[float, float]:
     """``angle`` type: to the constrained direction, or to its negation with ``flip``."""
-    return np.pi - theta if spec.flip else theta
+    lo, hi = bounds(spec)
+    return (np.pi - hi, np.pi - lo) if spec.flip else (lo, hi)
+
+
+def _plane_line_angle(spec: ConstraintSpec) -> tuple[float, float]:
+    # line-plane angle a <=> angle(normal, direction) = pi/2 - a (Table 2.2)
+    lo, hi = _angle_range(spec)
+    return _HALF_PI - hi, _HALF_PI - lo
 
 
 # --- rules: (f, c, spec) -> Decomposition ---------------------------------------------------
 
 
-def _rot(f_dir: np.ndarray, c_dir: np.ndarray, theta: float) -> tuple[RotationPart, ...]:
-    return (RotationPart(f_dir, c_dir, float(theta)),)
+def _rot(f_dir: np.ndarray, c_dir: np.ndarray, rng: tuple[float, float]) -> tuple[RotationPart]:
+    return (RotationPart(f_dir, c_dir, float(rng[0]), float(rng[1])),)
+
+
+def _offset_plane(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
+    """The fixed plane moved by the signed distance, or the slab between the bounds (Fig. 3.5a)."""
+    lo, hi = bounds(spec, signed=True) if spec.type == "distance" else (0.0, 0.0)
+    if lo == hi:
+        return Plane(f.point + lo * f.axis, f.axis)
+    off = float(f.axis @ f.point)
+    return Polytope(np.zeros((0, 3)), np.zeros(3), f.axis[None], [lo + off], [hi + off])
+
+
+def _around_point(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
+    """Point, sphere, or shell between the bounds around the fixed point."""
+    lo, hi = bounds(spec) if spec.type == "distance" else (0.0, 0.0)
+    if lo == hi:
+        return Point(f.point) if lo == 0 else Sphere(f.point, lo)
+    return Shell(f.point, lo, hi)
+
+
+def _around_axis(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
+    """Axis, cylinder, or thick cylinder between the bounds around the fixed axis (Fig. 2.2j)."""
+    lo, hi = bounds(spec) if spec.type == "distance" else (0.0, 0.0)
+    if lo == hi:
+        return Line(f.point, f.axis) if lo == 0 else Cylinder(f.point, f.axis, lo)
+    return ThickCylinder(f.point, f.axis, lo, hi)
 
 
 def plane_plane_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
     """Planes touch: normals opposite (or equal with flip), c's point on f's plane."""
-    offset = _equal_value(spec) if spec.type == "distance" else 0.0
-    shape = Plane(f.point + offset * f.axis, f.axis)
+    shape = _offset_plane(f, spec)
     return Decomposition(
         _rot(f.axis, c.axis, _opposite(spec)),
         (
@@ -170,7 +218,7 @@ def plane_plane_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Deco
     )
 
 
-def directions(theta_of: Callable[[ConstraintSpec], float]) -> Rule:
+def directions(theta_of: Callable[[ConstraintSpec], tuple[float, float]]) -> Rule:
     """A rule with only a rotation part between the two features' axes."""
 
     def rule(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
@@ -178,15 +226,6 @@ def directions(theta_of: Callable[[ConstraintSpec], float]) -> Rule:
 
     rule.__doc__ = "Rotation-only constraint between the features' directions."
     return rule
-
-
-def _angle_value(spec: ConstraintSpec) -> float:
-    return _angle_rule(spec, _equal_value(spec))
-
-
-def _plane_line_angle(spec: ConstraintSpec) -> float:
-    # angle between a line and a plane a <=> angle(normal, direction) = pi/2 - a (Table 2.2)
-    return _angle_rule(spec, _HALF_PI - _equal_value(spec))
 
 
 def axis_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
@@ -206,8 +245,7 @@ def axis_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decompositi
 
 def axis_distance(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
     """Parallel axes at a distance: c's axis on a cylinder around f's axis (Table 3.1)."""
-    d = _equal_value(spec)
-    shape: TranslationManifold = Line(f.point, f.axis) if d == 0 else Cylinder(f.point, f.axis, d)
+    shape = _around_axis(f, spec)
     return Decomposition(
         _rot(f.axis, c.axis, _same(spec)),
         (TranslationPart(shape, c.point, _line_set(c.point, c.axis), _line_set(f.point, f.axis)),),
@@ -238,7 +276,7 @@ def point_on(
                     c.point,
                     _point_set(c.point),
                     core_of(f),
-                    isinstance(shape, (Point, Sphere)),
+                    isinstance(shape, (Point, Sphere, Shell)),
                 ),
             ),
         )
@@ -247,21 +285,6 @@ def point_on(
         "Translation-only constraint: the constrained point on a shape of the fixed feature."
     )
     return rule
-
-
-def _sphere_or_point(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
-    d = _equal_value(spec) if spec.type == "distance" else 0.0
-    return Point(f.point) if d == 0 else Sphere(f.point, d)
-
-
-def _line_or_cylinder(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
-    d = _equal_value(spec) if spec.type == "distance" else 0.0
-    return Line(f.point, f.axis) if d == 0 else Cylinder(f.point, f.axis, d)
-
-
-def _offset_plane(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
-    d = _equal_value(spec) if spec.type == "distance" else 0.0
-    return Plane(f.point + d * f.axis, f.axis)
 
 
 def _centre(f: Feature) -> AffineSet:
@@ -279,7 +302,7 @@ def _plane(f: Feature) -> AffineSet:
 def plane_line_in(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
     """Line in (or parallel at a distance to) the plane: direction normal to n, a point on it."""
     return Decomposition(
-        _rot(f.axis, c.axis, _HALF_PI),
+        _rot(f.axis, c.axis, (_HALF_PI, _HALF_PI)),
         (
             TranslationPart(
                 _offset_plane(f, spec), c.point, _line_set(c.point, c.axis), _plane(f), False
@@ -292,7 +315,7 @@ def frame_transform(f: Feature, c: Feature, spec: ConstraintSpec) -> Decompositi
     """The constrained frame equals the fixed frame times ``target``: a fixed pose (Table 3.3)."""
     T = f.pose @ spec.target
     R_goal, R_c = T[:3, :3], c.rotation
-    rot = tuple(RotationPart(R_goal[:, i], R_c[:, i], 0.0) for i in (0, 2))
+    rot = tuple(RotationPart(R_goal[:, i], R_c[:, i], 0.0, 0.0) for i in (0, 2))
     return Decomposition(
         rot, (TranslationPart(Point(T[:3, 3]), c.point, _point_set(c.point), _point_set(T[:3, 3])),)
     )
@@ -313,10 +336,10 @@ _TANGENT = _not_yet(
 
 DECOMPOSITIONS: Mapping[tuple[str, str], Rule] = MappingProxyType(
     {
-        ("point_point", "coincident"): point_on(_sphere_or_point, _centre),
-        ("point_point", "distance"): point_on(_sphere_or_point, _centre),
-        ("line_point", "coincident"): point_on(_line_or_cylinder, _axis),
-        ("line_point", "distance"): point_on(_line_or_cylinder, _axis),
+        ("point_point", "coincident"): point_on(_around_point, _centre),
+        ("point_point", "distance"): point_on(_around_point, _centre),
+        ("line_point", "coincident"): point_on(_around_axis, _axis),
+        ("line_point", "distance"): point_on(_around_axis, _axis),
         ("plane_point", "coincident"): point_on(_offset_plane, _plane),
         ("plane_point", "distance"): point_on(_offset_plane, _plane),
         ("sphere_point", "coincident"): point_on(lambda f, s: Sphere(f.point, f.radius), _centre),
@@ -329,17 +352,17 @@ DECOMPOSITIONS: Mapping[tuple[str, str], Rule] = MappingProxyType(
         ("plane_plane", "coincident"): plane_plane_coincident,
         ("plane_plane", "distance"): plane_plane_coincident,
         ("plane_plane", "parallel"): directions(_same),
-        ("plane_plane", "perpendicular"): directions(lambda s: _HALF_PI),
-        ("plane_plane", "angle"): directions(_angle_value),
+        ("plane_plane", "perpendicular"): directions(_perpendicular),
+        ("plane_plane", "angle"): directions(_angle_range),
         ("line_line", "coincident"): axis_coincident,
         ("line_line", "parallel"): directions(_same),
-        ("line_line", "perpendicular"): directions(lambda s: _HALF_PI),
-        ("line_line", "angle"): directions(_angle_value),
+        ("line_line", "perpendicular"): directions(_perpendicular),
+        ("line_line", "angle"): directions(_angle_range),
         ("line_line", "distance"): axis_distance,
         ("cylinder_cylinder", "concentric"): axis_coincident,
         ("cylinder_cylinder", "parallel"): directions(_same),
-        ("cylinder_cylinder", "perpendicular"): directions(lambda s: _HALF_PI),
-        ("cylinder_cylinder", "angle"): directions(_angle_value),
+        ("cylinder_cylinder", "perpendicular"): directions(_perpendicular),
+        ("cylinder_cylinder", "angle"): directions(_angle_range),
         ("cylinder_cylinder", "distance"): axis_distance,
         ("circle_circle", "concentric"): centres_coincident,
         ("cylinder_line", "concentric"): axis_coincident,
@@ -349,7 +372,7 @@ DECOMPOSITIONS: Mapping[tuple[str, str], Rule] = MappingProxyType(
         ("circle_line", "tangent"): _TANGENT,
         ("plane_line", "coincident"): plane_line_in,
         ("plane_line", "distance"): plane_line_in,
-        ("plane_line", "parallel"): directions(lambda s: _HALF_PI),
+        ("plane_line", "parallel"): directions(_perpendicular),
         ("plane_line", "perpendicular"): directions(_same),
         ("plane_line", "angle"): directions(_plane_line_angle),
         ("frame_frame", "transform"): frame_transform,
@@ -375,10 +398,11 @@ def decompose(
 def residual(spec: ConstraintSpec, f_world: Feature, c_world: Feature) -> float:
     """Violation of ``spec`` with both features in the world frame: max over its parts.
 
-    Rotation parts contribute ``|angle(v_f, v_c) - theta|`` (rad), translation
-    parts the distance (m) from the point to the shape.
+    Rotation parts contribute how far the angle lies outside its bounds (rad),
+    translation parts the distance (m) from the point to the shape (0 inside a
+    bounded one).
     """
     parts = decompose(spec, f_world, c_world)
-    errs = [abs(float(angle_between(p.v_fixed, p.v_constrained)) - p.theta) for p in parts.rotation]
+    errs = [p.violation(float(angle_between(p.v_fixed, p.v_constrained))) for p in parts.rotation]
     errs += [float(p.shape.distance(p.q)) for p in parts.translation]
     return max(errs, default=0.0)

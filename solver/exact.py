@@ -151,7 +151,7 @@ def object_manifold(
         parts = decompose(spec, f, c)
         for p in parts.rotation:
             w, b = (p.v_constrained, p.v_fixed) if is_reversed else (p.v_fixed, p.v_constrained)
-            rot_parts.append(Tagged((w, b, p.theta), spec.name))
+            rot_parts.append(Tagged((w, b, p.lo, p.hi), spec.name))
             rot_owner.append(spec.index)
         for p in parts.translation:
             pinned = p.pinned_reversed if is_reversed else True
@@ -208,8 +208,9 @@ def _residuals(
     R_list = R.tolist()
     out: dict[int, float] = {}
     for part, idx in zip(rot_parts, rot_owner, strict=True):
-        w, b, theta = part.item
-        err = abs(v3.angle(v3.vec(w), v3.matvec(R_list, v3.vec(b))) - theta)
+        w, b, lo, hi = part.item
+        ang = v3.angle(v3.vec(w), v3.matvec(R_list, v3.vec(b)))
+        err = max(lo - ang, ang - hi, 0.0)
         out[idx] = max(out.get(idx, 0.0), err)
     for tagged, idx in zip(terms, term_owner, strict=True):
         term: _TransTerm = tagged.item

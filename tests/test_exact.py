@@ -322,14 +322,143 @@ def test_cycle_between_moving_objects_is_reported() -> None:
     assert set(err.value.objects) == {"o1", "o2"}
 
 
-def test_inequality_bounds_are_reported_unsupported_for_now() -> None:
-    case = CASES[1]
-    spec = ConstraintSpec(0, "gap", "plane_plane", "distance", False,
-                          feature("plane", [0, 0, 0], [0, 0, 1.0]),
-                          feature("plane", [0, 0, 0], [0, 0, 1.0]), 0, 1, lower=0.0, upper=0.1)
-    assert case.type == "distance"
-    with pytest.raises(UnsupportedCombination, match="gap"):
-        solve(_problem([spec], np.eye(4), np.eye(4)))
+def _signed(f: W, c: W) -> float:
+    return float(np.dot(f.a, c.p - f.p))
+
+
+RANGE_CASES = [
+    # (geometries, type, measured quantity, extra check, DoF, signed)
+    ("plane_plane", "distance", _signed, lambda f, c: _ang(c.a, -f.a), 4, True),
+    ("plane_point", "distance", _signed, lambda f, c: 0.0, 6, True),
+    ("plane_line", "distance", _signed, lambda f, c: abs(np.dot(f.a, c.a)), 5, True),
+    ("point_point", "distance", lambda f, c: float(np.linalg.norm(c.p - f.p)),
+     lambda f, c: 0.0, 6, False),
+    ("line_point", "distance", lambda f, c: _off_line(c.p, f), lambda f, c: 0.0, 6, False),
+    ("line_line", "distance", lambda f, c: _off_line(c.p, f), lambda f, c: _ang(c.a, f.a), 4,
+     False),
+    ("plane_plane", "angle", lambda f, c: _ang(f.a, c.a), lambda f, c: 0.0, 6, None),
+    ("line_line", "angle", lambda f, c: _ang(f.a, c.a), lambda f, c: 0.0, 6, None),
+]
+
+
+@pytest.mark.parametrize("geometries, type_, measure, extra, dof, signed", RANGE_CASES,
+                         ids=[f"{c[0]}-{c[1]}-range" for c in RANGE_CASES])
+@settings(max_examples=12, deadline=None)
+@given(seed=seeds)
+def test_min_max_constraint_keeps_the_quantity_in_its_band(
+    geometries, type_, measure, extra, dof, signed, seed: int
+) -> None:
+    """Inequalities (Tables 2.4, 2.5): in the band, inside stays put, nearest, DoF counted."""
+    rng = np.random.default_rng(seed)
+    kf, kc = geometries.split("_")
+    f, c = _feat(kf, rng), _feat(kc, rng)
+    if signed is None:
+        lo, hi = sorted(rng.uniform(0.2, np.pi - 0.2, size=2))
+    elif signed:
+        lo, hi = sorted(rng.uniform(-0.4, 0.4, size=2))
+    else:
+        lo, hi = sorted(rng.uniform(0.05, 0.6, size=2))
+    spec = ConstraintSpec(0, "c0", geometries, type_, False, f, c, 0, 1, lower=lo, upper=hi)
+    T_fixed, T0 = _pose(rng), _pose(rng)
+    sol = solve(_problem([spec], T_fixed, T0))
+    T = sol.objects[1].T_world_object
+    fw, cw = _world(f, T_fixed), _world(c, T)
+    assert lo - 1e-9 <= measure(fw, cw) <= hi + 1e-9
+    assert extra(fw, cw) < 1e-9
+    assert sol.dof == dof and sol.constraints[0].satisfied
+    # a pose inside the band is left unchanged
+    again = solve(_problem([spec], T_fixed, T)).objects[1].T_world_object
+    np.testing.assert_allclose(again, T, atol=1e-9)
+    m = object_manifold(1, [spec], {0: T_fixed}, T0).manifold
+    near = m.project(T[None] @ make_pose(rotvec_to_matrix(rng.normal(size=(300, 3)) * 0.05),
+                                         rng.normal(size=(300, 3)) * 0.05))
+    others = np.concatenate([near, m.sample(300, rng, extent=2.0)])
+    assert np.all(m.contains(others, 1e-7))
+    for weight in (0.3, 1.0, 3.0):
+        d_sol = pose_distance(T, T0, weight, m.anchor)
+        assert np.all(d_sol <= pose_distance(others, T0, weight, m.anchor) + 1e-9)
+
+
+def _slab(i: int, n, lo: float, hi: float, p=(0, 0, 0)) -> ConstraintSpec:
+    """plane_plane distance band with constrained plane normal -n (tray grasp, Fig. 4.7)."""
+    return ConstraintSpec(
+        i, f"c{i}", "plane_plane", "distance", False, feature("plane", [0, 0, 0], n),
+        feature("plane", p, -np.asarray(n, float)), 0, 1, lower=lo, upper=hi,
+    )
+
+
+@settings(max_examples=20, deadline=None)
+@given(seeds)
+def test_three_plane_bands_make_a_box(seed: int) -> None:
+    """Tray grasp (Fig. 4.7, Fig. 3.5c): three perpendicular distance bands -> Box, 3 DoF."""
+    rng = np.random.default_rng(seed)
+    T_fixed, T0 = _pose(rng), _pose(rng)
+    specs = [_slab(0, [1, 0, 0], -0.05, 0.05), _slab(1, [0, 1, 0], 0.0, 0.08),
+             _slab(2, [0, 0, 1], 0.0, 0.3)]
+    sol = solve(_problem(specs, T_fixed, T0))
+    ns = sol.objects[1].nullspace
+    assert (ns.rotation.name, ns.translation.name, ns.dof) == ("TwoParallel", "Box", 3)
+    T_rel = np.linalg.inv(T_fixed) @ sol.objects[1].T_world_object
+    np.testing.assert_allclose(T_rel[:3, :3], np.eye(3), atol=1e-9)
+    assert np.all(T_rel[:3, 3] >= [-0.05 - 1e-9, -1e-9, -1e-9])
+    assert np.all(T_rel[:3, 3] <= [0.05 + 1e-9, 0.08 + 1e-9, 0.3 + 1e-9])
+    np.testing.assert_allclose(ns.translation.params["lengths"], [0.1, 0.08, 0.3], atol=1e-9)
+    # the nearest point of a box is the clamped one (independent computation)
+    R_rel = T_rel[:3, :3]
+    T0_rel = np.linalg.inv(T_fixed) @ T0
+    expected = np.clip(T0_rel[:3, 3], [-0.05, 0, 0], [0.05, 0.08, 0.3])
+    anchor = sol.objects[1].nullspace.translation.params["anchor"]
+    u0 = T0_rel[:3, :3] @ anchor + T0_rel[:3, 3]
+    np.testing.assert_allclose(R_rel @ anchor + T_rel[:3, 3], np.clip(u0, [-0.05, 0, 0],
+                                                                       [0.05, 0.08, 0.3]),
+                               atol=1e-9)
+    assert expected.shape == (3,)
+
+
+def test_two_bands_make_an_infinite_parallelepiped_and_a_line_a_segment() -> None:
+    specs = [_slab(0, [1, 0, 0], -0.1, 0.1), _slab(1, [0, 1, 1], 0.0, 0.2)]
+    sol = solve(_problem(specs, np.eye(4), _pose(np.random.default_rng(5))))
+    assert sol.objects[1].nullspace.translation.name == "InfiniteParallelepiped"
+    assert sol.dof == 0 + 3
+    seg = [
+        ConstraintSpec(0, "c0", "line_point", "coincident", False,
+                       feature("line", [0, 0, 0], [1, 0, 0]), feature("point", [0, 0, 0]), 0, 1),
+        ConstraintSpec(1, "c1", "plane_point", "distance", False,
+                       feature("plane", [0, 0, 0], [1, 0, 0]), feature("point", [0, 0, 0]), 0, 1,
+                       lower=0.2, upper=0.5),
+    ]
+    T0 = make_pose(np.eye(3), [2.0, 1.0, 0.0])
+    sol = solve(_problem(seg, np.eye(4), T0))
+    ns = sol.objects[1].nullspace.translation
+    assert ns.name == "LineSegment" and sol.dof == 3 + 1
+    np.testing.assert_allclose(sorted([ns.params["start"][0], ns.params["end"][0]]), [0.2, 0.5])
+    np.testing.assert_allclose(sol.objects[1].T_world_object[:3, 3], [0.5, 0, 0], atol=1e-12)
+
+
+def test_bands_that_do_not_overlap_are_inconsistent() -> None:
+    specs = [_slab(0, [0, 0, 1], 0.0, 0.1), _slab(1, [0, 0, -1], 0.2, 0.3)]
+    with pytest.raises(InconsistentConstraints):
+        solve(_problem(specs, np.eye(4), np.eye(4)))
+
+
+def test_angle_band_on_a_one_parallel_is_an_arc() -> None:
+    """A OneParallel cut by an angle band (OneParallelArc): the angle stays in the band."""
+    rng = np.random.default_rng(9)
+    specs = [
+        ConstraintSpec(0, "axis", "line_line", "parallel", False, feature("line", [0, 0, 0],
+                       [0, 0, 1]), feature("line", [0, 0, 0], [0, 0, 1]), 0, 1),
+        ConstraintSpec(1, "tilt", "line_line", "angle", False, feature("line", [0, 0, 0],
+                       [1, 0, 0]), feature("line", [0, 0, 0], [1, 0, 0]), 0, 1,
+                       lower=0.2, upper=0.5),
+    ]
+    for _ in range(20):
+        T0 = _pose(rng)
+        sol = solve(_problem(specs, np.eye(4), T0))
+        R = sol.objects[1].T_world_object[:3, :3]
+        assert abs(R[2, 2] - 1) < 1e-9
+        assert 0.2 - 1e-9 <= _ang([1, 0, 0], R @ [1, 0, 0]) <= 0.5 + 1e-9
+        assert sol.objects[1].nullspace.rotation.name in ("OneParallelArc",)
+
 
 
 def _case(geometries: str, type_: str) -> Case:
@@ -414,3 +543,14 @@ def test_two_points_on_a_line_farther_apart_than_the_sphere_is_inconsistent() ->
     with pytest.raises(InconsistentConstraints) as err:
         solve(_problem([_spec_from(i, it) for i, it in enumerate(items)], np.eye(4), np.eye(4)))
     assert {err.value.first, err.value.second} == {"c0", "c1"}
+
+
+def test_two_independent_angle_constraints_are_reported_unsupported() -> None:
+    specs = [
+        ConstraintSpec(i, f"a{i}", "line_line", "angle", False, feature("line", [0, 0, 0], d),
+                       feature("line", [0, 0, 0], d), 0, 1, value=0.4)
+        for i, d in enumerate(([1.0, 0, 0], [0, 1.0, 0]))
+    ]
+    with pytest.raises(UnsupportedCombination) as err:
+        solve(_problem(specs, np.eye(4), np.eye(4)))
+    assert set(err.value.names) == {"a0", "a1"} and "TwoAngle" in str(err.value)

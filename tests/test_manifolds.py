@@ -7,7 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cstr.solver.geometry.rotations import normalize, random_rotations, rotation_angle
+from cstr.solver.geometry.rotations import (
+    normalize,
+    perpendicular_basis,
+    random_rotations,
+    rotation_angle,
+)
+from cstr.solver.manifolds.bounded import Annulus, Ellipse, Polytope, Shell, ThickCylinder
 from cstr.solver.manifolds.rotation import SO3, FixedRotation, OneAngle, OneParallel
 from cstr.solver.manifolds.translation import (
     R3,
@@ -37,6 +43,32 @@ def _translation_manifolds(rng: np.random.Generator):
         Cylinder(p, a, r),
         Cylinder(p, a, r, h=0.5),
         PointSet(rng.normal(size=(3, 3))),
+        *_bounded_manifolds(rng),
+    ]
+
+
+def _bounded_manifolds(rng: np.random.Generator):
+    p = rng.normal(size=3)
+    a = normalize(rng.normal(size=3))
+    N = normalize(rng.normal(size=(3, 3)))
+    lo = rng.uniform(-0.5, 0.0, size=3)
+    hi = lo + rng.uniform(0.1, 0.8, size=3)
+    r1, r2 = sorted(rng.uniform(0.05, 0.8, size=2))
+    E_plane = a[None, :]
+    n_in_plane = normalize(np.cross(a, N[0]))[None, :]
+    return [
+        Polytope(np.zeros((0, 3)), p, N[:1], lo[:1], hi[:1]),  # slab
+        Polytope(np.zeros((0, 3)), p, N[:2], lo[:2], hi[:2]),  # infinite parallelepiped
+        Polytope(np.zeros((0, 3)), p, N, lo, hi),  # parallelepiped
+        Polytope(np.zeros((0, 3)), p, np.eye(3), lo, hi),  # box
+        Polytope(np.zeros((0, 3)), p, N[:1], [-np.inf], hi[:1]),  # half-space
+        Polytope(E_plane, p, n_in_plane, lo[:1], hi[:1]),  # strip in a plane
+        Polytope(np.stack(perpendicular_basis(a)), p, N[:1], lo[:1], hi[:1]),  # segment
+        ThickCylinder(p, a, r1, r2),
+        ThickCylinder(p, a, 0.0, r2, -0.2, 0.3),
+        Shell(p, r1, r2),
+        Annulus(p, a, r1, r2),
+        Ellipse(p, a, N[0], r2 + 0.1, r1),
     ]
 
 
@@ -78,8 +110,21 @@ def test_translation_parametric_form_lies_on_the_manifold(seed: int) -> None:
     for m in _translation_manifolds(rng):
         if m.dof == 0 or isinstance(m, Cylinder) and m.h is not None:
             continue
+        if isinstance(m, (Polytope, ThickCylinder, Shell, Annulus)):
+            continue  # bounded: their parametric forms are clamped projections
         s = rng.uniform(-3, 3, size=(50, m.dof))
         assert np.all(m.contains(m.point_at(s), 1e-9)), m
+
+
+@settings(max_examples=10, deadline=None)
+@given(seeds)
+def test_bounded_projection_leaves_inside_points_unchanged(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for m in _bounded_manifolds(rng):
+        if m.dof < 3 and not isinstance(m, Polytope):
+            continue
+        inside = m.sample(200, rng, extent=1.0)
+        np.testing.assert_allclose(m.project(inside), inside, atol=1e-12)
 
 
 def test_degenerate_projections_return_members() -> None:

@@ -37,7 +37,15 @@ from cstr.solver.geometry.rotations import (
 from cstr.solver.geometry.tolerances import DEGENERATE_NORM
 from cstr.solver.solution import ManifoldInfo
 
-__all__ = ["RotationManifold", "SO3", "OneParallel", "FixedRotation", "OneAngle"]
+__all__ = [
+    "RotationManifold",
+    "SO3",
+    "OneParallel",
+    "FixedRotation",
+    "OneAngle",
+    "OneAngleMinMax",
+    "OneParallelArc",
+]
 
 
 def _mat(R: np.ndarray) -> np.ndarray:
@@ -210,3 +218,141 @@ class OneAngle(RotationManifold):
     def params(self) -> dict[str, object]:
         """Fixed axis, body axis and the angle between them."""
         return {"axis": _list(self.w), "bodyAxis": _list(self.b), "angle": self.theta}
+
+
+class OneAngleMinMax(RotationManifold):
+    """Rotations with ``theta_min <= angle(w, R b) <= theta_max`` (Table 2.5 OneAngleMinMax).
+
+    A region of SO(3), so 3 DoF by the result contract (a bounded manifold
+    counts its dimension). Projection: inside, unchanged; outside, the
+    OneAngle projection onto the nearer bound, ``rDiff`` of Table 2.5.
+    """
+
+    name = "OneAngleMinMax"
+    dof = 3
+
+    def __init__(self, w: np.ndarray, b: np.ndarray, theta_min: float, theta_max: float) -> None:
+        self.w = _mat(normalize(w))
+        self.b = _mat(normalize(b))
+        self.theta_min, self.theta_max = float(theta_min), float(theta_max)
+
+    def project(self, R: np.ndarray) -> np.ndarray:
+        """Turn ``R b`` towards or away from ``w`` just enough to enter the band."""
+        R = np.asarray(R, dtype=float)
+        a = R @ self.b
+        k = cross(self.w, a)
+        s = np.linalg.norm(k, axis=-1)
+        alpha = np.arctan2(s, a @ self.w)
+        target = np.clip(alpha, self.theta_min, self.theta_max)
+        k = np.where(
+            (s > DEGENERATE_NORM)[..., None],
+            k / np.where(s > 0, s, 1.0)[..., None],
+            any_perpendicular(np.broadcast_to(self.w, a.shape)),
+        )
+        return axis_angle_matrix(k, target - alpha) @ R
+
+    def rotation_at(self, phi: np.ndarray) -> np.ndarray:
+        """``(phi1, band fraction in [0, 1], phi2)`` -> a member rotation."""
+        phi = np.asarray(phi, dtype=float)
+        frac = np.clip(phi[..., 1], 0.0, 1.0)
+        theta = self.theta_min + frac * (self.theta_max - self.theta_min)
+        shape = phi.shape[:-1] + (3,)
+        k0 = np.broadcast_to(any_perpendicular(self.w), shape)
+        cone = np.einsum("...ij,j->...i", axis_angle_matrix(k0, theta), self.w)
+        base = minimal_rotation(np.broadcast_to(self.b, shape), cone)
+        Rw = axis_angle_matrix(np.broadcast_to(self.w, shape), phi[..., 0])
+        Rb = axis_angle_matrix(np.broadcast_to(self.b, shape), phi[..., 2])
+        return Rw @ base @ Rb
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` members (uniform parameters)."""
+        phi = np.stack(
+            [rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 1, n), rng.uniform(-np.pi, np.pi, n)],
+            -1,
+        )
+        return self.rotation_at(phi)
+
+    def params(self) -> dict[str, object]:
+        """Fixed axis, body axis and the band of angles."""
+        return {
+            "axis": _list(self.w),
+            "bodyAxis": _list(self.b),
+            "angleMin": self.theta_min,
+            "angleMax": self.theta_max,
+        }
+
+
+class OneParallelArc(RotationManifold):
+    """Part of a OneParallel: ``R_AA(w, phi) R_0`` for ``phi`` in a union of intervals (1 DoF).
+
+    Arises when an angle band ``lo <= angle(w2, R b2) <= hi`` cuts a OneParallel
+    (Table 3.2 extended to rotations). The geodesic distance from a rotation to
+    ``R_AA(w, phi) R_0`` is a sinusoid in ``phi`` with a single peak, so the
+    closest member has the admissible ``phi`` nearest the unconstrained optimum.
+    """
+
+    name = "OneParallelArc"
+    dof = 1
+
+    def __init__(self, base: OneParallel, intervals: list[tuple[float, float]]) -> None:
+        self.base = base
+        self.intervals = [(float(a), float(b)) for a, b in intervals]  # within [-pi, pi]
+
+    def _phi_of(self, R: np.ndarray) -> np.ndarray:
+        """The OneParallel parameter of the projection of ``R`` onto the full circle."""
+        P = self.base.project(R)
+        R0 = self.base.rotation_at(np.zeros(1))
+        Q = P @ np.swapaxes(R0, -1, -2)  # rotation about w
+        w = self.base.w
+        s = (
+            np.einsum(
+                "i,...i->...",
+                w,
+                np.stack(
+                    [
+                        Q[..., 2, 1] - Q[..., 1, 2],
+                        Q[..., 0, 2] - Q[..., 2, 0],
+                        Q[..., 1, 0] - Q[..., 0, 1],
+                    ],
+                    -1,
+                ),
+            )
+            / 2
+        )
+        c = (np.trace(Q, axis1=-2, axis2=-1) - 1) / 2
+        return np.arctan2(s, c)
+
+    def _clamp(self, phi: np.ndarray) -> np.ndarray:
+        best = np.full(phi.shape, np.inf)
+        out = phi.copy()
+        for a, b in self.intervals:
+            inside = (phi >= a) & (phi <= b)
+            for cand in (a, b):
+                d = np.abs(np.angle(np.exp(1j * (phi - cand))))
+                d = np.where(inside, 0.0, d)
+                take = d < best
+                out = np.where(take, np.where(inside, phi, cand), out)
+                best = np.minimum(best, d)
+        return out
+
+    def project(self, R: np.ndarray) -> np.ndarray:
+        """Project onto the circle, then move the parameter to the nearest admissible one."""
+        phi = self._clamp(self._phi_of(np.asarray(R, dtype=float)))
+        return self.base.rotation_at(phi[..., None])
+
+    def rotation_at(self, phi: np.ndarray) -> np.ndarray:
+        """Parameters are clamped into the admissible intervals."""
+        phi = np.asarray(phi, dtype=float)[..., 0]
+        return self.base.rotation_at(self._clamp(np.angle(np.exp(1j * phi)))[..., None])
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` members uniform over the admissible arcs."""
+        lengths = np.array([b - a for a, b in self.intervals])
+        k = rng.choice(len(lengths), size=n, p=lengths / lengths.sum())
+        lo = np.array([a for a, _ in self.intervals])[k]
+        phi = lo + rng.uniform(0, 1, n) * lengths[k]
+        return self.base.rotation_at(phi[:, None])
+
+    def params(self) -> dict[str, object]:
+        """The free axis and the admissible angle intervals."""
+        return {"axes": [_list(self.base.w)], "intervals": [list(i) for i in self.intervals]}

@@ -1,0 +1,526 @@
+"""Bounded translation submanifolds for min/max constraints (thesis Table 2.4, Figs. 2.2j-l, 3.5).
+
+- :class:`Polytope`: an affine set (point, line, plane or R^3) cut by slabs
+  ``lo <= n . x <= hi``. One slab is the *infinite box* of Fig. 3.5a
+  (``Slab``), two the infinite parallelepiped (3.5b), three the finite
+  parallelepiped (3.5c, a ``Box`` when the normals are orthogonal); a line
+  cut by a slab is a ``LineSegment`` (Table 3.2).
+- :class:`ThickCylinder`: points whose distance from an axis lies in
+  ``[r_min, r_max]`` and whose axial coordinate lies in ``[s_min, s_max]``
+  (Fig. 2.2j; a slab along the axis gives it a height, Table 3.2 last row).
+- :class:`Shell`: points whose distance from a centre lies in ``[r_min, r_max]``.
+- :class:`Annulus`: a plane region between two circles (a plane normal to a
+  thick cylinder's axis, Table 3.2).
+- :class:`Ellipse`: a plane cutting a cylinder obliquely (Table 3.2).
+
+All projections are exact nearest points; a point already inside is
+returned unchanged. Bounds may be infinite (``min`` or ``max`` alone); the
+result file writes an infinite bound as ``null``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from functools import cached_property
+
+import numpy as np
+
+from cstr.solver.geometry.rotations import normalize
+from cstr.solver.geometry.tolerances import DEGENERATE_NORM
+from cstr.solver.manifolds.translation import TranslationManifold, _list, _vec
+
+__all__ = ["Polytope", "ThickCylinder", "Shell", "Annulus", "Ellipse", "finite_or_none"]
+
+_INSIDE = 1e-12  # slack on bounds when deciding that a candidate is feasible
+
+
+def finite_or_none(x: float) -> float | None:
+    """JSON-ready bound: the number, or None for an infinite one."""
+    return float(x) if math.isfinite(x) else None
+
+
+class Polytope(TranslationManifold):
+    """``{x : E x = v, lo_i <= n_i . x <= hi_i}`` with orthonormal equality rows ``E``.
+
+    Args:
+        eq_normals: (k, 3) orthonormal rows of the equalities (k = 0..3).
+        point: (3,) a point satisfying the equalities.
+        slab_normals: (m, 3) unit normals of the slabs, not constant on the affine set.
+        lo: (m,) lower bounds (may be -inf).
+        hi: (m,) upper bounds (may be +inf), ``lo < hi``.
+    """
+
+    def __init__(
+        self,
+        eq_normals: np.ndarray,
+        point: np.ndarray,
+        slab_normals: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+    ) -> None:
+        self.E = _vec(np.asarray(eq_normals, dtype=float).reshape(-1, 3))
+        p = np.asarray(point, dtype=float)
+        self.p = _vec(self.E.T @ (self.E @ p) if len(self.E) else np.zeros(3))
+        self.N = _vec(np.asarray(slab_normals, dtype=float).reshape(-1, 3))
+        self.lo = _vec(np.asarray(lo, dtype=float).reshape(-1))
+        self.hi = _vec(np.asarray(hi, dtype=float).reshape(-1))
+        self.dof = 3 - len(self.E)
+        self.name = self._name()
+
+    def _name(self) -> str:
+        k, m = len(self.E), len(self.N)
+        if k == 2:
+            return "LineSegment"
+        if k == 1:
+            return "Strip" if m == 1 else "Parallelogram" if m == 2 else "Polygon"
+        if m == 1:
+            return "Slab"
+        if m == 2:
+            return "InfiniteParallelepiped"
+        if m == 3:
+            orth = np.allclose(self.N @ self.N.T, np.eye(3), atol=1e-9)
+            return "Box" if orth else "Parallelepiped"
+        return "Polytope"
+
+    # --- geometry -----------------------------------------------------------------------
+
+    def _to_affine(self, u: np.ndarray) -> np.ndarray:
+        if len(self.E) == 0:
+            return u
+        return u - (u @ self.E.T - self.E @ self.p) @ self.E
+
+    def _free_basis(self) -> np.ndarray:
+        """(d, 3) orthonormal basis of the affine set's directions."""
+        if len(self.E) == 0:
+            return np.eye(3)
+        _, _, Vt = np.linalg.svd(np.vstack([self.E, np.zeros((3 - len(self.E), 3))]))
+        return Vt[len(self.E) :]
+
+    @cached_property
+    def _candidates(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Active face sets: (row selector (a,), sign-free normals (a, 3), bound picker)."""
+        d = self.dof
+        m = len(self.N)
+        faces = [(i, s) for i in range(m) for s in (0, 1)]  # s: 0 = lower, 1 = upper
+        out = []
+        for size in range(0, min(d, m) + 1):
+            for combo in itertools.combinations(faces, size):
+                slabs = [i for i, _ in combo]
+                if len(set(slabs)) < len(slabs):
+                    continue  # both faces of one slab: only if lo == hi (then an equality)
+                bounds = np.array([self.hi[i] if s else self.lo[i] for i, s in combo])
+                if not np.all(np.isfinite(bounds)):
+                    continue
+                out.append((np.array(slabs, dtype=int), bounds))
+        return out
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Nearest points: project on the affine set, then enumerate active faces (KKT)."""
+        u = np.asarray(u, dtype=float)
+        flat = u.reshape(-1, 3)
+        a = self._to_affine(flat)
+        if len(self.N) == 0:
+            return a.reshape(u.shape)
+        best = np.full(len(a), np.inf)
+        out = a.copy()
+        F = self._free_basis()
+        for slabs, bounds in self._candidates:
+            if len(slabs):
+                G = self.N[slabs] @ F.T  # active normals in free coordinates (a, d)
+                gram = G @ G.T
+                if abs(np.linalg.det(gram)) < 1e-12:
+                    continue
+                resid = bounds[None, :] - a @ self.N[slabs].T  # (n, a)
+                lam = np.linalg.solve(gram, resid.T).T  # (n, a)
+                cand = a + (lam @ G) @ F
+            else:
+                cand = a
+            vals = cand @ self.N.T
+            ok = np.all((vals >= self.lo - _INSIDE) & (vals <= self.hi + _INSIDE), axis=1)
+            dist = np.where(ok, np.sum((cand - a) ** 2, axis=1), np.inf)
+            better = dist < best
+            out[better] = cand[better]
+            best[better] = dist[better]
+        return out.reshape(u.shape)
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """A point of the affine set from free coordinates ``s`` (N, dof), projected inside."""
+        s = np.asarray(s, dtype=float)
+        F = self._free_basis()
+        return self.project(self.p + s[..., : self.dof] @ F)
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """``n`` points inside (rejection from a box around the centre, then projection)."""
+        F = self._free_basis()
+        centre = self.project(self.p)
+        pts = centre + rng.uniform(-extent, extent, size=(n, self.dof)) @ F
+        return self.project(pts)
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Polytope:
+        """Image under ``x -> M x + offset``."""
+        E = self.E @ M.T
+        N = self.N @ M.T
+        shift = N @ offset
+        return Polytope(E, M @ self.p + offset, N, self.lo + shift, self.hi + shift)
+
+    def params(self) -> dict[str, object]:
+        """Slab: point, normal, min, max; boxes: centre, axes, lengths; otherwise the faces."""
+        if self.name == "Slab":
+            n = self.N[0]
+            return {
+                "point": [0.0, 0.0, 0.0],
+                "normal": _list(n),
+                "min": finite_or_none(self.lo[0]),
+                "max": finite_or_none(self.hi[0]),
+            }
+        if self.name == "LineSegment":
+            F = self._free_basis()[0]
+            t_lo, t_hi = -math.inf, math.inf
+            for n, lo, hi in zip(self.N, self.lo, self.hi, strict=True):
+                c, base = float(n @ F), float(n @ self.p)
+                a, b = sorted(((lo - base) / c, (hi - base) / c))
+                t_lo, t_hi = max(t_lo, a), min(t_hi, b)
+            if math.isfinite(t_lo) and math.isfinite(t_hi):
+                return {"start": _list(self.p + t_lo * F), "end": _list(self.p + t_hi * F)}
+            return {"point": _list(self.p), "direction": _list(F),
+                    "min": finite_or_none(t_lo), "max": finite_or_none(t_hi)}
+        if self.name in ("InfiniteParallelepiped", "Parallelepiped", "Box"):
+            return self._box_params()
+        return {
+            "point": _list(self.p),
+            "equalityNormals": [_list(e) for e in self.E],
+            "normals": [_list(n) for n in self.N],
+            "min": [finite_or_none(x) for x in self.lo],
+            "max": [finite_or_none(x) for x in self.hi],
+        }
+
+    def _box_params(self) -> dict[str, object]:
+        m = len(self.N)
+        N = self.N if m == 3 else np.vstack([self.N, normalize(np.cross(self.N[0], self.N[1]))])
+        lo = np.append(self.lo, [0.0] * (3 - m))
+        hi = np.append(self.hi, [0.0] * (3 - m))
+        mid = np.where(
+            np.isfinite(lo) & np.isfinite(hi),
+            (lo + hi) / 2,
+            np.where(np.isfinite(lo), lo, np.where(np.isfinite(hi), hi, 0.0)),
+        )
+        centre = np.linalg.solve(N, mid)
+        dual = np.linalg.inv(N)  # columns: edge directions e_j with n_i . e_j = delta_ij
+        axes, lengths = [], []
+        for j in range(3):
+            e = dual[:, j]
+            axes.append(_list(normalize(e)))
+            if j < m and np.isfinite(lo[j]) and np.isfinite(hi[j]):
+                lengths.append(float((hi[j] - lo[j]) * np.linalg.norm(e)))
+            else:
+                lengths.append(None)
+        return {"point": _list(centre), "axes": axes, "lengths": lengths}
+
+
+def _radial(d: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    s = d @ axis
+    return s, d - s[..., None] * axis
+
+
+class ThickCylinder(TranslationManifold):
+    """``r_min <= dist(x, axis) <= r_max`` and ``s_min <= (x - p) . a <= s_max`` (3 DoF).
+
+    ``r_min`` may be 0 (a solid cylinder); axial bounds default to unbounded.
+    """
+
+    name = "ThickCylinder"
+    dof = 3
+
+    def __init__(
+        self,
+        p: np.ndarray,
+        a: np.ndarray,
+        r_min: float,
+        r_max: float,
+        s_min: float = -math.inf,
+        s_max: float = math.inf,
+    ) -> None:
+        self.p = _vec(p)
+        self.a = _vec(normalize(np.asarray(a, dtype=float)))
+        self.r_min, self.r_max = float(r_min), float(r_max)
+        self.s_min, self.s_max = float(s_min), float(s_max)
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The axis direction."""
+        return self.a
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Clamp the axial coordinate and the radius (exact: a product set at each azimuth)."""
+        u = np.asarray(u, dtype=float)
+        s, radial = _radial(u - self.p, self.a)
+        rho = np.sqrt(np.sum(radial * radial, axis=-1))
+        s_new = np.clip(s, self.s_min, self.s_max)
+        rho_new = np.clip(rho, self.r_min, self.r_max)
+        unit = self._unit_radial(radial)
+        return self.p + s_new[..., None] * self.a + rho_new[..., None] * unit
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``(axial, radius offset in [0, 1], angle)`` -> point."""
+        s = np.asarray(s, dtype=float)
+        b1, b2 = self.basis
+        rho = self.r_min + np.clip(s[..., 1], 0, 1) * (min(self.r_max, 1e3) - self.r_min)
+        ang = s[..., 2]
+        pts = (
+            self.p
+            + s[..., :1] * self.a
+            + rho[..., None] * (np.cos(ang)[..., None] * b1 + np.sin(ang)[..., None] * b2)
+        )
+        return self.project(pts)
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """``n`` points inside (uniform parameters, bounded by ``extent`` where unbounded)."""
+        lo = max(self.s_min, -extent)
+        hi = min(self.s_max, extent)
+        r_hi = min(self.r_max, self.r_min + extent)
+        s = np.stack(
+            [rng.uniform(lo, hi, n), rng.uniform(0, 1, n), rng.uniform(-np.pi, np.pi, n)], -1
+        )
+        rho = self.r_min + s[:, 1] * (r_hi - self.r_min)
+        b1, b2 = self.basis
+        return (
+            self.p
+            + s[:, :1] * self.a
+            + rho[:, None] * (np.cos(s[:, 2])[:, None] * b1 + np.sin(s[:, 2])[:, None] * b2)
+        )
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> ThickCylinder:
+        """Image under ``x -> M x + offset`` (a reflected axis keeps its axial bounds' sense)."""
+        a_new = M @ self.a
+        return ThickCylinder(
+            M @ self.p + offset, a_new, self.r_min, self.r_max, self.s_min, self.s_max
+        )
+
+    def with_axial_bounds(self, s_min: float, s_max: float) -> ThickCylinder:
+        """The same cylinder cut to ``s_min <= (x - p) . a <= s_max``."""
+        return ThickCylinder(
+            self.p, self.a, self.r_min, self.r_max, max(self.s_min, s_min), min(self.s_max, s_max)
+        )
+
+    def params(self) -> dict[str, object]:
+        """Axis, radii and (when bounded) height."""
+        out: dict[str, object] = {
+            "point": _list(self.p),
+            "direction": _list(self.a),
+            "radiusMin": self.r_min,
+            "radiusMax": finite_or_none(self.r_max),
+        }
+        if math.isfinite(self.s_min) or math.isfinite(self.s_max):
+            out["axialMin"] = finite_or_none(self.s_min)
+            out["axialMax"] = finite_or_none(self.s_max)
+        return out
+
+
+class Shell(TranslationManifold):
+    """``r_min <= |x - p| <= r_max`` (3 DoF; a ball when ``r_min = 0``)."""
+
+    name = "Shell"
+    dof = 3
+
+    def __init__(self, p: np.ndarray, r_min: float, r_max: float) -> None:
+        self.p = _vec(p)
+        self.r_min, self.r_max = float(r_min), float(r_max)
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Clamp the radius."""
+        u = np.asarray(u, dtype=float)
+        d = u - self.p
+        r = np.sqrt(np.sum(d * d, axis=-1))
+        ok = r > DEGENERATE_NORM
+        unit = np.where(ok[..., None], d / np.where(ok, r, 1.0)[..., None], [1.0, 0.0, 0.0])
+        return self.p + np.clip(r, self.r_min, self.r_max)[..., None] * unit
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``(radius fraction in [0, 1], azimuth, polar)`` -> point."""
+        s = np.asarray(s, dtype=float)
+        r = self.r_min + np.clip(s[..., 0], 0, 1) * (min(self.r_max, 1e3) - self.r_min)
+        a, b = s[..., 1], s[..., 2]
+        d = np.stack([np.cos(a) * np.sin(b), np.sin(a) * np.sin(b), np.cos(b)], -1)
+        return self.p + r[..., None] * d
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """``n`` points inside (radius uniform in the bounds, direction uniform)."""
+        r = rng.uniform(self.r_min, min(self.r_max, self.r_min + extent), n)
+        return self.p + r[:, None] * normalize(rng.normal(size=(n, 3)))
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Shell:
+        """The image shell."""
+        return Shell(M @ self.p + offset, self.r_min, self.r_max)
+
+    def params(self) -> dict[str, object]:
+        """Centre and radii."""
+        return {
+            "point": _list(self.p),
+            "radiusMin": self.r_min,
+            "radiusMax": finite_or_none(self.r_max),
+        }
+
+
+class Annulus(TranslationManifold):
+    """Points of the plane ``(p, n)`` at a distance in ``[r_min, r_max]`` from ``p`` (2 DoF)."""
+
+    name = "Annulus"
+    dof = 2
+
+    def __init__(self, p: np.ndarray, n: np.ndarray, r_min: float, r_max: float) -> None:
+        self.p = _vec(p)
+        self.n = _vec(normalize(np.asarray(n, dtype=float)))
+        self.r_min, self.r_max = float(r_min), float(r_max)
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The normal."""
+        return self.n
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Drop onto the plane, clamp the radius."""
+        u = np.asarray(u, dtype=float)
+        _, radial = _radial(u - self.p, self.n)
+        rho = np.sqrt(np.sum(radial * radial, axis=-1))
+        return self.p + np.clip(rho, self.r_min, self.r_max)[..., None] * self._unit_radial(radial)
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``(radius fraction, angle)`` -> point."""
+        s = np.asarray(s, dtype=float)
+        b1, b2 = self.basis
+        r = self.r_min + np.clip(s[..., 0], 0, 1) * (min(self.r_max, 1e3) - self.r_min)
+        return self.p + r[..., None] * (
+            np.cos(s[..., 1])[..., None] * b1 + np.sin(s[..., 1])[..., None] * b2
+        )
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """``n`` points inside."""
+        s = np.stack([rng.uniform(0, 1, n), rng.uniform(-np.pi, np.pi, n)], -1)
+        if not math.isfinite(self.r_max):
+            s[:, 0] *= extent / 1e3
+        return self.point_at(s)
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Annulus:
+        """The image annulus."""
+        return Annulus(M @ self.p + offset, M @ self.n, self.r_min, self.r_max)
+
+    def params(self) -> dict[str, object]:
+        """Centre, normal and radii."""
+        return {
+            "point": _list(self.p),
+            "normal": _list(self.n),
+            "radiusMin": self.r_min,
+            "radiusMax": finite_or_none(self.r_max),
+        }
+
+
+class Ellipse(TranslationManifold):
+    """An ellipse (1 DoF): a plane cutting a cylinder obliquely (Table 3.2).
+
+    Centre ``p``, plane normal ``n``, semi-axis ``a`` along ``u`` and ``b``
+    along ``n x u``. Projection: the closest point by bisection on the root of
+    the distance function's derivative (Eberly's method), 80 halvings, exact
+    to rounding.
+    """
+
+    name = "Ellipse"
+    dof = 1
+
+    def __init__(self, p: np.ndarray, n: np.ndarray, major: np.ndarray, a: float, b: float):
+        self.p = _vec(p)
+        self.n = _vec(normalize(np.asarray(n, dtype=float)))
+        u = np.asarray(major, dtype=float)
+        u = normalize(u - (u @ self.n) * self.n)
+        self.u = _vec(u)
+        self.v = _vec(np.cross(self.n, u))
+        self.a, self.b = float(a), float(b)
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The normal."""
+        return self.n
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """Nearest points on the ellipse (vectorised bisection in the first quadrant)."""
+        x = np.asarray(x, dtype=float)
+        d = x - self.p
+        y0 = np.abs(d @ self.u)
+        y1 = np.abs(d @ self.v)
+        su, sv = np.sign(d @ self.u), np.sign(d @ self.v)
+        su = np.where(su == 0, 1.0, su)
+        sv = np.where(sv == 0, 1.0, sv)
+        e0, e1 = self.a, self.b
+        swap = e1 > e0
+        if swap:
+            e0, e1, y0, y1 = e1, e0, y1, y0
+        x0, x1 = self._closest_quadrant(e0, e1, y0, y1)
+        if swap:
+            x0, x1 = x1, x0
+        return self.p + (su * x0)[..., None] * self.u + (sv * x1)[..., None] * self.v
+
+    @staticmethod
+    def _closest_quadrant(e0: float, e1: float, y0: np.ndarray, y1: np.ndarray):
+        """Closest point to (y0, y1) >= 0 on x0^2/e0^2 + x1^2/e1^2 = 1, with e0 >= e1."""
+        x0 = np.empty_like(y0)
+        x1 = np.empty_like(y1)
+        pos = y1 > 0
+        # generic case (y1 > 0): find t with F(t) = (e0 y0/(t+e0^2))^2 + (e1 y1/(t+e1^2))^2 = 1
+        z0 = np.where(pos, y0 / e0, 0.0)
+        z1 = np.where(pos, y1 / e1, 1.0)
+        r0 = (e0 / e1) ** 2
+        g = z0**2 + z1**2 - 1
+        n0 = r0 * z0
+        s0 = z1 - 1
+        s1 = np.where(g < 0, 0.0, np.sqrt(n0**2 + z1**2) - 1)
+        s = np.zeros_like(y0)
+        for _ in range(80):
+            s = (s0 + s1) / 2
+            ratio0 = n0 / (s + r0)
+            ratio1 = z1 / (s + 1)
+            gs = ratio0**2 + ratio1**2 - 1
+            s0 = np.where(gs < 0, s0, s)
+            s1 = np.where(gs < 0, s, s1)
+        t = s * e1**2
+        gx0 = r0 * y0 / (t / e1**2 + r0)
+        gx1 = y1 / (t / e1**2 + 1)
+        x0[pos] = gx0[pos]
+        x1[pos] = gx1[pos]
+        # y1 == 0: on the major axis
+        zero = ~pos
+        num = e0 * y0
+        den = e0**2 - e1**2
+        inner = zero & (num < den)
+        xde = np.where(inner, num / np.where(den > 0, den, 1.0), 1.0)
+        x0[inner] = e0 * xde[inner]
+        x1[inner] = e1 * np.sqrt(np.maximum(1 - xde[inner] ** 2, 0.0))
+        outer = zero & ~inner
+        x0[outer] = e0
+        x1[outer] = 0.0
+        return x0, x1
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """``p + a cos t u + b sin t v``."""
+        t = np.asarray(s, dtype=float)[..., 0]
+        return (
+            self.p
+            + (self.a * np.cos(t))[..., None] * self.u
+            + (self.b * np.sin(t))[..., None] * self.v
+        )
+
+    def _sample_params(self, n: int, rng: np.random.Generator, extent: float) -> np.ndarray:
+        return rng.uniform(-np.pi, np.pi, size=(n, 1))
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Ellipse:
+        """The image ellipse."""
+        return Ellipse(M @ self.p + offset, M @ self.n, M @ self.u, self.a, self.b)
+
+    def params(self) -> dict[str, object]:
+        """Centre, normal, major axis direction, semi-axes."""
+        return {
+            "point": _list(self.p),
+            "normal": _list(self.n),
+            "majorAxis": _list(self.u),
+            "a": self.a,
+            "b": self.b,
+        }
