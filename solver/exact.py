@@ -44,7 +44,7 @@ from cstr.solver.manifolds.translation import TranslationManifold
 from cstr.solver.problem import ConstraintSpec, Problem
 from cstr.solver.solution import ConstraintReport, Nullspace, ObjectSolution, Solution
 
-__all__ = ["ObjectManifold", "owner", "solve_order", "object_manifold", "solve"]
+__all__ = ["ObjectManifold", "solve_order", "object_manifold", "solve"]
 
 
 class ObjectManifold(NamedTuple):
@@ -64,42 +64,68 @@ class _TransTerm(NamedTuple):
     pinned: bool
 
 
-def owner(spec: ConstraintSpec, fixed_id: int) -> int:
-    """The object a constraint places: its constrained side, unless that is the fixed object."""
-    return spec.fixed_object if spec.constrained_object == fixed_id else spec.constrained_object
-
-
 def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
-    """Moving objects in an order where each is placed after the objects it depends on.
+    """Moving objects in the order they are placed, each with the constraints that place it.
 
-    Returns ``[(object id, its constraints), ...]``, including objects with no
-    constraint (they keep their pose, 6 DoF).
+    Objects are visited breadth-first from the fixed object over the
+    constraint graph (objects are nodes, a constraint joins its two objects);
+    a constraint places the later of its two objects, whichever side of the
+    constraint it is on. A group of objects not connected to the fixed one
+    starts from its lowest id, which keeps its pose (6 DoF). This orders every
+    chain and tree of constraints, e.g. the gearbox of thesis Fig. 4.15 and the
+    tray carrying an assembly of Fig. 4.12.
+
+    Returns:
+        ``[(object id, its constraints), ...]`` for every object but the fixed one.
 
     Raises:
-        UnorderableObjects: the dependencies form a cycle.
+        UnorderableObjects: the constraints close a loop between objects; placing
+            them one after the other could miss solutions, so the exact solver
+            refuses (the objects of the loop are named).
     """
+    neighbours: dict[int, set[int]] = {i: set() for i in problem.objects}
+    for spec in problem.constraints:
+        neighbours[spec.fixed_object].add(spec.constrained_object)
+        neighbours[spec.constrained_object].add(spec.fixed_object)
+    rank: dict[int, int] = {}
+    parent: dict[int, int | None] = {}
+    roots = [problem.fixed_id] + sorted(i for i in problem.objects if i != problem.fixed_id)
+    for root in roots:
+        if root in rank:
+            continue
+        rank[root], parent[root] = len(rank), None
+        queue = [root]
+        while queue:
+            node = queue.pop(0)
+            for nb in sorted(neighbours[node]):
+                if nb not in rank:
+                    rank[nb], parent[nb] = len(rank), node
+                    queue.append(nb)
+                elif nb != parent[node] and parent.get(nb) != node:
+                    raise UnorderableObjects(
+                        [problem.objects[k].label for k in _loop(parent, node, nb)]
+                    )
     by_owner: dict[int, list[ConstraintSpec]] = {
         i: [] for i in problem.objects if i != problem.fixed_id
     }
     for spec in problem.constraints:
-        by_owner[owner(spec, problem.fixed_id)].append(spec)
-    deps = {
-        i: {(s.fixed_object if s.constrained_object == i else s.constrained_object) for s in specs}
-        - {problem.fixed_id}
-        for i, specs in by_owner.items()
-    }
-    done: set[int] = set()
-    order: list[tuple[int, list[ConstraintSpec]]] = []
-    pending = sorted(by_owner)
-    while pending:
-        ready = [i for i in pending if deps[i] <= done]
-        if not ready:
-            raise UnorderableObjects([problem.objects[i].label for i in pending])
-        for i in ready:
-            order.append((i, by_owner[i]))
-            done.add(i)
-        pending = [i for i in pending if i not in done]
-    return order
+        later = max(spec.fixed_object, spec.constrained_object, key=rank.__getitem__)
+        by_owner[later].append(spec)
+    return [(i, by_owner[i]) for i in sorted(by_owner, key=rank.__getitem__)]
+
+
+def _loop(parent: dict[int, int | None], a: int, b: int) -> list[int]:
+    """Objects on the loop closed by an edge a-b of the breadth-first tree."""
+
+    def chain(x: int) -> list[int]:
+        out = [x]
+        while parent[out[-1]] is not None:
+            out.append(parent[out[-1]])
+        return out
+
+    ca, cb = chain(a), chain(b)
+    common = next(x for x in ca if x in cb)
+    return ca[: ca.index(common) + 1] + cb[: cb.index(common)][::-1]
 
 
 def _anchor(sets: Sequence[AffineSet]) -> tuple[np.ndarray, bool]:

@@ -309,17 +309,35 @@ def test_chain_of_objects_is_solved_in_dependency_order() -> None:
     assert sol.dof == 6 and all(c.satisfied for c in sol.constraints)
 
 
-def test_cycle_between_moving_objects_is_reported() -> None:
+def test_group_not_connected_to_the_fixed_object_floats_freely() -> None:
     case = CASES[11]
-    objs = {i: ObjectSpec(i, f"o{i}", np.eye(4), i == 0) for i in range(3)}
+    rng = np.random.default_rng(2)
+    objs = {i: ObjectSpec(i, f"o{i}", _pose(rng), i == 0) for i in range(3)}
     p = feature("point", [0, 0, 0.0])
     specs = (
         ConstraintSpec(0, "c0", case.geometries, case.type, False, p, p, 1, 2),
         ConstraintSpec(1, "c1", case.geometries, case.type, False, p, p, 2, 1),
     )
+    sol = solve(Problem(objs, specs, 0, "exact"))
+    np.testing.assert_array_equal(sol.objects[1].T_world_object, objs[1].T_world_object)
+    np.testing.assert_allclose(sol.objects[2].T_world_object[:3, 3],
+                               objs[1].T_world_object[:3, 3], atol=1e-12)
+    assert sol.dof == 6 + 3
+    assert [c.redundant for c in sol.constraints] == [False, True]
+
+
+def test_loop_between_objects_is_reported_naming_them() -> None:
+    case = CASES[11]
+    objs = {i: ObjectSpec(i, f"o{i}", np.eye(4), i == 0) for i in range(4)}
+    p = feature("point", [0, 0, 0.0])
+    pairs = [(0, 1), (1, 2), (2, 3), (3, 1)]
+    specs = tuple(
+        ConstraintSpec(k, f"c{k}", case.geometries, case.type, False, p, p, a, b)
+        for k, (a, b) in enumerate(pairs)
+    )
     with pytest.raises(UnorderableObjects) as err:
         solve(Problem(objs, specs, 0, "exact"))
-    assert set(err.value.objects) == {"o1", "o2"}
+    assert set(err.value.objects) == {"o1", "o2", "o3"}
 
 
 def _signed(f: W, c: W) -> float:
