@@ -80,6 +80,10 @@ class DiscreteRotations(RotationManifold):
         self.rotations = np.array(rotations, dtype=float)
         self.rotations.setflags(write=False)
 
+    def tangent(self, R: np.ndarray) -> np.ndarray:
+        """No axis."""
+        return np.zeros((0, 3))
+
     def project(self, R: np.ndarray) -> np.ndarray:
         """The member geodesically closest to each input."""
         R = np.asarray(R, dtype=float)

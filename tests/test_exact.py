@@ -572,3 +572,31 @@ def test_two_independent_angle_constraints_are_reported_unsupported() -> None:
     with pytest.raises(UnsupportedCombination) as err:
         solve(_problem(specs, np.eye(4), np.eye(4)))
     assert set(err.value.names) == {"a0", "a1"} and "TwoAngle" in str(err.value)
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c.dof > 0],
+                         ids=lambda c: f"{c.geometries}-{c.type}")
+def test_nullspace_directions_stay_on_the_manifold(case: Case) -> None:
+    """Table 2.3: moving along a reported free direction keeps the constraint (to 2nd order)."""
+    rng = np.random.default_rng(11)
+    f, c, value, target = _draw(case, rng)
+    T_fixed, T0 = _pose(rng), _pose(rng)
+    spec = _spec(0, case, f, c, value, target)
+    om = object_manifold(1, [spec], {0: T_fixed}, T0)
+    m, T = om.manifold, om.T_solved
+    dirs = m.nullspace_directions(T)
+    assert len(dirs.rotation) + len(dirs.translation) == case.dof
+    eps = 1e-4
+    r = m.anchor
+    for axis in dirs.rotation:  # turn about the axis through the anchor's world position
+        Rw = rotvec_to_matrix(eps * axis)
+        u = T[:3, :3] @ r + T[:3, 3]
+        moved = make_pose(Rw @ T[:3, :3], Rw @ (T[:3, 3] - u) + u)
+        assert m.distance(moved) < 10 * eps**2
+    for d in dirs.translation:
+        moved = T.copy()
+        moved[:3, 3] += eps * d
+        assert m.distance(moved) < 10 * eps**2
+    # the (R, t) form gives the same projection as the 4x4 form
+    R_p, t_p = m.project((T0[:3, :3], T0[:3, 3]))
+    np.testing.assert_allclose(make_pose(R_p, t_p), m.project(T0), atol=1e-12)

@@ -50,7 +50,10 @@ def _translation_manifolds(rng: np.random.Generator):
 def _bounded_manifolds(rng: np.random.Generator):
     p = rng.normal(size=3)
     a = normalize(rng.normal(size=3))
-    N = normalize(rng.normal(size=(3, 3)))
+    # slab normals well apart (an oblique but not degenerate parallelepiped)
+    N = normalize(random_rotations(1, rng)[0] + 0.4 * rng.normal(size=(3, 3)))
+    while abs(np.linalg.det(N)) < 0.3:
+        N = normalize(random_rotations(1, rng)[0] + 0.4 * rng.normal(size=(3, 3)))
     lo = rng.uniform(-0.5, 0.0, size=3)
     hi = lo + rng.uniform(0.1, 0.8, size=3)
     r1, r2 = sorted(rng.uniform(0.05, 0.8, size=2))

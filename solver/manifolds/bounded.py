@@ -115,6 +115,10 @@ class Polytope(TranslationManifold):
                 out.append((np.array(slabs, dtype=int), bounds))
         return out
 
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """The affine set's directions (those of the region's interior)."""
+        return self._free_basis()
+
     def project(self, u: np.ndarray) -> np.ndarray:
         """Nearest points: project on the affine set, then enumerate active faces (KKT)."""
         u = np.asarray(u, dtype=float)
@@ -183,8 +187,12 @@ class Polytope(TranslationManifold):
                 t_lo, t_hi = max(t_lo, a), min(t_hi, b)
             if math.isfinite(t_lo) and math.isfinite(t_hi):
                 return {"start": _list(self.p + t_lo * F), "end": _list(self.p + t_hi * F)}
-            return {"point": _list(self.p), "direction": _list(F),
-                    "min": finite_or_none(t_lo), "max": finite_or_none(t_hi)}
+            return {
+                "point": _list(self.p),
+                "direction": _list(F),
+                "min": finite_or_none(t_lo),
+                "max": finite_or_none(t_hi),
+            }
         if self.name in ("InfiniteParallelepiped", "Parallelepiped", "Box"):
             return self._box_params()
         return {
@@ -378,6 +386,10 @@ class Annulus(TranslationManifold):
         """The normal."""
         return self.n
 
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """Two in-plane directions."""
+        return np.array(self.basis)
+
     def project(self, u: np.ndarray) -> np.ndarray:
         """Drop onto the plane, clamp the radius."""
         u = np.asarray(u, dtype=float)
@@ -440,6 +452,13 @@ class Ellipse(TranslationManifold):
     def axis(self) -> np.ndarray:
         """The normal."""
         return self.n
+
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """The ellipse's tangent at the projection of ``u``."""
+        q = self.project(np.asarray(u, dtype=float)) - self.p
+        t = np.arctan2((q @ self.v) / self.b, (q @ self.u) / self.a)
+        d = -self.a * np.sin(t) * self.u + self.b * np.cos(t) * self.v
+        return normalize(d)[None, :]
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """Nearest points on the ellipse (vectorised bisection in the first quadrant)."""

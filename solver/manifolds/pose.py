@@ -1,4 +1,17 @@
-"""Separable pose manifolds: a rotation manifold times a translation manifold of an anchor.
+"""Pose manifolds: the public nullspace API for the planner, controller and tracker.
+
+A :class:`PoseManifold` is the nullspace of one object's constraints as the
+exact solver builds it (``cstr.solver.exact.object_manifold(...).manifold``).
+Every method takes a batch of poses, either ``(N, 4, 4)`` homogeneous
+matrices or a pair ``(R (N, 3, 3), t (N, 3))``, and single poses too:
+
+- ``project(T)``: the nearest poses on the manifold (same form as the input);
+- ``distance(T, weight)``: pose distance to the projection (rad x weight + m);
+- ``contains(T, tol)``: mask of poses on the manifold;
+- ``sample(n, rng, extent)``: ``n`` poses on it, ``(n, 4, 4)``;
+- ``dof``: its dimension (a bounded manifold counts its dimension);
+- ``nullspace_directions(T)``: the free rotation axes and translation
+  directions at a pose (thesis Table 2.3, N_R and N_t), world frame.
 
 A pose ``T = (R, t)`` of a moving object is on the manifold when ``R`` is on
 the rotation manifold and the anchor point ``u = R r + t`` (``r`` fixed in the
@@ -17,6 +30,7 @@ independently (:func:`cstr.solver.geometry.rotations.pose_distance` with
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -24,7 +38,27 @@ from cstr.solver.geometry.rotations import make_pose
 from cstr.solver.manifolds.rotation import RotationManifold
 from cstr.solver.manifolds.translation import TranslationManifold
 
-__all__ = ["PoseManifold"]
+__all__ = ["PoseManifold", "NullspaceDirections", "as_pose"]
+
+
+class NullspaceDirections(NamedTuple):
+    """Free directions at a pose (Table 2.3): unit rows, world frame.
+
+    ``rotation`` (k, 3): axes of the free rotations (about the anchor);
+    ``translation`` (m, 3): directions the anchor may move along.
+    """
+
+    rotation: np.ndarray
+    translation: np.ndarray
+
+
+def as_pose(T: np.ndarray | tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(R (..., 3, 3), t (..., 3), given_as_pair)`` from a pose batch or an (R, t) pair."""
+    if isinstance(T, tuple):
+        R, t = T
+        return np.asarray(R, dtype=float), np.asarray(t, dtype=float), True
+    T = np.asarray(T, dtype=float)
+    return T[..., :3, :3], T[..., :3, 3], False
 
 
 class PoseManifold:
@@ -81,10 +115,9 @@ class PoseManifold:
         """The anchor's translation manifold for rotation ``R`` (3, 3)."""
         return self.translation if self.rotation_invariant else self._translation_at(R)
 
-    def project(self, T: np.ndarray) -> np.ndarray:
-        """Closest poses on the manifold: (N, 4, 4) -> (N, 4, 4) (or (4, 4) -> (4, 4))."""
-        T = np.asarray(T, dtype=float)
-        R, t = T[..., :3, :3], T[..., :3, 3]
+    def project(self, T):
+        """Closest poses on the manifold: (N, 4, 4) -> (N, 4, 4), or (R, t) -> (R, t)."""
+        R, t, pair = as_pose(T)
         R_new = self.rotation.project(R)
         u = R @ self.anchor + t
         if self.rotation_invariant:
@@ -98,12 +131,15 @@ class PoseManifold:
                     for Ri, ui in zip(flat_R, flat_u, strict=True)
                 ]
             ).reshape(u.shape)
-        return make_pose(R_new, u_new - R_new @ self.anchor)
+        t_new = u_new - R_new @ self.anchor
+        return (R_new, t_new) if pair else make_pose(R_new, t_new)
 
     def distance(self, T: np.ndarray, weight: float = 1.0) -> np.ndarray:
         """Pose distance (anchor metric, ``weight`` m/rad) to the projection: (N, 4, 4) -> (N,)."""
         from cstr.solver.geometry.rotations import pose_distance
 
+        R, t, _ = as_pose(T)
+        T = make_pose(R, t)
         return pose_distance(self.project(T), T, weight, self.anchor)
 
     def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
@@ -117,8 +153,7 @@ class PoseManifold:
 
     def contains(self, T: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         """Mask of poses whose rotation and anchor are within ``tol`` of the manifold."""
-        T = np.asarray(T, dtype=float)
-        R, t = T[..., :3, :3], T[..., :3, 3]
+        R, t, _ = as_pose(T)
         ok_r = self.rotation.contains(R, tol)
         u = R @ self.anchor + t
         if self.rotation_invariant:
@@ -131,3 +166,12 @@ class PoseManifold:
                 ]
             ).reshape(ok_r.shape)
         return ok_r & ok_t
+
+    def nullspace_directions(self, T) -> NullspaceDirections:
+        """Free rotation axes and anchor translation directions at pose ``T`` (one pose)."""
+        R, t, _ = as_pose(T)
+        R_on = self.rotation.project(R)
+        u = R @ self.anchor + t
+        return NullspaceDirections(
+            self.rotation.tangent(R_on), self.translation_at(R_on).tangent(u)
+        )

@@ -76,6 +76,10 @@ class RotationManifold(ABC):
     def params(self) -> dict[str, object]:
         """JSON-ready defining vectors for the result file."""
 
+    def tangent(self, R: np.ndarray) -> np.ndarray:
+        """Unit axes (k, 3), world frame, of the free rotations at ``R`` (Table 2.3, N_R)."""
+        return np.eye(3)[: self.dof]
+
     def distance(self, R: np.ndarray) -> np.ndarray:
         """Geodesic angles (rad) to the manifold: (N, 3, 3) -> (N,)."""
         return rotation_angle(R, self.project(R))
@@ -101,6 +105,10 @@ class SO3(RotationManifold):
 
     name = "SO3"
     dof = 3
+
+    def tangent(self, R: np.ndarray) -> np.ndarray:
+        """Every axis."""
+        return np.eye(3)
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """Every rotation is already a member."""
@@ -133,6 +141,10 @@ class OneParallel(RotationManifold):
     def _base(self) -> np.ndarray:
         return _mat(minimal_rotation(self.b, self.w))
 
+    def tangent(self, R: np.ndarray) -> np.ndarray:
+        """The fixed axis ``w``."""
+        return np.array(self.w)[None, :]
+
     def project(self, R: np.ndarray) -> np.ndarray:
         """``R_AA(w_R, alpha_R) R``: turn ``R b`` onto ``w`` by the smallest rotation."""
         R = np.asarray(R, dtype=float)
@@ -156,6 +168,10 @@ class FixedRotation(RotationManifold):
     def __init__(self, R: np.ndarray, name: str = "TwoParallel") -> None:
         self.R = _mat(R)
         self.name = name
+
+    def tangent(self, R: np.ndarray) -> np.ndarray:
+        """No axis."""
+        return np.zeros((0, 3))
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """The member itself for every input."""
@@ -192,6 +208,11 @@ class OneAngle(RotationManifold):
         k0 = any_perpendicular(self.w)
         cone = axis_angle_matrix(k0, self.theta) @ self.w  # one direction on the cone
         return _mat(minimal_rotation(self.b, cone))
+
+    def tangent(self, R: np.ndarray) -> np.ndarray:
+        """Turning about ``w`` or about ``R b`` keeps the angle."""
+        Rb = self.project(np.asarray(R, dtype=float)) @ self.b
+        return np.stack([self.w, Rb])
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """Turn ``R b`` in the plane of ``(w, R b)`` until its angle to ``w`` is ``theta``."""
@@ -235,6 +256,10 @@ class OneAngleMinMax(RotationManifold):
         self.w = _mat(normalize(w))
         self.b = _mat(normalize(b))
         self.theta_min, self.theta_max = float(theta_min), float(theta_max)
+
+    def tangent(self, R: np.ndarray) -> np.ndarray:
+        """Every axis (a region of SO(3))."""
+        return np.eye(3)
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """Turn ``R b`` towards or away from ``w`` just enough to enter the band."""
@@ -334,6 +359,10 @@ class OneParallelArc(RotationManifold):
                 out = np.where(take, np.where(inside, phi, cand), out)
                 best = np.minimum(best, d)
         return out
+
+    def tangent(self, R: np.ndarray) -> np.ndarray:
+        """The fixed axis."""
+        return np.array(self.base.w)[None, :]
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """Project onto the circle, then move the parameter to the nearest admissible one."""

@@ -90,6 +90,10 @@ class TranslationManifold(ABC):
         """The manifold's normal or axis direction (3,), for those that have one."""
         raise AttributeError(f"{self.name} has no axis")
 
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """Unit free directions (k, 3) at the projection of ``u`` (3,) (thesis Table 2.3, N_t)."""
+        return np.eye(3)[: self.dof]
+
     def _unit_radial(self, radial: np.ndarray) -> np.ndarray:
         """Unit vectors along ``radial`` (..., 3); a fixed perpendicular where it is zero."""
         nr = np.sqrt(np.sum(radial * radial, axis=-1, keepdims=True))
@@ -132,6 +136,10 @@ class R3(TranslationManifold):
     def __init__(self, origin: np.ndarray | None = None) -> None:
         self.origin = _vec(np.zeros(3) if origin is None else origin)
 
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """Every direction."""
+        return np.eye(3)
+
     def project(self, u: np.ndarray) -> np.ndarray:
         """Every point is already on R^3."""
         return np.array(u, dtype=float)
@@ -157,6 +165,10 @@ class Point(TranslationManifold):
 
     def __init__(self, p: np.ndarray) -> None:
         self.p = _vec(p)
+
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """No direction."""
+        return np.zeros((0, 3))
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """``p`` for every input."""
@@ -188,6 +200,10 @@ class Line(TranslationManifold):
         p = np.asarray(p, dtype=float)
         self.a = _vec(a)
         self.p = _vec(p - np.dot(p, a) * a)  # the point closest to the origin
+
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """The line's direction."""
+        return self.a[None, :].copy()
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """``p + ((u - p) . a) a`` (Table 2.4)."""
@@ -224,6 +240,10 @@ class Plane(TranslationManifold):
         """The normal."""
         return self.n
 
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """Two in-plane directions."""
+        return np.array(self.basis)
+
     def project(self, u: np.ndarray) -> np.ndarray:
         """``u + ((p - u) . n) n`` (Table 2.4)."""
         u = np.asarray(u, dtype=float)
@@ -257,6 +277,11 @@ class Circle(TranslationManifold):
     def axis(self) -> np.ndarray:
         """The normal."""
         return self.n
+
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """The circle's tangent at the projection of ``u``."""
+        q = self.project(np.asarray(u, dtype=float))
+        return normalize(np.cross(self.n, q - self.p))[None, :]
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """``p + r [proj_plane(u) - p]`` (Table 2.4); on the axis: a fixed member."""
@@ -294,6 +319,11 @@ class Sphere(TranslationManifold):
     def __init__(self, p: np.ndarray, r: float) -> None:
         self.p = _vec(p)
         self.r = float(r)
+
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """Two directions tangent to the sphere at the projection of ``u``."""
+        q = self.project(np.asarray(u, dtype=float))
+        return np.stack(perpendicular_basis(q - self.p))
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """``p + r [u - p]`` (Table 2.4); at the centre: a fixed member."""
@@ -342,6 +372,11 @@ class Cylinder(TranslationManifold):
     def axis(self) -> np.ndarray:
         """The axis direction."""
         return self.a
+
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """The axis and the circumferential direction at the projection of ``u``."""
+        q = self.project(np.asarray(u, dtype=float))
+        return np.stack([self.a, normalize(np.cross(self.a, q - self.p))])
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """Axial part kept (clamped to the height), radial part scaled to ``r`` (Table 2.4)."""
@@ -397,6 +432,10 @@ class PointSet(TranslationManifold):
 
     def __init__(self, points: np.ndarray) -> None:
         self.points = _vec(np.atleast_2d(points))
+
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """No direction."""
+        return np.zeros((0, 3))
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """The member closest to each input."""
