@@ -37,8 +37,12 @@ def _translation():
     rng = np.random.default_rng(0)
     p, a = rng.normal(size=3), normalize(rng.normal(size=3))
     return {
-        "Point": Point(p), "Line": Line(p, a), "Plane": Plane(p, a), "Circle": Circle(p, a, 0.3),
-        "Sphere": Sphere(p, 0.3), "Cylinder": Cylinder(p, a, 0.3),
+        "Point": Point(p),
+        "Line": Line(p, a),
+        "Plane": Plane(p, a),
+        "Circle": Circle(p, a, 0.3),
+        "Sphere": Sphere(p, 0.3),
+        "Cylinder": Cylinder(p, a, 0.3),
     }
 
 
@@ -46,7 +50,9 @@ def _rotation():
     rng = np.random.default_rng(1)
     w, b = normalize(rng.normal(size=(2, 3)))
     return {
-        "SO3": SO3(), "OneParallel": OneParallel(w, b), "OneAngle": OneAngle(w, b, 0.7),
+        "SO3": SO3(),
+        "OneParallel": OneParallel(w, b),
+        "OneAngle": OneAngle(w, b, 0.7),
         "TwoParallel": FixedRotation(random_rotations(1, rng)[0]),
     }
 
