@@ -79,7 +79,7 @@ class Polytope(TranslationManifold):
         if m == 2:
             return "InfiniteParallelepiped"
         if m == 3:
-            orth = np.allclose(self.N @ self.N.T, np.eye(3), atol=1e-9)
+            orth = float(np.abs(self.N @ self.N.T - np.eye(3)).max()) <= 1e-9
             return "Box" if orth else "Parallelepiped"
         return "Polytope"
 
@@ -96,6 +96,14 @@ class Polytope(TranslationManifold):
             return np.eye(3)
         _, _, Vt = np.linalg.svd(np.vstack([self.E, np.zeros((3 - len(self.E), 3))]))
         return Vt[len(self.E) :]
+
+    @cached_property
+    def _orthogonal(self) -> bool:
+        """Slab normals orthonormal and within the affine set's directions."""
+        N = self.N
+        if np.abs(N @ N.T - np.eye(len(N))).max() > 1e-12:
+            return False
+        return not len(self.E) or float(np.abs(N @ self.E.T).max()) <= 1e-12
 
     @cached_property
     def _candidates(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -126,6 +134,9 @@ class Polytope(TranslationManifold):
         a = self._to_affine(flat)
         if len(self.N) == 0:
             return a.reshape(u.shape)
+        if self._orthogonal:  # slabs along orthonormal directions: clamp each coordinate
+            v = a @ self.N.T
+            return (a + (np.clip(v, self.lo, self.hi) - v) @ self.N).reshape(u.shape)
         best = np.full(len(a), np.inf)
         out = a.copy()
         F = self._free_basis()
