@@ -216,6 +216,14 @@ class Polytope(TranslationManifold):
 
     def _box_params(self) -> dict[str, object]:
         m = len(self.N)
+        if m == 3 and self._orthogonal and np.all(np.isfinite(self.lo)) and np.all(
+            np.isfinite(self.hi)
+        ):
+            return {
+                "point": _list(self.N.T @ ((self.lo + self.hi) / 2)),
+                "axes": [_list(n) for n in self.N],
+                "lengths": [float(x) for x in self.hi - self.lo],
+            }
         N = self.N if m == 3 else np.vstack([self.N, normalize(np.cross(self.N[0], self.N[1]))])
         lo = np.append(self.lo, [0.0] * (3 - m))
         hi = np.append(self.hi, [0.0] * (3 - m))
