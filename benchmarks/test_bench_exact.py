@@ -33,6 +33,37 @@ def test_exact_solve(benchmark, name: str) -> None:
     assert sol.status == "solved"
 
 
+TABLE_4_5 = {
+    "A plane distance": "plane_distance.json",
+    "B seam welding": "seam_welding.json",
+    "C cylinder grasp": "cylinder_grasp.json",
+    "E tray grasp": "tray_grasp.json",
+    "F tray with object": "tray_with_assembly.json",
+}
+"""Thesis Table 4.5 scenarios and the bundled task of each (D, the cup grasp, is mixed)."""
+
+
+@pytest.mark.parametrize("scenario", list(TABLE_4_5))
+def test_table_4_5_exact(benchmark, scenario: str) -> None:
+    """Median per exact solve from random initial poses (thesis: 0.05-0.17 ms in C++)."""
+    loaded = load_task(TASKS / TABLE_4_5[scenario])
+    base = build_problem(loaded.task, loaded.path)
+    rng = np.random.default_rng(0)
+    problems = []
+    for _ in range(100):
+        objects = {
+            i: o
+            if o.fixed
+            else o._replace(
+                T_world_object=make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
+            )
+            for i, o in base.objects.items()
+        }
+        problems.append(base._replace(objects=objects))
+    benchmark.group = "Table 4.5 exact: 100 solves from random initial poses (divide by 100)"
+    benchmark(lambda: [solve(p) for p in problems[:100]])
+
+
 def _translation():
     rng = np.random.default_rng(0)
     p, a = rng.normal(size=3), normalize(rng.normal(size=3))
