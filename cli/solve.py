@@ -20,7 +20,8 @@ __all__ = ["solve"]
     "outputs",
     multiple=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Write the result to FILE (by extension: .json); may be repeated.",
+    help="Write the result to FILE, by extension: .json (result file) or .mcap (Foxglove "
+    "scene); may be repeated.",
     metavar="FILE",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the result JSON to stdout.")
@@ -71,7 +72,7 @@ def solve(
         result = solution_to_dict(solution, task_file)
 
     for path in outputs:
-        write_result(path, result)
+        write_result(path, result, loaded)
     if as_json:
         click.echo(format_json(result))
     else:

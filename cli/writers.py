@@ -1,5 +1,9 @@
 """Writers of result files, chosen by file extension, each writing atomically.
 
+``.json`` is the result file of spec/task-format.md; ``.mcap`` is a Foxglove
+scene of the task and its solution (:mod:`cstr.cli.scene_mcap`, imported only
+when such a file is written, since it needs numpy, mcap and trimesh).
+
 A writer first writes a temporary file in the target's folder and then renames
 it over the target (:func:`os.replace`), so an interrupted or failed run never
 leaves a half-written result and never truncates an existing one.
@@ -10,20 +14,25 @@ from __future__ import annotations
 import json
 import os
 import secrets
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import click
 
+if TYPE_CHECKING:
+    from cstr.schemas.loader import LoadedTask
+
 __all__ = [
     "WRITERS",
+    "Writer",
     "OutputError",
     "check_outputs",
     "dump_json",
     "format_json",
     "write_atomic",
     "write_json",
+    "write_mcap",
     "write_result",
 ]
 
@@ -85,13 +94,29 @@ def dump_json(result: Mapping[str, Any], stream: IO[bytes]) -> None:
     stream.write((format_json(result) + "\n").encode("utf-8"))
 
 
-def write_json(path: Path, result: Mapping[str, Any]) -> None:
-    """Write a result dict to ``path`` as JSON, atomically."""
+Writer = Callable[[Path, Mapping[str, Any], "LoadedTask"], Sequence[str]]
+"""Writes a result dict, given the task it came from, to a path; returns warnings for the user."""
+
+
+def write_json(path: Path, result: Mapping[str, Any], loaded: LoadedTask) -> Sequence[str]:
+    """Write a result dict to ``path`` as JSON, atomically (``loaded`` is not needed)."""
     write_atomic(path, lambda stream: dump_json(result, stream))
+    return ()
 
 
-WRITERS: dict[str, Callable[[Path, Mapping[str, Any]], None]] = {".json": write_json}
-"""File extension -> writer of a result dict (spec/task-format.md, "Result file")."""
+def write_mcap(path: Path, result: Mapping[str, Any], loaded: LoadedTask) -> Sequence[str]:
+    """Write the Foxglove scene of a result to ``path`` as MCAP, atomically.
+
+    Returns:
+        Warnings, e.g. a mesh file that could not be read (its features are drawn instead).
+    """
+    from cstr.cli.scene_mcap import write_scene
+
+    return write_scene(path, result, loaded)
+
+
+WRITERS: dict[str, Writer] = {".json": write_json, ".mcap": write_mcap}
+"""File extension -> writer of a result (spec/task-format.md, "Result file"; MCAP scenes)."""
 
 
 def check_outputs(outputs: Iterable[Path], inputs: Iterable[Path]) -> None:
@@ -126,14 +151,21 @@ def check_outputs(outputs: Iterable[Path], inputs: Iterable[Path]) -> None:
             )
 
 
-def write_result(path: Path, result: Mapping[str, Any]) -> None:
-    """Write ``result`` with the writer for ``path``'s extension.
+def write_result(path: Path, result: Mapping[str, Any], loaded: LoadedTask) -> None:
+    """Write ``result`` with the writer for ``path``'s extension; echo its warnings to stderr.
+
+    Args:
+        path: The output file; its extension is one of :data:`WRITERS`.
+        result: The result dict.
+        loaded: The task the result came from.
 
     Raises:
         OutputError: The file could not be written (it is left as it was).
     """
     writer = WRITERS[path.suffix.lower()]
     try:
-        writer(path, result)
+        warnings = writer(path, result, loaded)
     except OSError as err:
         raise OutputError(f"cannot write '{path}': {err.strerror or err}") from err
+    for warning in warnings:
+        click.echo(f"warning: {path}: {warning}", err=True)
