@@ -143,7 +143,7 @@ def combine_rotations(
                 redundant.add(i)  # every angle is allowed
                 continue
             if state is None:
-                state = _RotState(OneAngleMinMax(w, b, lo, hi), (name,), w, b)
+                state = _RotState(OneAngleMinMax(w, b, lo, hi), (name,), w, b, ((w, b, lo, hi),))
                 continue
             state, was_redundant = _add_band(state, w, b, lo, hi, name)
         else:
@@ -152,7 +152,7 @@ def combine_rotations(
                 b, theta = v3.scale(-1.0, b), 0.0  # angle pi to b == angle 0 to -b
             if state is None:
                 manifold = OneParallel(w, b) if _is_parallel(theta) else OneAngle(w, b, theta)
-                state = _RotState(manifold, (name,), w, b)
+                state = _RotState(manifold, (name,), w, b, ((w, b, theta, theta),))
                 continue
             state, was_redundant = _add_rotation(state, w, b, theta, name)
         if was_redundant:
@@ -215,11 +215,7 @@ def _add_band(
                 raise InconsistentConstraints(first, name, "their angle ranges do not overlap")
             man = OneAngleMinMax(m.w, m.b, lo2, max(lo2, hi2))
             return state._replace(manifold=man, sources=grown), False
-    raise UnsupportedCombination(
-        [first, name],
-        "two independent angle constraints need the TwoAngle rotation manifolds (Table 2.5), "
-        "not available in the exact solver yet",
-    )
+    return _angle_set(state, (w, b, lo, hi), name), False
 
 
 def _band_on_circle(
@@ -275,10 +271,33 @@ class _RotState(NamedTuple):
     sources: tuple[str, ...]
     w: v3.Vec  # the first part's directions, as float tuples
     b: v3.Vec
+    parts: tuple = ()  # every (w, b, lo, hi) folded so far, for AngleSet
+
+
+def _angle_set(state: _RotState, part: tuple, name: str) -> _RotState:
+    """Fold a part with independent axes into an AngleSet (TwoAngle, ThreeAngle, MinMax)."""
+    from cstr.solver.errors import NoSolution
+    from cstr.solver.manifolds.angles import AngleSet
+
+    parts = state.parts + (part,)
+    man = AngleSet([(np.array(w), np.array(b), lo, hi) for w, b, lo, hi in parts])
+    try:
+        man.project(np.eye(3))
+    except NoSolution:
+        raise InconsistentConstraints(
+            state.sources[-1], name, "no orientation satisfies their angles together"
+        ) from None
+    return state._replace(manifold=man, sources=state.sources + (name,), parts=parts)
 
 
 _HALF = np.pi / 2
 _SAME_ANGLE = 1e-7  # rad: two angles this close are equal when checking consistency
+
+
+def _angle_set_type() -> type:
+    from cstr.solver.manifolds.angles import AngleSet
+
+    return AngleSet
 
 
 def _is_parallel(theta: float) -> bool:
@@ -350,11 +369,9 @@ def _add_rotation(
             raise InconsistentConstraints(
                 first, name, "the same pair of directions is asked for two different angles"
             )
-        raise UnsupportedCombination(
-            [first, name],
-            "two angle constraints need the TwoAngle rotation manifold (Table 2.5), "
-            "not available in the exact solver yet",
-        )
+        return _angle_set(state, (w, b, theta, theta), name), False
+    if isinstance(m, (OneAngleMinMax, _angle_set_type())):
+        return _angle_set(state, (w, b, theta, theta), name), False
     raise AssertionError(f"unexpected rotation manifold {m!r}")  # pragma: no cover
 
 

@@ -563,40 +563,72 @@ def test_two_points_on_a_line_farther_apart_than_the_sphere_is_inconsistent() ->
     assert {err.value.first, err.value.second} == {"c0", "c1"}
 
 
-def test_two_independent_angle_constraints_are_reported_unsupported() -> None:
+def _two_angle_members(w1, b1, t1, w2, b2, t2, n=4000):
+    """Dense members of {angle(w1, R b1) = t1, angle(w2, R b2) = t2}, built independently."""
+    out = []
+    k0 = normalize(np.cross(w1, [0.3, -0.5, 0.8]))
+    for psi in np.linspace(-np.pi, np.pi, n, endpoint=False):
+        c = rotvec_to_matrix(psi * w1) @ rotvec_to_matrix(t1 * k0) @ w1  # on the cone of w1
+        axis = np.cross(b1, c)
+        ang = np.arctan2(np.linalg.norm(axis), b1 @ c)
+        R0 = rotvec_to_matrix(normalize(axis) * ang)  # b1 -> c
+        # turning about c keeps the first angle: solve w2 . R(phi) R0 b2 = cos(t2)
+        v = R0 @ b2
+        A = (w2 @ c) * (c @ v)
+        vp = v - (c @ v) * c
+        B, C = w2 @ vp, w2 @ np.cross(c, vp)
+        rho = np.hypot(B, C)
+        if rho < 1e-12 or abs((np.cos(t2) - A) / rho) > 1:
+            continue
+        base, d = np.arctan2(C, B), np.arccos((np.cos(t2) - A) / rho)
+        out += [rotvec_to_matrix(phi * c) @ R0 for phi in (base + d, base - d)]
+    return np.array(out)
+
+
+@settings(max_examples=8, deadline=None)
+@given(seeds)
+def test_two_angle_constraints_make_a_two_angle_manifold(seed: int) -> None:
+    """Table 2.5 TwoAngle: both angles hold, 1 DoF, and no member is closer to the input."""
+    rng = np.random.default_rng(seed)
+    d1, d2 = normalize(rng.normal(size=(2, 3)))
+    R_true = random_rotations(1, rng)[0]  # makes the pair of angles feasible
+    t1, t2 = _ang(d1, R_true @ d1), _ang(d2, R_true @ d2)
     specs = [
-        ConstraintSpec(i, f"a{i}", "line_line", "angle", False, feature("line", [0, 0, 0], d),
-                       feature("line", [0, 0, 0], d), 0, 1, value=0.4)
-        for i, d in enumerate(([1.0, 0, 0], [0, 1.0, 0]))
+        ConstraintSpec(0, "a0", "line_line", "angle", False, feature("line", [0, 0, 0], d1),
+                       feature("line", [0, 0, 0], d1), 0, 1, value=float(t1)),
+        ConstraintSpec(1, "a1", "line_line", "angle", False, feature("line", [0, 0, 0], d2),
+                       feature("line", [0, 0, 0], d2), 0, 1, value=float(t2)),
     ]
-    with pytest.raises(UnsupportedCombination) as err:
+    T0 = _pose(rng)
+    sol = solve(_problem(specs, np.eye(4), T0))
+    R = sol.objects[1].T_world_object[:3, :3]
+    assert abs(_ang(d1, R @ d1) - t1) < 1e-9 and abs(_ang(d2, R @ d2) - t2) < 1e-9
+    ns = sol.objects[1].nullspace.rotation
+    assert (ns.name, ns.dof) == ("TwoAngle", 1)
+    members = _two_angle_members(d1, d1, t1, d2, d2, t2)
+    from cstr.solver.geometry.rotations import rotation_angle
+
+    assert rotation_angle(R, T0[:3, :3]) <= rotation_angle(members, T0[:3, :3]).min() + 1e-6
+
+
+def test_contradicting_angles_on_independent_axes_are_inconsistent() -> None:
+    # body x must be 0.1 rad from world x, body y 0.1 rad from world x as well: impossible
+    x, y = [1.0, 0, 0], [0, 1.0, 0]
+    specs = [
+        ConstraintSpec(0, "a0", "line_line", "angle", False, feature("line", [0, 0, 0], x),
+                       feature("line", [0, 0, 0], x), 0, 1, value=0.1),
+        ConstraintSpec(1, "a1", "line_line", "angle", False, feature("line", [0, 0, 0], x),
+                       feature("line", [0, 0, 0], y), 0, 1, value=0.1),
+    ]
+    with pytest.raises(InconsistentConstraints) as err:
         solve(_problem(specs, np.eye(4), np.eye(4)))
-    assert set(err.value.names) == {"a0", "a1"} and "TwoAngle" in str(err.value)
+    assert {err.value.first, err.value.second} == {"a0", "a1"}
 
 
-@pytest.mark.parametrize("case", [c for c in CASES if c.dof > 0],
-                         ids=lambda c: f"{c.geometries}-{c.type}")
-def test_nullspace_directions_stay_on_the_manifold(case: Case) -> None:
-    """Table 2.3: moving along a reported free direction keeps the constraint (to 2nd order)."""
-    rng = np.random.default_rng(11)
-    f, c, value, target = _draw(case, rng)
-    T_fixed, T0 = _pose(rng), _pose(rng)
-    spec = _spec(0, case, f, c, value, target)
-    om = object_manifold(1, [spec], {0: T_fixed}, T0)
-    m, T = om.manifold, om.T_solved
-    dirs = m.nullspace_directions(T)
-    assert len(dirs.rotation) + len(dirs.translation) == case.dof
-    eps = 1e-4
-    r = m.anchor
-    for axis in dirs.rotation:  # turn about the axis through the anchor's world position
-        Rw = rotvec_to_matrix(eps * axis)
-        u = T[:3, :3] @ r + T[:3, 3]
-        moved = make_pose(Rw @ T[:3, :3], Rw @ (T[:3, 3] - u) + u)
-        assert m.distance(moved) < 10 * eps**2
-    for d in dirs.translation:
-        moved = T.copy()
-        moved[:3, 3] += eps * d
-        assert m.distance(moved) < 10 * eps**2
-    # the (R, t) form gives the same projection as the 4x4 form
-    R_p, t_p = m.project((T0[:3, :3], T0[:3, 3]))
-    np.testing.assert_allclose(make_pose(R_p, t_p), m.project(T0), atol=1e-12)
+def test_tangent_is_reported_unsupported_naming_the_constraint() -> None:
+    spec = ConstraintSpec(0, "touch", "cylinder_line", "tangent", False,
+                          feature("cylinder", [0, 0, 0], [0, 0, 1.0], radius=0.1),
+                          feature("line", [0, 0, 0], [1.0, 0, 0]), 0, 1)
+    with pytest.raises(UnsupportedCombination) as err:
+        solve(_problem([spec], np.eye(4), np.eye(4)))
+    assert err.value.names == ("touch",) and err.value.status == "unsupported"

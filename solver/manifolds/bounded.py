@@ -216,8 +216,11 @@ class Polytope(TranslationManifold):
 
     def _box_params(self) -> dict[str, object]:
         m = len(self.N)
-        if m == 3 and self._orthogonal and np.all(np.isfinite(self.lo)) and np.all(
-            np.isfinite(self.hi)
+        if (
+            m == 3
+            and self._orthogonal
+            and np.all(np.isfinite(self.lo))
+            and np.all(np.isfinite(self.hi))
         ):
             return {
                 "point": _list(self.N.T @ ((self.lo + self.hi) / 2)),
