@@ -32,7 +32,14 @@ from cstr.solver.geometry.rotations import (
     rotation_angle,
 )
 from cstr.solver.geometry.tolerances import ANGLE_TOL, LENGTH_TOL
-from cstr.solver.manifolds.bounded import Annulus, Ellipse, Polytope, Shell, ThickCylinder
+from cstr.solver.manifolds.bounded import (
+    Annulus,
+    CylinderIntersection,
+    Ellipse,
+    Polytope,
+    Shell,
+    ThickCylinder,
+)
 from cstr.solver.manifolds.rotation import (
     SO3,
     FixedRotation,
@@ -596,10 +603,11 @@ def _slab_along_axis(sl: Polytope, cy: TranslationManifold) -> TranslationManifo
     c = float(np.dot(n, cy.a))
     if abs(abs(c) - 1) > ANGLE_TOL:
         return None
-    base = float(np.dot(n, cy.p))
+    # axial coordinate: (x - p) . a for a cylinder, a . x for a CylinderIntersection
+    base = 0.0 if isinstance(cy, CylinderIntersection) else float(np.dot(n, cy.p))
     lo, hi = (sl.lo[0] - base) / c, (sl.hi[0] - base) / c
     lo, hi = min(lo, hi), max(lo, hi)
-    if isinstance(cy, ThickCylinder):
+    if isinstance(cy, (ThickCylinder, CylinderIntersection)):
         if hi < cy.s_min - LENGTH_TOL or lo > cy.s_max + LENGTH_TOL:
             return False
         return cy.with_axial_bounds(lo, hi)
@@ -610,6 +618,35 @@ def _slab_along_axis(sl: Polytope, cy: TranslationManifold) -> TranslationManifo
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return None
     return Cylinder(cy.p + (lo + hi) / 2 * cy.a, cy.a, cy.r, hi - lo)
+
+
+def _as_intersection(m: TranslationManifold) -> CylinderIntersection:
+    if isinstance(m, CylinderIntersection):
+        return m
+    base = float(m.a @ m.p)
+    return CylinderIntersection(
+        m.a, m.p[None], [m.r_min], [m.r_max], base + m.s_min, base + m.s_max
+    )
+
+
+def _parallel_thick_cylinders(
+    m1: TranslationManifold, m2: TranslationManifold
+) -> TranslationManifold | bool | None:
+    """Thick cylinders with parallel axes -> their intersection (annuli in the normal plane)."""
+    if abs(abs(float(np.dot(m1.a, m2.a))) - 1) > ANGLE_TOL:
+        return None
+    a, b = _as_intersection(m1), _as_intersection(m2)
+    out = CylinderIntersection(
+        a.a,
+        np.vstack([a.c, b.c]),
+        np.concatenate([a.r_min, b.r_min]),
+        np.concatenate([a.r_max, b.r_max]),
+        max(a.s_min, b.s_min),
+        min(a.s_max, b.s_max),
+    )
+    if out.s_min > out.s_max + LENGTH_TOL or out.is_empty():
+        return False
+    return out
 
 
 def _same_shape(m1: TranslationManifold, m2: TranslationManifold) -> bool:
@@ -635,6 +672,9 @@ TRANSLATION_RULES: Mapping[tuple[type, type], Callable] = MappingProxyType(
         (Plane, ThickCylinder): _plane_thick_cylinder,
         (Plane, Shell): _plane_shell,
         (Polytope, ThickCylinder): _slab_along_axis,
+        (Polytope, CylinderIntersection): _slab_along_axis,
+        (ThickCylinder, ThickCylinder): _parallel_thick_cylinders,
+        (CylinderIntersection, ThickCylinder): _parallel_thick_cylinders,
         (Polytope, Cylinder): _slab_along_axis,
         (Line, Sphere): _line_quadric_points,
         (Line, Cylinder): _line_quadric_points,

@@ -40,9 +40,16 @@ from cstr.solver.constraints import AffineSet, decompose
 from cstr.solver.errors import UnorderableObjects
 from cstr.solver.geometry import vec3 as v3
 from cstr.solver.manifolds.pose import PoseManifold
-from cstr.solver.manifolds.translation import TranslationManifold
+from cstr.solver.manifolds.rotation import FixedRotation
+from cstr.solver.manifolds.translation import R3, TranslationManifold
 from cstr.solver.problem import ConstraintSpec, Problem
-from cstr.solver.solution import ConstraintReport, Nullspace, ObjectSolution, Solution
+from cstr.solver.solution import (
+    ConstraintReport,
+    ManifoldInfo,
+    Nullspace,
+    ObjectSolution,
+    Solution,
+)
 
 __all__ = ["ObjectManifold", "solve_order", "object_manifold", "solve"]
 
@@ -198,22 +205,30 @@ def object_manifold(
             out.append(Tagged(m, tagged.source))
         return out
 
-    R_ref = rotation.project(T_init[:3, :3])
-    translation, trans_redundant = combine_translations(translation_parts(R_ref))
-
     def translation_at(R: np.ndarray) -> TranslationManifold:
         return combine_translations(translation_parts(R))[0]
 
     # the anchor's manifold ignores the rotation when the anchor is shared by all
-    # features and every shape's orientation is fixed by its own rotation parts
+    # features and every shape's orientation is fixed by its own rotation parts;
+    # otherwise the manifold is mixed (thesis Table 2.1, non-separable)
     invariant = shared and all(t.item.pinned for t in terms)
-    manifold = PoseManifold(rotation, translation_at, anchor, R_ref, invariant, translation)
+    R_ref = rotation.project(T_init[:3, :3])
+    if invariant or isinstance(rotation, FixedRotation):
+        translation, trans_redundant = combine_translations(translation_parts(R_ref))
+        manifold = PoseManifold(rotation, translation_at, anchor, R_ref, True, translation)
+        u = translation.project(T_init[:3, :3] @ anchor + T_init[:3, 3])
+        T_solved = np.eye(4)
+        T_solved[:3, :3], T_solved[:3, 3] = R_ref, u - R_ref @ anchor
+    else:
+        probe = PoseManifold(rotation, translation_at, anchor, R_ref, False, R3())
+        T_solved = probe.project(T_init)
+        translation, trans_redundant = combine_translations(translation_parts(T_solved[:3, :3]))
+        manifold = PoseManifold(
+            rotation, translation_at, anchor, T_solved[:3, :3], False, translation
+        )
     redundant = _fully_redundant(
         [s.index for s in specs], rot_owner, rot_redundant, term_owner, trans_redundant
     )
-    u = translation.project(T_init[:3, :3] @ anchor + T_init[:3, 3])
-    T_solved = np.eye(4)
-    T_solved[:3, :3], T_solved[:3, 3] = R_ref, u - R_ref @ anchor
     residuals = _residuals(T_solved, rot_parts, rot_owner, terms, term_owner)
     return ObjectManifold(object_id, manifold, redundant, T_solved, residuals)
 
@@ -269,7 +284,20 @@ def _nullspace(m: PoseManifold) -> Nullspace:
     t_info = m.translation.info()
     params = dict(t_info.params)
     params["anchor"] = [float(x) for x in m.anchor]
-    return Nullspace(m.dof, m.rotation.info(), t_info._replace(params=params))
+    t_info = t_info._replace(params=params)
+    if m.rotation_invariant:
+        return Nullspace(m.dof, m.rotation.info(), t_info)
+    r_info = m.rotation.info()
+    mixed = ManifoldInfo(
+        "Mixed",
+        m.dof,
+        {
+            "rotation": {"manifold": r_info.name, "dof": r_info.dof, **r_info.params},
+            "translation": {"manifold": t_info.name, "dof": t_info.dof, **t_info.params},
+            "rotationWeight": m.weight,
+        },
+    )
+    return Nullspace(m.dof, None, None, mixed)
 
 
 def solve(problem: Problem) -> Solution:

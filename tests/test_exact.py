@@ -632,3 +632,31 @@ def test_tangent_is_reported_unsupported_naming_the_constraint() -> None:
     with pytest.raises(UnsupportedCombination) as err:
         solve(_problem([spec], np.eye(4), np.eye(4)))
     assert err.value.names == ("touch",) and err.value.status == "unsupported"
+
+
+def test_cup_grasp_is_a_mixed_manifold_and_its_projection_is_nearest() -> None:
+    """Fig. 4.5: bands on body points off the gripper axis -> rotation and translation coupled."""
+    from pathlib import Path
+
+    from cstr.schemas.loader import load_task
+    from cstr.solver.geometry.tolerances import MIXED_ROTATION_WEIGHT
+    from cstr.solver.problem import build_problem
+
+    task = Path(__file__).resolve().parent.parent / "tasks" / "cup_grasp.json"
+    loaded = load_task(task)
+    problem = build_problem(loaded.task, loaded.path)
+    sol = solve(problem)
+    ns = sol.objects[1].nullspace
+    assert ns.manifold is not None and ns.manifold.name == "Mixed" and ns.dof == 4
+    assert all(c.satisfied for c in sol.constraints)
+    T0 = problem.objects[1].T_world_object
+    om = object_manifold(1, list(problem.constraints), {0: problem.objects[0].T_world_object}, T0)
+    m = om.manifold
+    assert not m.rotation_invariant
+    T = sol.objects[1].T_world_object
+    rng = np.random.default_rng(3)
+    others = m.sample(200, rng, extent=0.5)
+    others = others[np.all(np.isfinite(others), axis=(1, 2))]
+    assert len(others) > 50 and np.all(m.contains(others, 1e-7))
+    w = MIXED_ROTATION_WEIGHT
+    assert pose_distance(T, T0, w, m.anchor) <= pose_distance(others, T0, w, m.anchor).min() + 1e-9

@@ -30,7 +30,15 @@ from cstr.solver.geometry.rotations import normalize
 from cstr.solver.geometry.tolerances import DEGENERATE_NORM
 from cstr.solver.manifolds.translation import TranslationManifold, _list, _vec
 
-__all__ = ["Polytope", "ThickCylinder", "Shell", "Annulus", "Ellipse", "finite_or_none"]
+__all__ = [
+    "Polytope",
+    "ThickCylinder",
+    "CylinderIntersection",
+    "Shell",
+    "Annulus",
+    "Ellipse",
+    "finite_or_none",
+]
 
 _INSIDE = 1e-12  # slack on bounds when deciding that a candidate is feasible
 
@@ -564,4 +572,169 @@ class Ellipse(TranslationManifold):
             "majorAxis": _list(self.u),
             "a": self.a,
             "b": self.b,
+        }
+
+
+class CylinderIntersection(TranslationManifold):
+    """Points inside several thick cylinders with parallel axes, between axial bounds (3 DoF).
+
+    Arises when distance bands from one fixed axis hold for several body
+    points (the cup grasp of thesis Fig. 4.5): each band is a thick cylinder
+    about the same direction ``a`` but, seen from the anchor, about a shifted
+    axis. In the plane normal to ``a`` the set is an intersection of annuli.
+
+    Projection (exact): the axial coordinate is clamped; in the normal plane
+    the closest point is the input itself if inside, else on one boundary
+    circle (radial projection) or at a crossing of two boundary circles;
+    every candidate is tested and the closest admissible one kept.
+
+    Args:
+        a: (3,) common axis direction.
+        centres: (k, 3) a point on each axis.
+        r_min: (k,) inner radii (0 for solid).
+        r_max: (k,) outer radii (may be inf).
+        s_min: lower bound of ``a . x`` (may be -inf).
+        s_max: upper bound of ``a . x`` (may be +inf).
+    """
+
+    name = "CylinderIntersection"
+    dof = 3
+
+    def __init__(
+        self,
+        a: np.ndarray,
+        centres: np.ndarray,
+        r_min: np.ndarray,
+        r_max: np.ndarray,
+        s_min: float = -math.inf,
+        s_max: float = math.inf,
+    ) -> None:
+        self.a = _vec(normalize(np.asarray(a, dtype=float)))
+        c = np.asarray(centres, dtype=float).reshape(-1, 3)
+        self.c = _vec(c - np.outer(c @ self.a, self.a))  # axis points in the plane a . x = 0
+        self.r_min = _vec(np.asarray(r_min, dtype=float).reshape(-1))
+        self.r_max = _vec(np.asarray(r_max, dtype=float).reshape(-1))
+        self.s_min, self.s_max = float(s_min), float(s_max)
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The common axis direction."""
+        return self.a
+
+    def _inside_2d(self, q: np.ndarray) -> np.ndarray:
+        """Mask (...) of points (..., 3) inside every annulus."""
+        diff = q[..., None, :] - self.c
+        d = np.sqrt(np.sum(diff * diff, axis=-1))
+        return np.all((d >= self.r_min - 1e-12) & (d <= self.r_max + 1e-12), axis=-1)
+
+    @cached_property
+    def _circles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (m, 3) and radii (m,) of the boundary circles."""
+        cs, rs = [], []
+        for c, lo, hi in zip(self.c, self.r_min, self.r_max, strict=True):
+            if lo > 0:
+                cs.append(c)
+                rs.append(float(lo))
+            if math.isfinite(hi):
+                cs.append(c)
+                rs.append(float(hi))
+        return np.array(cs).reshape(-1, 3), np.array(rs)
+
+    @cached_property
+    def _crossings(self) -> np.ndarray:
+        """All pairwise crossing points (p, 3) of the boundary circles (plane a . x = 0)."""
+        cs, rs = self._circles
+        pts = []
+        for i, j in itertools.combinations(range(len(rs)), 2):
+            d = cs[j] - cs[i]
+            dist = float(np.sqrt(d @ d))
+            r1, r2 = rs[i], rs[j]
+            if dist <= 1e-12 or dist > r1 + r2 or dist < abs(r1 - r2):
+                continue
+            x = (dist**2 + r1**2 - r2**2) / (2 * dist)
+            h = math.sqrt(max(r1**2 - x**2, 0.0))
+            e = d / dist
+            f = np.array(
+                [
+                    self.a[1] * e[2] - self.a[2] * e[1],
+                    self.a[2] * e[0] - self.a[0] * e[2],
+                    self.a[0] * e[1] - self.a[1] * e[0],
+                ]
+            )
+            pts += [cs[i] + x * e + h * f, cs[i] + x * e - h * f]
+        return np.array(pts).reshape(-1, 3)
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Nearest points (see the class docstring); NaN where the set is empty."""
+        u = np.asarray(u, dtype=float)
+        flat = u.reshape(-1, 3)
+        s = flat @ self.a
+        q = flat - np.outer(s, self.a)
+        cs, rs = self._circles
+        radial = q[None, :, :] - cs[:, None, :]  # (m, n, 3)
+        n = np.sqrt(np.sum(radial * radial, axis=-1, keepdims=True))
+        unit = np.where(n > DEGENERATE_NORM, radial / np.where(n > 0, n, 1.0), self.basis[0])
+        cands = np.concatenate(
+            [
+                q[None],
+                cs[:, None, :] + rs[:, None, None] * unit,
+                np.broadcast_to(self._crossings[:, None, :], (len(self._crossings),) + q.shape),
+            ]
+        )  # (C, n, 3)
+        ok = self._inside_2d(cands)
+        dist = np.where(ok, np.sum((cands - q[None]) ** 2, axis=-1), np.inf)
+        k = np.argmin(dist, axis=0)
+        out = cands[k, np.arange(len(q))]
+        out[~np.isfinite(dist[k, np.arange(len(q))])] = np.nan  # empty intersection
+        out = out + np.outer(np.clip(s, self.s_min, self.s_max), self.a)
+        return out.reshape(u.shape)
+
+    def is_empty(self) -> bool:
+        """True if no point lies in every annulus (the projection then has no candidate)."""
+        return bool(np.isnan(self.project(self.c[0])).any())
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """Free coordinates (axial, two in-plane) -> projected point."""
+        s = np.asarray(s, dtype=float)
+        b1, b2 = self.basis
+        return self.project(s[..., :1] * self.a + s[..., 1:2] * b1 + s[..., 2:3] * b2 + self.c[0])
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """``n`` points of the set (random points near the axes, projected)."""
+        lo = max(self.s_min, -extent)
+        hi = min(self.s_max, extent)
+        reach = float(np.max(np.minimum(self.r_max, extent)))
+        b1, b2 = self.basis
+        xy = rng.uniform(-reach, reach, size=(n, 2))
+        pts = self.c[0] + xy[:, :1] * b1 + xy[:, 1:] * b2 + rng.uniform(lo, hi, n)[:, None] * self.a
+        return self.project(pts)
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> CylinderIntersection:
+        """Image under ``x -> M x + offset``."""
+        a_new = M @ self.a  # a_new . (M x + offset) = a . x + a_new . offset
+        shift = float(a_new @ offset)
+        return CylinderIntersection(
+            a_new,
+            self.c @ M.T + offset,
+            self.r_min,
+            self.r_max,
+            self.s_min + shift,
+            self.s_max + shift,
+        )
+
+    def with_axial_bounds(self, s_min: float, s_max: float) -> CylinderIntersection:
+        """The same set cut to ``s_min <= a . x <= s_max``."""
+        return CylinderIntersection(
+            self.a, self.c, self.r_min, self.r_max, max(self.s_min, s_min), min(self.s_max, s_max)
+        )
+
+    def params(self) -> dict[str, object]:
+        """Axis direction, axis points and radii, axial bounds of ``a . x``."""
+        return {
+            "direction": _list(self.a),
+            "points": [_list(c) for c in self.c],
+            "radiusMin": [float(r) for r in self.r_min],
+            "radiusMax": [finite_or_none(r) for r in self.r_max],
+            "axialMin": finite_or_none(self.s_min),
+            "axialMax": finite_or_none(self.s_max),
         }

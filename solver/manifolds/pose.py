@@ -29,12 +29,14 @@ independently (:func:`cstr.solver.geometry.rotations.pose_distance` with
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 
 from cstr.solver.geometry.rotations import make_pose
+from cstr.solver.geometry.tolerances import MIXED_ROTATION_WEIGHT
 from cstr.solver.manifolds.rotation import RotationManifold
 from cstr.solver.manifolds.translation import TranslationManifold
 
@@ -72,6 +74,8 @@ class PoseManifold:
         rotation_invariant: whether ``translation_at`` gives the same manifold for
             every member rotation; None tests it numerically.
         translation: the manifold ``translation_at(R_ref)`` if already built.
+        weight: metres per radian in the mixed projection's cost
+            (:data:`~cstr.solver.geometry.tolerances.MIXED_ROTATION_WEIGHT`).
     """
 
     def __init__(
@@ -82,8 +86,10 @@ class PoseManifold:
         R_ref: np.ndarray,
         rotation_invariant: bool | None = None,
         translation: TranslationManifold | None = None,
+        weight: float = MIXED_ROTATION_WEIGHT,
     ) -> None:
         self.rotation = rotation
+        self.weight = weight
         self._translation_at = translation_at
         self.anchor = np.array(anchor, dtype=float)
         self.anchor.setflags(write=False)
@@ -116,23 +122,98 @@ class PoseManifold:
         return self.translation if self.rotation_invariant else self._translation_at(R)
 
     def project(self, T):
-        """Closest poses on the manifold: (N, 4, 4) -> (N, 4, 4), or (R, t) -> (R, t)."""
+        """Closest poses on the manifold: (N, 4, 4) -> (N, 4, 4), or (R, t) -> (R, t).
+
+        Separable (rotation-invariant) manifolds project rotation and anchor
+        independently. Mixed ones search the rotation manifold for the member
+        whose translation set comes closest (:meth:`_project_mixed`).
+        """
         R, t, pair = as_pose(T)
-        R_new = self.rotation.project(R)
         u = R @ self.anchor + t
         if self.rotation_invariant:
+            R_new = self.rotation.project(R)
             u_new = self.translation.project(u)
         else:
-            flat_R = R_new.reshape(-1, 3, 3)
-            flat_u = u.reshape(-1, 3)
-            u_new = np.stack(
-                [
-                    self._translation_at(Ri).project(ui)
-                    for Ri, ui in zip(flat_R, flat_u, strict=True)
-                ]
-            ).reshape(u.shape)
+            flat = [
+                self._project_mixed(Ri, ui)
+                for Ri, ui in zip(R.reshape(-1, 3, 3), u.reshape(-1, 3), strict=True)
+            ]
+            R_new = np.stack([f[0] for f in flat]).reshape(R.shape)
+            u_new = np.stack([f[1] for f in flat]).reshape(u.shape)
         t_new = u_new - R_new @ self.anchor
         return (R_new, t_new) if pair else make_pose(R_new, t_new)
+
+    def _cost(self, R: np.ndarray, R0: np.ndarray, u0: np.ndarray) -> tuple[float, np.ndarray]:
+        """Weighted distance from (R0, u0) to the best pose with rotation R, and its anchor."""
+        from cstr.solver.errors import NoSolution
+        from cstr.solver.geometry.rotations import rotation_angle
+
+        try:
+            u = self._translation_at(R).project(u0)
+        except NoSolution:
+            return math.inf, u0
+        if not np.all(np.isfinite(u)):
+            return math.inf, u0
+        cost = self.weight * float(rotation_angle(R, R0)) + float(np.linalg.norm(u - u0))
+        return cost, u
+
+    def _project_mixed(self, R0: np.ndarray, u0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest pose on a mixed manifold: search over the rotation manifold's members.
+
+        The cost ``weight * angle(R, R0) + dist(u0, M_u(R))`` is evaluated in closed
+        form for each member rotation ``R``. One-parameter rotation manifolds are
+        scanned on a grid of 72 angles and refined by bounded scalar minimisation;
+        discrete ones are enumerated; larger ones use Nelder-Mead from the
+        projected input and several perturbations (``R = project(exp(d) R*)``).
+        """
+        from scipy.optimize import minimize, minimize_scalar
+
+        from cstr.solver.geometry.rotations import rotvec_to_matrix
+
+        rot = self.rotation
+        if rot.dof == 0:
+            cands = getattr(rot, "rotations", None)
+            cands = rot.project(R0)[None] if cands is None else cands
+            costs = [self._cost(Rc, R0, u0) for Rc in cands]
+            k = int(np.argmin([c for c, _ in costs]))
+            if not math.isfinite(costs[k][0]):
+                raise _empty()
+            return cands[k], costs[k][1]
+        if rot.dof == 1:
+
+            def f(phi: float) -> float:
+                return self._cost(rot.rotation_at(np.array([phi])), R0, u0)[0]
+
+            grid = np.linspace(-np.pi, np.pi, 73)
+            vals = np.array([f(p) for p in grid])
+            if not np.isfinite(vals).any():
+                raise _empty()
+            k = int(np.argmin(vals))
+            lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+            res = minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
+            phi = res.x if res.fun <= vals[k] else grid[k]
+            R = rot.rotation_at(np.array([phi]))
+            return R, self._cost(R, R0, u0)[1]
+        R_star = rot.project(R0)
+
+        def g(d: np.ndarray) -> float:
+            return self._cost(rot.project(rotvec_to_matrix(d) @ R_star), R0, u0)[0]
+
+        rng = np.random.default_rng(0)
+        best_d, best_v = np.zeros(3), g(np.zeros(3))
+        for start in [np.zeros(3)] + list(rng.normal(scale=0.5, size=(2, 3))):
+            res = minimize(
+                g,
+                start,
+                method="Nelder-Mead",
+                options={"xatol": 1e-9, "fatol": 1e-12, "maxiter": 600},
+            )
+            if res.fun < best_v:
+                best_d, best_v = res.x, res.fun
+        if not math.isfinite(best_v):
+            raise _empty()
+        R = rot.project(rotvec_to_matrix(best_d) @ R_star)
+        return R, self._cost(R, R0, u0)[1]
 
     def distance(self, T: np.ndarray, weight: float = 1.0) -> np.ndarray:
         """Pose distance (anchor metric, ``weight`` m/rad) to the projection: (N, 4, 4) -> (N,)."""
@@ -175,3 +256,9 @@ class PoseManifold:
         return NullspaceDirections(
             self.rotation.tangent(R_on), self.translation_at(R_on).tangent(u)
         )
+
+
+def _empty() -> Exception:
+    from cstr.solver.errors import NoSolution
+
+    return NoSolution("no member rotation leaves room for the translation constraints")
