@@ -59,6 +59,7 @@ from cstr.solver.manifolds.translation import (
     PointSet,
     Sphere,
     TranslationManifold,
+    Union,
 )
 
 __all__ = [
@@ -689,7 +690,31 @@ TRANSLATION_RULES: Mapping[tuple[type, type], Callable] = MappingProxyType(
 generically (membership tests), identical curved shapes are redundant."""
 
 
+def _distribute(m1: TranslationManifold, m2: TranslationManifold):
+    """Intersect with a Union member by member (drop disjoint members)."""
+    unions_first = isinstance(m1, Union)
+    members = m1.members if unions_first else m2.members
+    out = []
+    for m in members:
+        a, b = (m, m2) if unions_first else (m1, m)
+        rule = _rule_for(a, b)
+        res = None if rule is None else rule(a, b)
+        if res is None:
+            return None
+        if res is True:
+            if not unions_first:
+                return True  # one member contains the current set: the union adds nothing
+            res = m
+        if res is not False:
+            out.append(res)
+    if not out:
+        return False
+    return out[0] if len(out) == 1 else Union(out)
+
+
 def _rule_for(m1: TranslationManifold, m2: TranslationManifold):
+    if isinstance(m1, Union) or isinstance(m2, Union):
+        return _distribute
     if isinstance(m1, Point):
         return lambda a, b: True if _point_in(a, b) else False
     if isinstance(m2, Point):

@@ -42,6 +42,7 @@ from cstr.solver.manifolds.translation import (
     Point,
     Sphere,
     TranslationManifold,
+    Union,
 )
 from cstr.solver.problem import ConstraintSpec
 
@@ -98,13 +99,24 @@ class TranslationPart(NamedTuple):
     shape's symmetry directions. ``pinned_reversed`` says whether they also fix
     the shape's orientation, which matters when the fixed feature is on the
     moving object (then the shape turns with it).
+
+    A tangent (thesis Fig. 2.2i, 2.2l) has no fixed shape: the positions left to
+    the line depend on its direction. Such a part gives ``shape_of(d)``, the
+    shape for the constrained ``direction`` expressed in f's frame, and is
+    never rotation-invariant (a mixed manifold).
     """
 
-    shape: TranslationManifold
+    shape: TranslationManifold | None
     q: np.ndarray
     slide: AffineSet
     core: AffineSet
     pinned_reversed: bool = True
+    direction: np.ndarray | None = None
+    shape_of: Callable[[np.ndarray], TranslationManifold] | None = None
+
+    def shape_for(self, direction: np.ndarray | None) -> TranslationManifold:
+        """The shape; for a tangent, built for the constrained direction given in f's frame."""
+        return self.shape if self.shape_of is None else self.shape_of(direction)
 
 
 class Decomposition(NamedTuple):
@@ -329,10 +341,51 @@ def _not_yet(reason: str) -> Rule:
     return rule
 
 
-_TANGENT = _not_yet(
-    "tangent constraints have a mixed rotation-translation manifold (Fig. 2.2i), "
-    "not available in the exact solver yet"
-)
+def cylinder_line_tangent(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+    """Line tangent to a cylinder: its distance from the axis is the radius (Fig. 2.2l).
+
+    For a line direction ``d`` not along the axis ``a`` the line's point lies on one
+    of two planes ``(q - p) . n = +-r``, ``n = a x d / |a x d|``; along the axis it
+    lies on the cylinder surface.
+    """
+    p, a, r = f.point, f.axis, f.radius
+
+    def shape_of(d: np.ndarray) -> TranslationManifold:
+        n = np.cross(a, d)
+        if np.linalg.norm(n) <= 1e-9:
+            return Cylinder(p, a, r)
+        n = n / np.linalg.norm(n)
+        return Union([Plane(p + r * n, n), Plane(p - r * n, n)])
+
+    return Decomposition(
+        (),
+        (
+            TranslationPart(
+                None, c.point, _line_set(c.point, c.axis), _axis(f), False, c.axis, shape_of
+            ),
+        ),
+    )
+
+
+def circle_line_tangent(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+    """Line tangent to a circle: in its plane, at the radius from the centre (Fig. 2.2i)."""
+    p, n, r = f.point, f.axis, f.radius
+
+    def shape_of(d: np.ndarray) -> TranslationManifold:
+        d = d - (d @ n) * n  # the rotation part keeps d in the plane
+        m = np.cross(n, d)
+        m = m / np.linalg.norm(m)
+        return Union([Line(p + r * m, d), Line(p - r * m, d)])
+
+    return Decomposition(
+        _rot(f.axis, c.axis, (_HALF_PI, _HALF_PI)),
+        (
+            TranslationPart(
+                None, c.point, _line_set(c.point, c.axis), _plane(f), False, c.axis, shape_of
+            ),
+        ),
+    )
+
 
 DECOMPOSITIONS: Mapping[tuple[str, str], Rule] = MappingProxyType(
     {
@@ -368,8 +421,8 @@ DECOMPOSITIONS: Mapping[tuple[str, str], Rule] = MappingProxyType(
         ("cylinder_line", "concentric"): axis_coincident,
         ("line_cylinder", "concentric"): axis_coincident,
         ("circle_line", "concentric"): axis_coincident,
-        ("cylinder_line", "tangent"): _TANGENT,
-        ("circle_line", "tangent"): _TANGENT,
+        ("cylinder_line", "tangent"): cylinder_line_tangent,
+        ("circle_line", "tangent"): circle_line_tangent,
         ("plane_line", "coincident"): plane_line_in,
         ("plane_line", "distance"): plane_line_in,
         ("plane_line", "parallel"): directions(_perpendicular),
@@ -404,5 +457,5 @@ def residual(spec: ConstraintSpec, f_world: Feature, c_world: Feature) -> float:
     """
     parts = decompose(spec, f_world, c_world)
     errs = [p.violation(float(angle_between(p.v_fixed, p.v_constrained))) for p in parts.rotation]
-    errs += [float(p.shape.distance(p.q)) for p in parts.translation]
+    errs += [float(p.shape_for(p.direction).distance(p.q)) for p in parts.translation]
     return max(errs, default=0.0)

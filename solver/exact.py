@@ -36,7 +36,7 @@ import numpy as np
 
 from cstr.solver.affine import AffineAccumulator
 from cstr.solver.combination import Tagged, combine_rotations, combine_translations
-from cstr.solver.constraints import AffineSet, decompose
+from cstr.solver.constraints import AffineSet, TranslationPart, decompose
 from cstr.solver.errors import UnorderableObjects
 from cstr.solver.geometry import vec3 as v3
 from cstr.solver.manifolds.pose import PoseManifold
@@ -65,10 +65,17 @@ class ObjectManifold(NamedTuple):
 
 
 class _TransTerm(NamedTuple):
-    shape: TranslationManifold
-    q: np.ndarray
+    part: TranslationPart
     reversed: bool
     pinned: bool
+
+    def shape_at(self, R: np.ndarray) -> TranslationManifold:
+        """The part's shape (its own frame) for the moving object's rotation ``R``."""
+        p = self.part
+        if p.shape_of is None:
+            return p.shape
+        d = p.direction if self.reversed else R @ p.direction  # in the fixed feature's frame
+        return p.shape_of(R.T @ d if self.reversed else d)
 
 
 def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
@@ -187,8 +194,9 @@ def object_manifold(
             rot_parts.append(Tagged((w, b, p.lo, p.hi), spec.name))
             rot_owner.append(spec.index)
         for p in parts.translation:
-            pinned = p.pinned_reversed if is_reversed else True
-            terms.append(Tagged(_TransTerm(p.shape, p.q, is_reversed, pinned), spec.name))
+            # a tangent's shape turns with the line: never rotation-invariant
+            pinned = (p.pinned_reversed if is_reversed else True) and p.shape_of is None
+            terms.append(Tagged(_TransTerm(p, is_reversed, pinned), spec.name))
             term_owner.append(spec.index)
             anchor_sets.append(p.core if is_reversed else p.slide)
     rotation, rot_redundant = combine_rotations(rot_parts)
@@ -198,10 +206,11 @@ def object_manifold(
         out = []
         for tagged in terms:
             term: _TransTerm = tagged.item
+            q = term.part.q
             if term.reversed:  # u = q - R (x - r), x on the body shape
-                m = term.shape.mapped(-R, term.q + R @ anchor)
+                m = term.shape_at(R).mapped(-R, q + R @ anchor)
             else:  # u = x + R (r - q), x on the world shape
-                m = term.shape.shifted(R @ (anchor - term.q))
+                m = term.shape_at(R).shifted(R @ (anchor - q))
             out.append(Tagged(m, tagged.source))
         return out
 
@@ -255,10 +264,11 @@ def _residuals(
         out[idx] = max(out.get(idx, 0.0), err)
     for tagged, idx in zip(terms, term_owner, strict=True):
         term: _TransTerm = tagged.item
+        shape, q = term.shape_at(R), term.part.q
         if term.reversed:
-            err = float(term.shape.mapped(R, t).distance(term.q))
+            err = float(shape.mapped(R, t).distance(q))
         else:
-            err = float(term.shape.distance(R @ term.q + t))
+            err = float(shape.distance(R @ q + t))
         out[idx] = max(out.get(idx, 0.0), err)
     return out
 

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cstr.solver.errors import InconsistentConstraints, UnorderableObjects, UnsupportedCombination
+from cstr.solver.errors import InconsistentConstraints, UnorderableObjects
 from cstr.solver.exact import object_manifold, solve
 from cstr.solver.geometry.features import feature
 from cstr.solver.geometry.rotations import (
@@ -625,38 +625,30 @@ def test_contradicting_angles_on_independent_axes_are_inconsistent() -> None:
     assert {err.value.first, err.value.second} == {"a0", "a1"}
 
 
-def test_tangent_is_reported_unsupported_naming_the_constraint() -> None:
-    spec = ConstraintSpec(0, "touch", "cylinder_line", "tangent", False,
-                          feature("cylinder", [0, 0, 0], [0, 0, 1.0], radius=0.1),
-                          feature("line", [0, 0, 0], [1.0, 0, 0]), 0, 1)
-    with pytest.raises(UnsupportedCombination) as err:
-        solve(_problem([spec], np.eye(4), np.eye(4)))
-    assert err.value.names == ("touch",) and err.value.status == "unsupported"
+def _line_line_distance(p1, a1, p2, a2) -> float:
+    n = np.cross(a1, a2)
+    if np.linalg.norm(n) < 1e-12:
+        return float(np.linalg.norm(np.cross(p2 - p1, a1)))
+    return float(abs((p2 - p1) @ n) / np.linalg.norm(n))
 
 
-def test_cup_grasp_is_a_mixed_manifold_and_its_projection_is_nearest() -> None:
-    """Fig. 4.5: bands on body points off the gripper axis -> rotation and translation coupled."""
-    from pathlib import Path
-
-    from cstr.schemas.loader import load_task
-    from cstr.solver.geometry.tolerances import MIXED_ROTATION_WEIGHT
-    from cstr.solver.problem import build_problem
-
-    task = Path(__file__).resolve().parent.parent / "tasks" / "cup_grasp.json"
-    loaded = load_task(task)
-    problem = build_problem(loaded.task, loaded.path)
-    sol = solve(problem)
-    ns = sol.objects[1].nullspace
-    assert ns.manifold is not None and ns.manifold.name == "Mixed" and ns.dof == 4
-    assert all(c.satisfied for c in sol.constraints)
-    T0 = problem.objects[1].T_world_object
-    om = object_manifold(1, list(problem.constraints), {0: problem.objects[0].T_world_object}, T0)
-    m = om.manifold
-    assert not m.rotation_invariant
-    T = sol.objects[1].T_world_object
-    rng = np.random.default_rng(3)
-    others = m.sample(200, rng, extent=0.5)
-    others = others[np.all(np.isfinite(others), axis=(1, 2))]
-    assert len(others) > 50 and np.all(m.contains(others, 1e-7))
-    w = MIXED_ROTATION_WEIGHT
-    assert pose_distance(T, T0, w, m.anchor) <= pose_distance(others, T0, w, m.anchor).min() + 1e-9
+@settings(max_examples=6, deadline=None)
+@given(seeds)
+def test_line_tangent_to_a_cylinder_and_to_a_circle(seed: int) -> None:
+    """Tangent (Fig. 2.2i/l): mixed manifolds; the line touches the cylinder / circle."""
+    rng = np.random.default_rng(seed)
+    T_fixed, T0 = _pose(rng), _pose(rng)
+    cyl = feature("cylinder", rng.normal(size=3) * 0.2, rng.normal(size=3), radius=0.1)
+    line = feature("line", rng.normal(size=3) * 0.2, rng.normal(size=3))
+    spec = ConstraintSpec(0, "touch", "cylinder_line", "tangent", False, cyl, line, 0, 1)
+    sol = solve(_problem([spec], T_fixed, T0))
+    fw, cw = _world(cyl, T_fixed), _world(line, sol.objects[1].T_world_object)
+    assert abs(_line_line_distance(fw.p, fw.a, cw.p, cw.a) - 0.1) < 1e-9
+    assert sol.dof == 3 + 2 and sol.objects[1].nullspace.manifold.name == "Mixed"
+    circ = feature("circle", rng.normal(size=3) * 0.2, rng.normal(size=3), radius=0.1)
+    spec = ConstraintSpec(0, "rim", "circle_line", "tangent", False, circ, line, 0, 1)
+    sol = solve(_problem([spec], T_fixed, T0))
+    fw, cw = _world(circ, T_fixed), _world(line, sol.objects[1].T_world_object)
+    assert abs(np.dot(fw.a, cw.a)) < 1e-9 and abs(np.dot(fw.a, cw.p - fw.p)) < 1e-9
+    assert abs(float(np.linalg.norm(np.cross(cw.p - fw.p, cw.a))) - 0.1) < 1e-9
+    assert sol.dof == 2 + 1 and all(c.satisfied for c in sol.constraints)

@@ -37,6 +37,7 @@ __all__ = [
     "Sphere",
     "Cylinder",
     "PointSet",
+    "Union",
 ]
 
 
@@ -459,3 +460,49 @@ class PointSet(TranslationManifold):
     def params(self) -> dict[str, object]:
         """The members."""
         return {"points": [_list(p) for p in self.points]}
+
+
+class Union(TranslationManifold):
+    """A point on any one of several manifolds, e.g. the two planes a tangent line may touch.
+
+    The projection takes the member whose projection is closest; the DoF is
+    the largest member's.
+    """
+
+    name = "Union"
+
+    def __init__(self, members: list[TranslationManifold]) -> None:
+        self.members = list(members)
+        self.dof = max(m.dof for m in self.members)
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """The closest of the members' projections."""
+        u = np.asarray(u, dtype=float)
+        cands = np.stack([m.project(u) for m in self.members])  # (k, ..., 3)
+        d = np.sum((cands - u) ** 2, axis=-1)
+        k = np.argmin(d, axis=0)
+        return np.take_along_axis(cands, k[None, ..., None], axis=0)[0]
+
+    def point_at(self, s: np.ndarray) -> np.ndarray:
+        """The first member's parametric form."""
+        return self.members[0].point_at(s)
+
+    def sample(self, n: int, rng: np.random.Generator, extent: float = 1.0) -> np.ndarray:
+        """Points of randomly chosen members."""
+        k = rng.integers(len(self.members), size=n)
+        pts = np.stack([m.sample(n, rng, extent) for m in self.members])
+        return pts[k, np.arange(n)]
+
+    def tangent(self, u: np.ndarray) -> np.ndarray:
+        """The free directions of the member nearest to ``u``."""
+        u = np.asarray(u, dtype=float)
+        d = [float(m.distance(u)) for m in self.members]
+        return self.members[int(np.argmin(d))].tangent(u)
+
+    def mapped(self, M: np.ndarray, offset: np.ndarray) -> Union:
+        """Every member mapped."""
+        return Union([m.mapped(M, offset) for m in self.members])
+
+    def params(self) -> dict[str, object]:
+        """The members, each as ``{manifold, dof, ...}``."""
+        return {"members": [{"manifold": m.name, "dof": m.dof, **m.params()} for m in self.members]}
