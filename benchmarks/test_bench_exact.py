@@ -37,6 +37,7 @@ TABLE_4_5 = {
     "A plane distance": "plane_distance.json",
     "B seam welding": "seam_welding.json",
     "C cylinder grasp": "cylinder_grasp.json",
+    "D cup grasp": "cup_grasp.json",
     "E tray grasp": "tray_grasp.json",
     "F tray with object": "tray_with_assembly.json",
 }
