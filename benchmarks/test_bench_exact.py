@@ -29,7 +29,7 @@ def test_exact_solve(benchmark, name: str) -> None:
     loaded = load_task(TASKS / name)
     problem = build_problem(loaded.task, loaded.path)
     benchmark.group = "exact solve (per task)"
-    sol = benchmark(solve, problem)
+    sol = benchmark(lambda: solve(problem, reuse=False))
     assert sol.status == "solved"
 
 
@@ -62,7 +62,30 @@ def test_table_4_5_exact(benchmark, scenario: str) -> None:
         }
         problems.append(base._replace(objects=objects))
     benchmark.group = "Table 4.5 exact: 100 solves from random initial poses (divide by 100)"
-    benchmark(lambda: [solve(p) for p in problems[:100]])
+    benchmark(lambda: [solve(p, reuse=False) for p in problems[:100]])
+
+
+@pytest.mark.parametrize("scenario", list(TABLE_4_5))
+def test_table_4_5_exact_reused(benchmark, scenario: str) -> None:
+    """As above, re-using the combined constraints between solves (``solve(reuse=True)``)."""
+    loaded = load_task(TASKS / TABLE_4_5[scenario])
+    base = build_problem(loaded.task, loaded.path)
+    rng = np.random.default_rng(0)
+    problems = [
+        base._replace(
+            objects={
+                i: o
+                if o.fixed
+                else o._replace(
+                    T_world_object=make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
+                )
+                for i, o in base.objects.items()
+            }
+        )
+        for _ in range(100)
+    ]
+    benchmark.group = "Table 4.5 exact, combined constraints reused: 100 solves (divide by 100)"
+    benchmark(lambda: [solve(p) for p in problems])
 
 
 def _translation():

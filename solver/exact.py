@@ -29,7 +29,8 @@ object's shape.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -40,7 +41,7 @@ from cstr.solver.constraints import AffineSet, TranslationPart, decompose
 from cstr.solver.errors import UnorderableObjects
 from cstr.solver.geometry import vec3 as v3
 from cstr.solver.manifolds.pose import PoseManifold
-from cstr.solver.manifolds.rotation import FixedRotation
+from cstr.solver.manifolds.rotation import FixedRotation, RotationManifold
 from cstr.solver.manifolds.translation import R3, TranslationManifold
 from cstr.solver.problem import ConstraintSpec, Problem
 from cstr.solver.solution import (
@@ -157,24 +158,28 @@ def _anchor(sets: Sequence[AffineSet]) -> tuple[np.ndarray, bool]:
     return acc.point(), shared
 
 
-def object_manifold(
-    object_id: int,
-    specs: Sequence[ConstraintSpec],
-    poses: dict[int, np.ndarray],
-    T_init: np.ndarray,
-) -> ObjectManifold:
-    """Build the pose manifold of one moving object (Algorithm 1 up to the projection).
+class _Compiled(NamedTuple):
+    """One object's constraint set processed up to the manifold (pose-independent)."""
 
-    Args:
-        object_id: the moving object.
-        specs: the constraints that place it.
-        poses: (4, 4) world poses of the objects already placed (and the fixed one).
-        T_init: (4, 4) the object's initial pose, projected onto the manifold; its
-            rotation picks the branch at which the translation manifold is reported.
+    rotation: RotationManifold
+    rot_redundant: set[int]
+    anchor: np.ndarray
+    invariant: bool
+    rot_parts: list[Tagged]
+    rot_owner: list[int]
+    terms: list[Tagged]
+    term_owner: list[int]
+    translation_at: Callable[[np.ndarray], TranslationManifold]
+    translation_parts: Callable[[np.ndarray], list[Tagged]]
+    translation: TranslationManifold | None  # built once when rotation-invariant
+    trans_redundant: set[int]
+    indices: list[int]
 
-    Raises:
-        InconsistentConstraints, UnsupportedCombination.
-    """
+
+def _compile(
+    object_id: int, specs: Sequence[ConstraintSpec], poses: dict[int, np.ndarray]
+) -> _Compiled:
+    """Separate and combine one object's constraints (Algorithm 1 before the projection)."""
     rot_parts: list[Tagged] = []
     rot_owner: list[int] = []
     terms: list[Tagged] = []
@@ -221,25 +226,99 @@ def object_manifold(
     # features and every shape's orientation is fixed by its own rotation parts;
     # otherwise the manifold is mixed (thesis Table 2.1, non-separable)
     invariant = shared and all(t.item.pinned for t in terms)
-    R_ref = rotation.project(T_init[:3, :3])
+    translation, trans_redundant = None, set()
     if invariant or isinstance(rotation, FixedRotation):
-        translation, trans_redundant = combine_translations(translation_parts(R_ref))
-        manifold = PoseManifold(rotation, translation_at, anchor, R_ref, True, translation)
-        u = translation.project(T_init[:3, :3] @ anchor + T_init[:3, 3])
+        invariant = True
+        R_any = rotation.project(np.eye(3))
+        translation, trans_redundant = combine_translations(translation_parts(R_any))
+    return _Compiled(
+        rotation,
+        rot_redundant,
+        anchor,
+        invariant,
+        rot_parts,
+        rot_owner,
+        terms,
+        term_owner,
+        translation_at,
+        translation_parts,
+        translation,
+        trans_redundant,
+        [s.index for s in specs],
+    )
+
+
+def object_manifold(
+    object_id: int,
+    specs: Sequence[ConstraintSpec],
+    poses: dict[int, np.ndarray],
+    T_init: np.ndarray,
+    compiled: _Compiled | None = None,
+) -> ObjectManifold:
+    """Build the pose manifold of one moving object and project its initial pose (Algorithm 1).
+
+    Args:
+        object_id: the moving object.
+        specs: the constraints that place it.
+        poses: (4, 4) world poses of the objects already placed (and the fixed one).
+        T_init: (4, 4) the object's initial pose, projected onto the manifold; its
+            rotation picks the branch at which the translation manifold is reported.
+        compiled: the constraint set already separated and combined for these poses.
+
+    Raises:
+        InconsistentConstraints, UnsupportedCombination.
+    """
+    k = compiled if compiled is not None else _compile(object_id, specs, poses)
+    R_ref = k.rotation.project(T_init[:3, :3])
+    if k.invariant:
+        translation, trans_redundant = k.translation, k.trans_redundant
+        manifold = PoseManifold(k.rotation, k.translation_at, k.anchor, R_ref, True, translation)
+        u = translation.project(T_init[:3, :3] @ k.anchor + T_init[:3, 3])
         T_solved = np.eye(4)
-        T_solved[:3, :3], T_solved[:3, 3] = R_ref, u - R_ref @ anchor
+        T_solved[:3, :3], T_solved[:3, 3] = R_ref, u - R_ref @ k.anchor
     else:
-        probe = PoseManifold(rotation, translation_at, anchor, R_ref, False, R3())
+        probe = PoseManifold(k.rotation, k.translation_at, k.anchor, R_ref, False, R3())
         T_solved = probe.project(T_init)
-        translation, trans_redundant = combine_translations(translation_parts(T_solved[:3, :3]))
+        translation, trans_redundant = combine_translations(k.translation_parts(T_solved[:3, :3]))
         manifold = PoseManifold(
-            rotation, translation_at, anchor, T_solved[:3, :3], False, translation
+            k.rotation, k.translation_at, k.anchor, T_solved[:3, :3], False, translation
         )
     redundant = _fully_redundant(
-        [s.index for s in specs], rot_owner, rot_redundant, term_owner, trans_redundant
+        k.indices, k.rot_owner, k.rot_redundant, k.term_owner, trans_redundant
     )
-    residuals = _residuals(T_solved, rot_parts, rot_owner, terms, term_owner)
+    residuals = _residuals(T_solved, k.rot_parts, k.rot_owner, k.terms, k.term_owner)
     return ObjectManifold(object_id, manifold, redundant, T_solved, residuals)
+
+
+_CACHE: OrderedDict[tuple, tuple[_Compiled, tuple]] = OrderedDict()
+_CACHE_SIZE = 64
+
+
+def _compiled_for(
+    object_id: int, specs: Sequence[ConstraintSpec], poses: dict[int, np.ndarray]
+) -> _Compiled:
+    """``_compile`` memoised on the constraints and the poses of the objects they refer to.
+
+    The key holds the identities of the (immutable) constraint specs, kept
+    alive by the cache entry, and the bytes of the other objects' poses, so a
+    task re-solved from new initial poses (controller ticks, benchmarks with
+    random starts) skips separation and combination.
+    """
+    others = sorted({s.fixed_object for s in specs} | {s.constrained_object for s in specs})
+    key = (
+        object_id,
+        tuple(id(s) for s in specs),
+        tuple(poses[o].tobytes() for o in others if o != object_id),
+    )
+    hit = _CACHE.get(key)
+    if hit is not None:
+        _CACHE.move_to_end(key)
+        return hit[0]
+    compiled = _compile(object_id, specs, poses)
+    _CACHE[key] = (compiled, tuple(specs))
+    if len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return compiled
 
 
 def _residuals(
@@ -310,8 +389,12 @@ def _nullspace(m: PoseManifold) -> Nullspace:
     return Nullspace(m.dof, None, None, mixed)
 
 
-def solve(problem: Problem) -> Solution:
+def solve(problem: Problem, *, reuse: bool = True) -> Solution:
     """Solve every moving object of ``problem`` exactly (thesis Algorithm 1).
+
+    With ``reuse`` (default) an object's separated and combined constraints
+    are kept and reused while its constraints and the poses they refer to are
+    unchanged, so re-solving from other initial poses only projects.
 
     Returns a solved :class:`Solution`; contradictions and unsupported sets
     raise :class:`~cstr.solver.errors.NoSolution` subclasses naming the
@@ -322,7 +405,8 @@ def solve(problem: Problem) -> Solution:
     manifolds: dict[int, ObjectManifold] = {}
     for obj_id, specs in solve_order(problem):
         T0 = problem.objects[obj_id].T_world_object
-        om = object_manifold(obj_id, specs, poses, T0)
+        compiled = _compiled_for(obj_id, specs, poses) if reuse else None
+        om = object_manifold(obj_id, specs, poses, T0, compiled)
         manifolds[obj_id] = om
         poses[obj_id] = om.T_solved
     solve_ms = (time.perf_counter() - start) * 1e3
