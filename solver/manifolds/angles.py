@@ -1,50 +1,87 @@
 """Rotation sets of several angle constraints with independent axes (thesis Table 2.5).
 
 ``AngleSet`` holds parts ``lo_i <= angle(w_i, R b_i) <= hi_i`` (``lo == hi``
-for an equality) whose axes are independent, so no closed form applies:
+for an equality) whose axes are independent, so no single closed form
+applies:
 
 - two equalities: ``TwoAngle``, 1 DoF, up to two branches;
 - three equalities: ``ThreeAngle``, 0 DoF, up to eight solutions;
 - with bands: ``TwoAngleMinMax`` / ``ThreeAngleMinMax`` (3 DoF regions, or
   1 DoF when two of the parts are equalities).
 
-Projection minimises the geodesic angle to the input, ``|delta|`` with
-``R = exp(delta) R_in``, subject to the parts (SLSQP with analytic
-gradients, written in ``cos`` of the angles), from several starts (the
-input and the input turned by pi about each world axis and about each
-``w_i``), keeping the closest feasible result: Table 2.5's "several
-solutions, pick the closest". Inputs already inside are returned unchanged.
+The TwoAngle curve has an explicit parametrisation: ``R b_1`` runs round the
+cone of half-angle ``theta_1`` about ``w_1`` (parameter ``psi``), and for each
+``psi`` the turn about ``R b_1`` that gives the second angle has the closed
+form of :func:`cstr.solver.combination._parallel_and_angle` (two branches).
+Projection onto it scans ``psi`` on a fine grid (vectorised) and refines every
+local minimum of the geodesic distance; ThreeAngle points are the roots of
+the third angle along that curve. With bands, the nearest member is the
+closest feasible candidate among: the input itself, its OneAngle projections
+onto each single bound, the local minima on each TwoAngle curve of two bounds
+and the ThreeAngle points of three bounds (the active-set enumeration of a
+small constrained problem). Inputs already inside are returned unchanged.
 """
 
 from __future__ import annotations
 
-import math
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
 
 from cstr.solver.geometry.rotations import (
+    angle_between,
+    any_perpendicular,
     axis_angle_matrix,
+    cross,
+    minimal_rotation,
     normalize,
     random_rotations,
     rotation_angle,
-    rotvec_to_matrix,
-    skew,
 )
-from cstr.solver.manifolds.rotation import RotationManifold
+from cstr.solver.manifolds.rotation import OneAngle, RotationManifold
 
-__all__ = ["AngleSet"]
+__all__ = ["AngleSet", "two_angle_curve"]
 
 _FEASIBLE = 1e-9  # rad: a part holds when its angle is this close to its bounds
+_GRID = 720
 
 
-def _left_jacobian(delta: np.ndarray) -> np.ndarray:
-    """J_l(delta): d exp(delta) = [J_l(delta) d delta]_x exp(delta)."""
-    th = float(np.linalg.norm(delta))
-    K = skew(delta)
-    if th < 1e-8:
-        return np.eye(3) + 0.5 * K
-    return np.eye(3) + (1 - math.cos(th)) / th**2 * K + (th - math.sin(th)) / th**3 * (K @ K)
+def two_angle_curve(
+    w1: np.ndarray,
+    b1: np.ndarray,
+    t1: float,
+    w2: np.ndarray,
+    b2: np.ndarray,
+    t2: float,
+    psi: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Members of ``{angle(w1, R b1) = t1, angle(w2, R b2) = t2}`` at parameters ``psi`` (n,).
+
+    Returns:
+        ``(R, valid)``: (2, n, 3, 3) rotations for the two branches and a (2, n)
+        mask of the parameters where the branch exists.
+    """
+    k0 = any_perpendicular(w1)
+    cone0 = axis_angle_matrix(k0, t1) @ w1
+    n = len(psi)
+    c = np.einsum("nij,j->ni", axis_angle_matrix(np.broadcast_to(w1, (n, 3)), psi), cone0)
+    R0 = minimal_rotation(np.broadcast_to(b1, (n, 3)), c)  # b1 -> c
+    v = np.einsum("nij,j->ni", R0, b2)
+    cv = np.sum(c * v, axis=1)
+    A = (c @ w2) * cv
+    vp = v - cv[:, None] * c
+    B = vp @ w2
+    C = cross(c, vp) @ w2
+    rho = np.hypot(B, C)
+    x = (np.cos(t2) - A) / np.where(rho > 1e-12, rho, 1.0)
+    valid = (rho > 1e-12) & (np.abs(x) <= 1 + 1e-12)
+    base = np.arctan2(C, B)
+    d = np.arccos(np.clip(x, -1.0, 1.0))
+    out = []
+    for phi in (base + d, base - d):
+        out.append(axis_angle_matrix(c, phi) @ R0)
+    return np.stack(out), np.stack([valid, valid])
 
 
 class AngleSet(RotationManifold):
@@ -66,32 +103,108 @@ class AngleSet(RotationManifold):
         prefix = {2: "TwoAngle", 3: "ThreeAngle"}.get(n, f"{n}Angle")
         self.name = prefix if n_eq == n else prefix + "MinMax"
 
+    # --- feasibility ----------------------------------------------------------------------
+
     def _angles(self, R: np.ndarray) -> np.ndarray:
         Rb = np.einsum("...ij,kj->...ki", R, self.b)  # (..., k, 3)
-        c = np.einsum("...ki,ki->...k", Rb, self.w)
-        s = np.linalg.norm(np.cross(self.w, Rb), axis=-1)
-        return np.arctan2(s, c)
+        return angle_between(self.w, Rb)
 
     def _violation(self, R: np.ndarray) -> np.ndarray:
         a = self._angles(R)
         return np.maximum(np.maximum(self.lo - a, a - self.hi), 0.0).max(axis=-1)
 
+    # --- candidate generators -------------------------------------------------------------
+
+    def _curve_minima(self, i: int, ti: float, j: int, tj: float, R_in: np.ndarray) -> list:
+        """Local minima of the distance to ``R_in`` along the TwoAngle curve of parts i, j."""
+        psi = np.linspace(-np.pi, np.pi, _GRID, endpoint=False)
+        Rs, valid = two_angle_curve(self.w[i], self.b[i], ti, self.w[j], self.b[j], tj, psi)
+        out = []
+        for br in range(2):
+            d = np.where(valid[br], rotation_angle(Rs[br], R_in), np.inf)
+            left, right = np.roll(d, 1), np.roll(d, -1)
+            for k in np.flatnonzero((d <= left) & (d <= right) & np.isfinite(d)):
+                out.append(self._refine(i, ti, j, tj, br, psi[k], R_in))
+        return out
+
+    def _refine(self, i, ti, j, tj, br, psi0, R_in) -> np.ndarray:
+        """Zoom in on one local minimum of a branch: 6 rounds of a 41-point grid, x20 each."""
+        half = 2 * np.pi / _GRID
+        psi = psi0
+        for _ in range(6):
+            grid = psi + np.linspace(-half, half, 41)
+            Rs, valid = two_angle_curve(self.w[i], self.b[i], ti, self.w[j], self.b[j], tj, grid)
+            d = np.where(valid[br], rotation_angle(Rs[br], R_in), np.inf)
+            k = int(np.argmin(d))
+            psi, best = grid[k], Rs[br, k]
+            half /= 20
+        return best if np.isfinite(d[k]) else best * np.nan
+
+    def _triple_points(self, idx: tuple[int, int, int], ts: tuple[float, float, float]) -> list:
+        """ThreeAngle points: roots of the third angle along the curve of the first two."""
+        i, j, k = idx
+
+        def curve(psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return two_angle_curve(self.w[i], self.b[i], ts[0], self.w[j], self.b[j], ts[1], psi)
+
+        def third(R: np.ndarray) -> np.ndarray:
+            return angle_between(self.w[k], np.einsum("...ij,j->...i", R, self.b[k])) - ts[2]
+
+        psi = np.linspace(-np.pi, np.pi, _GRID + 1)
+        Rs, valid = curve(psi)
+        out = []
+        for br in range(2):
+            g = third(Rs[br])
+            for m in np.flatnonzero(valid[br][:-1] & valid[br][1:] & (g[:-1] * g[1:] <= 0)):
+                lo, hi, g_lo = psi[m], psi[m + 1], g[m]
+                for _ in range(60):  # bisection on the sign change
+                    mid = (lo + hi) / 2
+                    g_mid = float(third(curve(np.array([mid]))[0][br, 0]))
+                    if g_lo * g_mid <= 0:
+                        hi = mid
+                    else:
+                        lo, g_lo = mid, g_mid
+                R_root, ok = curve(np.array([(lo + hi) / 2]))
+                if ok[br, 0]:
+                    out.append(R_root[br, 0])
+        return out
+
+    def _candidates(self, R_in: np.ndarray) -> list[np.ndarray]:
+        """Closest points of every face set that can hold the optimum (equalities always)."""
+        n = len(self.w)
+        eq = [i for i in range(n) if self.equal[i]]
+        bands = [i for i in range(n) if not self.equal[i]]
+
+        def bounds(i: int) -> list[float]:
+            if self.equal[i]:
+                return [float(self.lo[i])]
+            return [t for t in (self.lo[i], self.hi[i]) if 0.0 < t < np.pi]
+
+        out: list[np.ndarray] = [] if eq else [R_in]
+        for extra in range(0, 4 - len(eq)):
+            for S in itertools.combinations(bands, extra):
+                idx = tuple(sorted(eq + list(S)))
+                if not idx:
+                    continue
+                for ts in itertools.product(*(bounds(i) for i in idx)):
+                    if len(idx) == 1:
+                        out.append(OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(R_in))
+                    elif len(idx) == 2:
+                        out += self._curve_minima(idx[0], ts[0], idx[1], ts[1], R_in)
+                    else:
+                        out += self._triple_points(idx, ts)
+        return out
+
     def _project_one(self, R_in: np.ndarray) -> np.ndarray:
         if self._violation(R_in) <= _FEASIBLE:
             return R_in.copy()
+        cands = [R for R in self._candidates(R_in) if np.all(np.isfinite(R))]
         best, best_d = None, np.inf
-        starts = (
-            [np.eye(3)]
-            + [axis_angle_matrix(a, np.pi) for a in np.eye(3)]
-            + [axis_angle_matrix(w, np.pi) for w in self.w]
-            + list(random_rotations(4, np.random.default_rng(0)))
-        )
-        for S in starts:
-            R = self._descend(S @ R_in, R_in)
-            if R is None:
+        for R in cands:
+            if self._violation(R) > 1e-8:
                 continue
             d = float(rotation_angle(R, R_in))
-            if d < best_d - 1e-12:
+            if d < best_d:
                 best, best_d = R, d
         if best is None:
             from cstr.solver.errors import NoSolution
@@ -99,76 +212,10 @@ class AngleSet(RotationManifold):
             raise NoSolution("no rotation satisfies the angle constraints together")
         return best
 
-    def _descend(self, R_start: np.ndarray, R_in: np.ndarray) -> np.ndarray | None:
-        """SLSQP from ``R_start`` towards the member closest to ``R_in``; None if infeasible."""
-        from scipy.optimize import minimize
-
-        cos_lo, cos_hi = np.cos(self.lo), np.cos(self.hi)
-
-        def cos_and_grad(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            R = rotvec_to_matrix(delta) @ R_start
-            Rb = self.b @ R.T  # (k, 3)
-            # d(w . R b) = (R b x w) . (J_l(delta) d delta)
-            return np.sum(Rb * self.w, axis=1), np.cross(Rb, self.w) @ _left_jacobian(delta)
-
-        eq, band = np.flatnonzero(self.equal), np.flatnonzero(~self.equal)
-        cons = []
-        if len(eq):
-            cons.append(
-                {
-                    "type": "eq",
-                    "fun": lambda d: cos_and_grad(d)[0][eq] - cos_lo[eq],
-                    "jac": lambda d: cos_and_grad(d)[1][eq],
-                }
-            )
-        if len(band):  # cos(hi) <= c <= cos(lo)
-            cons.append(
-                {
-                    "type": "ineq",
-                    "fun": lambda d: np.concatenate(
-                        [
-                            cos_lo[band] - cos_and_grad(d)[0][band],
-                            cos_and_grad(d)[0][band] - cos_hi[band],
-                        ]
-                    ),
-                    "jac": lambda d: np.vstack(
-                        [-cos_and_grad(d)[1][band], cos_and_grad(d)[1][band]]
-                    ),
-                }
-            )
-        res = minimize(
-            lambda d: float(rotation_angle(rotvec_to_matrix(d) @ R_start, R_in) ** 2),
-            np.zeros(3),
-            method="SLSQP",
-            constraints=cons,
-            options={"ftol": 1e-14, "maxiter": 200},
-        )
-        if not np.all(np.isfinite(res.x)):
-            return None
-        R = rotvec_to_matrix(res.x) @ R_start
-        if not self._violation(R) <= 1e-7:
-            return None
-        R = self._polish(R)
-        return R if self._violation(R) <= _FEASIBLE else None
-
-    def _polish(self, R: np.ndarray) -> np.ndarray:
-        """A few Gauss-Newton steps on the violated parts (feasibility to rounding)."""
-        for _ in range(5):
-            a = self._angles(R)
-            target = np.clip(a, self.lo, self.hi)
-            err = a - target
-            if np.abs(err).max() <= 1e-13:
-                break
-            Rb = self.b @ R.T
-            # d angle = -(d cos)/sin; d cos = (Rb x w) . omega
-            s = np.maximum(np.sin(a), 1e-12)
-            J = -np.cross(Rb, self.w) / s[:, None]
-            omega = np.linalg.lstsq(J, -err, rcond=None)[0]
-            R = rotvec_to_matrix(omega) @ R
-        return R
+    # --- manifold API ---------------------------------------------------------------------
 
     def project(self, R: np.ndarray) -> np.ndarray:
-        """Closest members (numerical, see the module docstring): (N, 3, 3) -> (N, 3, 3)."""
+        """Closest members (see the module docstring): (N, 3, 3) -> (N, 3, 3)."""
         R = np.asarray(R, dtype=float)
         flat = R.reshape(-1, 3, 3)
         return np.stack([self._project_one(r) for r in flat]).reshape(R.shape)
@@ -182,7 +229,9 @@ class AngleSet(RotationManifold):
         return rotation_angle(R, self.project(R))
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
-        """Rotation vectors ``phi`` (N, 3) projected onto the set (no closed form)."""
+        """Rotation vectors ``phi`` (N, 3) projected onto the set (no global chart)."""
+        from cstr.solver.geometry.rotations import rotvec_to_matrix
+
         phi = np.asarray(phi, dtype=float)
         return self.project(rotvec_to_matrix(phi[..., :3]))
 
@@ -196,7 +245,7 @@ class AngleSet(RotationManifold):
         if not self.equal.any():
             return np.eye(3)
         Rb = self.b[self.equal] @ R.T
-        J = np.cross(Rb, self.w[self.equal])
+        J = cross(Rb, self.w[self.equal])
         _, S, Vt = np.linalg.svd(J)
         rank = int(np.sum(S > 1e-9))
         return Vt[rank:]
