@@ -115,25 +115,36 @@ class Polytope(TranslationManifold):
 
     @cached_property
     def _candidates(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Active face sets: (row selector (a,), sign-free normals (a, 3), bound picker)."""
+        """Active face sets as ``(N_s^T, bounds, P)``: the KKT point is ``a + (b - a N_s^T) P``.
+
+        ``P = (G G^T)^-1 G F`` with ``G`` the active normals in the free coordinates
+        ``F`` of the affine set; sets with both faces of one slab or dependent
+        normals are skipped.
+        """
         d = self.dof
         m = len(self.N)
-        faces = [(i, s) for i in range(m) for s in (0, 1)]  # s: 0 = lower, 1 = upper
+        F = self._free_basis()
+        faces = [(i, side) for i in range(m) for side in (0, 1)]
         out = []
-        for size in range(0, min(d, m) + 1):
+        for size in range(1, min(d, m) + 1):
             for combo in itertools.combinations(faces, size):
                 slabs = [i for i, _ in combo]
                 if len(set(slabs)) < len(slabs):
-                    continue  # both faces of one slab: only if lo == hi (then an equality)
-                bounds = np.array([self.hi[i] if s else self.lo[i] for i, s in combo])
+                    continue
+                bounds = np.array([self.hi[i] if side else self.lo[i] for i, side in combo])
                 if not np.all(np.isfinite(bounds)):
                     continue
-                out.append((np.array(slabs, dtype=int), bounds))
+                G = self.N[slabs] @ F.T
+                gram = G @ G.T
+                if abs(np.linalg.det(gram)) < 1e-12:
+                    continue
+                NsT = np.ascontiguousarray(self.N[slabs].T)  # contiguous: matmul takes BLAS
+                out.append((NsT, bounds, np.ascontiguousarray(np.linalg.solve(gram, G) @ F)))
         return out
 
-    def tangent(self, u: np.ndarray) -> np.ndarray:
-        """The affine set's directions (those of the region's interior)."""
-        return self._free_basis()
+    @cached_property
+    def _normals_t(self) -> np.ndarray:
+        return np.ascontiguousarray(self.N.T)
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """Nearest points: project on the affine set, then enumerate active faces (KKT)."""
@@ -143,28 +154,26 @@ class Polytope(TranslationManifold):
         if len(self.N) == 0:
             return a.reshape(u.shape)
         if self._orthogonal:  # slabs along orthonormal directions: clamp each coordinate
-            v = a @ self.N.T
+            v = a @ self._normals_t
             return (a + (np.clip(v, self.lo, self.hi) - v) @ self.N).reshape(u.shape)
-        best = np.full(len(a), np.inf)
+        vals = a @ self._normals_t
+        inside = np.all((vals >= self.lo - _INSIDE) & (vals <= self.hi + _INSIDE), axis=1)
         out = a.copy()
-        F = self._free_basis()
-        for slabs, bounds in self._candidates:
-            if len(slabs):
-                G = self.N[slabs] @ F.T  # active normals in free coordinates (a, d)
-                gram = G @ G.T
-                if abs(np.linalg.det(gram)) < 1e-12:
-                    continue
-                resid = bounds[None, :] - a @ self.N[slabs].T  # (n, a)
-                lam = np.linalg.solve(gram, resid.T).T  # (n, a)
-                cand = a + (lam @ G) @ F
-            else:
-                cand = a
-            vals = cand @ self.N.T
-            ok = np.all((vals >= self.lo - _INSIDE) & (vals <= self.hi + _INSIDE), axis=1)
-            dist = np.where(ok, np.sum((cand - a) ** 2, axis=1), np.inf)
-            better = dist < best
-            out[better] = cand[better]
-            best[better] = dist[better]
+        todo = np.flatnonzero(~inside)
+        if len(todo):
+            q = a[todo]
+            best = np.full(len(q), np.inf)
+            chosen = q.copy()
+            for NsT, bounds, P in self._candidates:
+                cand = q + (bounds - q @ NsT) @ P
+                cv = cand @ self._normals_t
+                ok = np.all((cv >= self.lo - _INSIDE) & (cv <= self.hi + _INSIDE), axis=1)
+                diff = cand - q
+                dist = np.where(ok, np.einsum("ij,ij->i", diff, diff), np.inf)
+                better = dist < best
+                chosen = np.where(better[:, None], cand, chosen)
+                best = np.minimum(best, dist)
+            out[todo] = chosen
         return out.reshape(u.shape)
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
@@ -664,6 +673,12 @@ class CylinderIntersection(TranslationManifold):
             pts += [cs[i] + x * e + h * f, cs[i] + x * e - h * f]
         return np.array(pts).reshape(-1, 3)
 
+    @cached_property
+    def _feasible_crossings(self) -> np.ndarray:
+        """The crossing points that lie in every annulus (only they can be nearest)."""
+        pts = self._crossings
+        return pts[self._inside_2d(pts)] if len(pts) else pts
+
     def project(self, u: np.ndarray) -> np.ndarray:
         """Nearest points (see the class docstring); NaN where the set is empty."""
         u = np.asarray(u, dtype=float)
@@ -674,11 +689,12 @@ class CylinderIntersection(TranslationManifold):
         radial = q[None, :, :] - cs[:, None, :]  # (m, n, 3)
         n = np.sqrt(np.sum(radial * radial, axis=-1, keepdims=True))
         unit = np.where(n > DEGENERATE_NORM, radial / np.where(n > 0, n, 1.0), self.basis[0])
+        cross_pts = self._feasible_crossings
         cands = np.concatenate(
             [
                 q[None],
                 cs[:, None, :] + rs[:, None, None] * unit,
-                np.broadcast_to(self._crossings[:, None, :], (len(self._crossings),) + q.shape),
+                np.broadcast_to(cross_pts[:, None, :], (len(cross_pts),) + q.shape),
             ]
         )  # (C, n, 3)
         ok = self._inside_2d(cands)
