@@ -408,20 +408,38 @@ class ObjectPose(BaseModel):
 
 
 class SolverParams(BaseModel):
-    """Parameters of the iterative solvers' NLopt runs (thesis Listing 3.3, Section 3.5.4)."""
+    """Parameters of the iterative solvers' NLopt runs (thesis Listing 3.3, Section 3.5.4).
+
+    The first five keys are the thesis' own; ``f-tol-abs``, ``x-tol-abs``,
+    ``max-evals``, ``algorithm`` and ``restarts`` are our extensions. Each
+    NLopt run of a solve (one per priority level, and one per restart) gets the
+    same limits.
+    """
 
     model_config = _MODEL_CONFIG
 
     f_tol: float = Field(default=1e-6, ge=0, alias="f-tol")
-    """Relative tolerance on the objective function."""
+    """Relative tolerance on the change of the objective function (0 disables it)."""
     x_tol: float = Field(default=1e-6, ge=0, alias="x-tol")
-    """Relative tolerance on the optimisation variables."""
+    """Relative tolerance on the change of the optimisation variables (0 disables it)."""
     constraint_tol: float = Field(default=1e-6, ge=0, alias="constraint-tol")
-    """Tolerance on the constraint functions."""
+    """Largest violation (m or rad) at which a constraint counts as satisfied."""
     stopval: float = Field(default=1e-6, ge=0, alias="stopval")
-    """Stop as soon as the objective falls below this value."""
+    """Stop as soon as a pose satisfying the constraints is closer than this to the
+    initial pose (the distance of thesis eq. 3.5)."""
     max_time: float = Field(default=0.05, gt=0, alias="max-time")
     """Time limit of one optimisation (s)."""
+    f_tol_abs: float = Field(default=1e-14, ge=0, alias="f-tol-abs")
+    """Absolute tolerance on the change of the objective function (0 disables it)."""
+    x_tol_abs: float = Field(default=1e-10, ge=0, alias="x-tol-abs")
+    """Absolute tolerance on the change of every optimisation variable (0 disables it)."""
+    max_evals: int | None = Field(default=None, ge=1, alias="max-evals")
+    """Largest number of objective evaluations of one optimisation (no limit when absent)."""
+    algorithm: Literal["slsqp", "cobyla"] = "slsqp"
+    """NLopt back end: derivative-based SLSQP or derivative-free COBYLA (thesis Section 3.5)."""
+    restarts: int = Field(default=0, ge=0)
+    """Extra runs from random perturbations of the initial poses (seeded by ``--seed``);
+    the best feasible solution is kept."""
 
 
 class Task(BaseModel):

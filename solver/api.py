@@ -22,7 +22,10 @@ def solve_task(
 ) -> Solution:
     """Solve ``task`` with ``solver`` (default: the task's own ``solver`` field).
 
-    Returns a :class:`Solution` whose status says whether it was solved.
+    ``exact`` is thesis Algorithm 1 (:mod:`cstr.solver.exact`); ``quaternions``
+    and ``axis-angles`` are the iterative solver with that rotation
+    parametrisation (:mod:`cstr.solver.iterative`), whose restarts draw from
+    ``seed``. Returns a :class:`Solution` whose status says whether it was solved.
     Raises :class:`cstr.solver.errors.NoSolution` subclasses for
     inconsistent or unsupported constraint sets.
     """
@@ -34,6 +37,10 @@ def solve_task(
         from cstr.solver.exact import solve
 
         return solve(problem)
+    if name in ("quaternions", "axis-angles"):
+        from cstr.solver.iterative import solve as solve_iterative
+
+        return solve_iterative(problem, solver=name, seed=seed)
     from cstr.solver.errors import UnsupportedCombination
 
     raise UnsupportedCombination([], f"the '{name}' solver is not available yet")

@@ -244,7 +244,8 @@ REJECTIONS = {
     "unknown solver-params key": (
         _set(["solver-params"], {"f_tol": 1e-6}),
         "solver-params.f_tol",
-        "unknown key 'f_tol' (expected one of: f-tol, x-tol, constraint-tol, stopval, max-time)",
+        "unknown key 'f_tol' (expected one of: f-tol, x-tol, constraint-tol, stopval, max-time, "
+        "f-tol-abs, x-tol-abs, max-evals, algorithm, restarts)",
     ),
     "vector of 2": (
         _set(["constraints", 0, "fixed", "normal"], [0, 1]),

@@ -1,0 +1,316 @@
+"""The iterative solver: eq. (3.5) with NLopt, task priorities (Algorithm 2), restarts.
+
+:func:`solve` places every moving object of a problem at once:
+
+1. **Direct solve.** Minimise the distance from the initial poses subject to
+   every constraint (eq. 3.5). When all constraints hold, this is also what
+   the prioritised formulation returns, so it is the whole solve.
+2. **Priorities** (thesis Section 3.5.3, Algorithm 2), when some constraint
+   still fails: the levels (1 = highest) are solved in turn, each from the
+   previous level's solution. Level ``i`` minimises the penalty of its own
+   constraints (eq. 3.9, each row's excess over its bounds squared, weighted
+   to m/rad) subject to the levels above as hard constraints (eq. 3.10).
+   The goal a level reaches is then frozen: the bounds of its constraints
+   that could not be met are widened to the values reached, so no lower level
+   may make them worse (the thesis freezes the values of unbounded
+   minimisation goals the same way). A final run minimises the distance
+   subject to all constraints with these bounds. An unsatisfiable
+   low-priority constraint therefore never breaks a higher one; it is
+   reported with its violation.
+3. **Restarts** (``solver-params.restarts``): the same from random starting
+   poses (uniform rotations, translations spread over the task's size),
+   seeded; the best result is kept: the one whose levels are most nearly
+   satisfied, highest level first, then the one nearest the initial poses (by
+   more than ``constraint-tol`` plus a relative 1e-6, since runs that reach
+   the same optimum stop at slightly different points); a winning restart is
+   refined by one more run from its point with tighter tolerances.
+
+Status: ``solved`` when every constraint of the highest priority level holds
+(to ``constraint-tol``, in m or rad); otherwise ``not_converged`` when an
+NLopt run stopped on ``max-time``/``max-evals``, else ``infeasible``. The
+message names each violated constraint and by how much.
+
+The distance is measured at each object's reference point (default: its
+origin, as ``delta x`` in thesis Section 3.5.1); ``reference`` moves it, e.g.
+to the exact solver's anchor point to compare the two solvers in one metric.
+Iterative results carry no nullspace manifold; their DoF is the local
+dimension of the solution set, ``6 K`` minus the rank of the equality rows'
+Jacobian at the solution.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from cstr.solver.errors import UnsupportedCombination
+from cstr.solver.geometry.rotations import matrix_to_rotvec, random_rotations
+from cstr.solver.iterative.model import Model
+from cstr.solver.iterative.optimizer import STOPPED_EARLY, Settings, optimise
+from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
+from cstr.solver.iterative.reduction import select_rows
+from cstr.solver.problem import Problem
+from cstr.solver.solution import ConstraintReport, ObjectSolution, Solution
+
+__all__ = ["Attempt", "settings_from", "solve"]
+
+_RANK_TOL = 1e-7  # singular values below this (relative) do not count in the DoF rank
+_SAME_DISTANCE = 1e-6  # relative: restarts nearer by less than this (+ constraint-tol) tie
+_REFINE_TOL = 1e-10  # relative f and x tolerances of the run that refines a winning restart
+_MIN_SPREAD = 0.1  # m, least translation spread of the restarts' random starts
+
+
+class Attempt(NamedTuple):
+    """The outcome of one start: the point, each constraint's violation, how it ended.
+
+    Attributes:
+        x: (n,) variables.
+        violation: (C,) each constraint's violation (m or rad) by the solver's own measure.
+        stopped_early: whether an NLopt run stopped on time or evaluations.
+        distance: ``||delta x||`` (eq. 3.5) from the initial poses.
+    """
+
+    x: np.ndarray
+    violation: np.ndarray
+    stopped_early: bool
+    distance: float
+
+
+def settings_from(params: Mapping[str, Any] | None) -> Settings:
+    """NLopt settings from a task's ``solver-params`` (keys as in the file)."""
+    p = dict(params or {})
+    d = Settings()
+    return Settings(
+        algorithm=p.get("algorithm", d.algorithm),
+        f_tol=p.get("f-tol", d.f_tol),
+        f_tol_abs=p.get("f-tol-abs", d.f_tol_abs),
+        x_tol=p.get("x-tol", d.x_tol),
+        x_tol_abs=p.get("x-tol-abs", d.x_tol_abs),
+        stopval=p.get("stopval", d.stopval),
+        max_time=p.get("max-time", d.max_time),
+        max_evals=p.get("max-evals", d.max_evals),
+        constraint_tol=p.get("constraint-tol", d.constraint_tol),
+    )
+
+
+def _attempt(
+    model: Model, x_start: np.ndarray, settings: Settings, priorities: np.ndarray
+) -> Attempt:
+    """One start: the direct solve for a single level, else (or if it fails) Algorithm 2.
+
+    ``stopped_early`` reports the runs of Algorithm 2 when it ran: a failed direct
+    solve that ran out of time says nothing about whether the task is feasible.
+    """
+    ctol = settings.constraint_tol
+    everything = range(len(priorities))
+    levels = np.unique(priorities)
+    stopped = False
+    if len(levels) == 1:
+        run = optimise(model, select_rows(model, everything), x_start, settings)
+        violation = model.residuals(run.x).values
+        if violation.max(initial=0.0) <= ctol:
+            return Attempt(run.x, violation, run.result in STOPPED_EARLY, _distance(model, run.x))
+        # unsatisfied: whether that is infeasibility is for the levels' runs below to tell
+    lb, ub = model.lb.copy(), model.ub.copy()
+    x = x_start
+    for level in levels:
+        soft = np.flatnonzero(priorities == level)
+        if model.residuals(x).values[soft].max() > ctol:
+            hard = np.flatnonzero(priorities < level)
+            sel = select_rows(model, hard, lb, ub)
+            run = optimise(model, sel, x, settings, penalty=model.rows_of(soft))
+            stopped |= run.result in STOPPED_EARLY
+            x = run.x
+        G, _ = model.evaluate(x, jacobian=False)
+        violation = model.residuals(x).values
+        for i in soft[violation[soft] > ctol]:  # freeze what this level reached
+            rows = model.rows_of([i])
+            lb[rows] = np.minimum(lb[rows], G[rows] - 0.5 * ctol * model.tol_lb[rows])
+            ub[rows] = np.maximum(ub[rows], G[rows] + 0.5 * ctol * model.tol_ub[rows])
+    # the nearest pose within the frozen bounds, from the start as the direct solve would,
+    # else from the levels' solution (which lies within them)
+    sel = select_rows(model, everything, lb, ub)
+    best = Attempt(x, model.residuals(x).values, stopped, _distance(model, x))
+    for start in (x_start, x):
+        run = optimise(model, sel, start, settings)
+        stopped |= run.result in STOPPED_EARLY
+        if run.feasible and _distance(model, run.x) <= best.distance:
+            return Attempt(run.x, model.residuals(run.x).values, stopped, _distance(model, run.x))
+    return best._replace(stopped_early=stopped)
+
+
+def _distance(model: Model, x: np.ndarray) -> float:
+    return math.sqrt(max(model.distance(x)[0], 0.0))
+
+
+def _better(a: Attempt, b: Attempt, priorities: np.ndarray, ctol: float) -> bool:
+    """Whether ``a`` beats ``b``: levels more nearly satisfied (highest first), then nearer."""
+    for level in np.unique(priorities):
+        sel = priorities == level
+        va = float(np.sum(np.maximum(a.violation[sel] - ctol, 0.0)))
+        vb = float(np.sum(np.maximum(b.violation[sel] - ctol, 0.0)))
+        if va < vb - ctol:
+            return True
+        if va > vb + ctol:
+            return False
+    return a.distance < b.distance * (1.0 - _SAME_DISTANCE) - ctol
+
+
+def _random_start(model: Model, rng: np.random.Generator) -> np.ndarray:
+    """Uniform random rotations and translations spread over the task's size."""
+    K = len(model.moving)
+    f, c = model._sides()
+    points = np.concatenate([f.P, c.P])
+    spread = max(_MIN_SPREAD, float(np.sqrt(np.mean(np.var(points, axis=0)) * 3.0)))
+    rho = model.param.from_rotvec(matrix_to_rotvec(random_rotations(K, rng)))
+    du = rng.normal(size=(K, 3)) * spread
+    return np.concatenate([du, rho], axis=1).ravel()
+
+
+def solve(
+    problem: Problem,
+    *,
+    solver: str | None = None,
+    seed: int | None = None,
+    reference: Mapping[int, np.ndarray] | None = None,
+    rotation_weight: float = 1.0,
+) -> Solution:
+    """Solve ``problem`` iteratively (thesis Section 3.5, Algorithm 2).
+
+    Args:
+        problem: the task.
+        solver: ``"quaternions"`` or ``"axis-angles"`` (default: ``problem.solver`` if it
+            names one of them, else ``"quaternions"``).
+        seed: seed of the restarts' random starts.
+        reference: body-frame point of each moving object at which the distance from
+            the initial pose is measured (default: its origin).
+        rotation_weight: metres per radian in that distance.
+
+    Returns:
+        A :class:`~cstr.solver.solution.Solution` with status ``solved``,
+        ``infeasible`` or ``not_converged``.
+    """
+    start = time.perf_counter()
+    name = solver or (problem.solver if problem.solver in PARAMETRISATIONS else "quaternions")
+    param = PARAMETRISATIONS[name]
+    settings = settings_from(problem.params)
+    restarts = int((problem.params or {}).get("restarts", 0))
+    model = Model(problem, param, reference, rotation_weight)
+    priorities = np.array([s.priority for s in problem.constraints])
+    best = _attempt(model, model.x0, settings, priorities)
+    if restarts:
+        rng = np.random.default_rng(seed)
+        first = best
+        for _ in range(restarts):
+            other = _attempt(model, _random_start(model, rng), settings, priorities)
+            if _better(other, best, priorities, settings.constraint_tol):
+                best = other
+        if best is not first:  # one more, tighter run from the winner, whose start was far
+            tight = settings._replace(f_tol=min(settings.f_tol, _REFINE_TOL),
+                                      x_tol=min(settings.x_tol, _REFINE_TOL))
+            refined = _attempt(model, best.x, tight, priorities)
+            if not _better(best, refined, priorities, settings.constraint_tol):
+                best = refined
+    solution = _solution(problem, model, best, name, settings, priorities)
+    solve_ms = (time.perf_counter() - start) * 1e3
+    return solution._replace(timing={"solve_ms": solve_ms})
+
+
+# --- the result -----------------------------------------------------------------------------
+
+
+def _reported_residuals(
+    problem: Problem, poses: Mapping[int, np.ndarray], own: np.ndarray
+) -> np.ndarray:
+    """Residuals as the exact solver measures them (m or rad), or ours where it cannot."""
+    from cstr.solver.constraints import residual
+
+    out = np.array(own, dtype=float)
+    for i, spec in enumerate(problem.constraints):
+        f_world = spec.fixed.transformed(poses[spec.fixed_object])
+        c_world = spec.constrained.transformed(poses[spec.constrained_object])
+        try:
+            out[i] = residual(spec, f_world, c_world)
+        except UnsupportedCombination:
+            pass
+    return out
+
+
+def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray) -> int:
+    """``6`` per moving object minus the rank of the equality rows of satisfied constraints."""
+    free = 6 * sum(1 for o in model.problem.objects.values() if not o.fixed)
+    rows = np.flatnonzero(
+        (model.lb == model.ub)
+        & (model.row_constraint >= 0)
+        & satisfied[np.maximum(model.row_constraint, 0)]
+    )
+    if not len(rows):
+        return free
+    J = model.twist_jacobian(x)[rows]
+    s = np.linalg.svd(J, compute_uv=False)
+    rank = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
+    return free - rank
+
+
+def _describe(problem: Problem, which: Sequence[int], res: np.ndarray, units: Sequence[str]) -> str:
+    parts = []
+    for i in which:
+        spec = problem.constraints[i]
+        level = f", priority {spec.priority}" if spec.priority != 1 else ""
+        parts.append(f"'{spec.name}' by {res[i]:.3g} {units[i]}{level}")
+    return ", ".join(parts)
+
+
+def _solution(
+    problem: Problem,
+    model: Model,
+    best: Attempt,
+    name: str,
+    settings: Settings,
+    priorities: np.ndarray,
+) -> Solution:
+    ctol = settings.constraint_tol
+    poses = model.poses(best.x)
+    units = model.residuals(best.x).units
+    res = _reported_residuals(problem, poses, best.violation)
+    satisfied = res <= ctol
+    top = priorities.min(initial=1)
+    violated = [i for i in range(len(res)) if not satisfied[i]]
+    top_violated = [i for i in violated if priorities[i] == top]
+    reports = []
+    for i, spec in enumerate(problem.constraints):
+        message = None
+        if not satisfied[i]:
+            message = f"violated by {res[i]:.3g} {units[i]}"
+            if not top_violated and priorities[i] != top:
+                message += " (not satisfiable together with higher priorities; minimised)"
+        reports.append(
+            ConstraintReport(
+                spec.index, spec.name, float(res[i]), bool(satisfied[i]), False, message
+            )
+        )
+    if not top_violated:
+        status = "solved"
+        message = None
+        if violated:
+            message = (
+                "lower-priority constraints not satisfiable together with higher ones, "
+                "violation minimised: " + _describe(problem, violated, res, units)
+            )
+    elif best.stopped_early:
+        status = "not_converged"
+        message = "NLopt stopped at max-time/max-evals with constraints violated: " + _describe(
+            problem, violated, res, units
+        )
+    else:
+        status = "infeasible"
+        message = "no pose satisfies constraints " + _describe(problem, violated, res, units)
+    objects = tuple(
+        ObjectSolution(o.id, o.name, o.fixed, poses[o.id], None) for o in problem.objects.values()
+    )
+    dof = _dof(model, best.x, satisfied)
+    return Solution(status, name, objects, tuple(reports), dof, message, {})

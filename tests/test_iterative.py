@@ -1,0 +1,235 @@
+"""The iterative solver's building blocks: coverage of the catalogue, gradients, parametrisations.
+
+Every catalogue ``(geometries, type)`` has a formulation; every formulation's
+analytic Jacobian (blocks, lever arms and rotation parametrisation chained)
+matches central differences on random features and random poses of two
+moving objects; each block's violation measure agrees with the exact
+solver's residual where that one exists.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from cstr.solver.catalogue import CONSTRAINT_TYPES, Bounds
+from cstr.solver.constraints import residual
+from cstr.solver.errors import UnsupportedCombination
+from cstr.solver.geometry.features import feature
+from cstr.solver.geometry.rotations import (
+    make_pose,
+    matrix_to_rotvec,
+    random_rotations,
+    skew,
+)
+from cstr.solver.iterative.blocks import BLOCKS, Side, cross
+from cstr.solver.iterative.functions import FORMULATIONS
+from cstr.solver.iterative.model import Model
+from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
+from cstr.solver.iterative.reduction import kabsch
+from cstr.solver.problem import ConstraintSpec, ObjectSpec, Problem
+
+seeds = st.integers(min_value=0, max_value=2**32 - 1)
+PAIRS = [(pair, t) for pair, types in CONSTRAINT_TYPES.items() for t in types]
+
+
+def _pose(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
+    return make_pose(random_rotations(1, rng)[0], rng.normal(size=3) * scale)
+
+
+def _feat(kind: str, rng: np.random.Generator, height: bool = False):
+    p = rng.normal(size=3) * 0.3
+    a = rng.normal(size=3)
+    r = float(rng.uniform(0.05, 0.5))
+    if kind == "point":
+        return feature("point", p)
+    if kind in ("line", "plane"):
+        return feature(kind, p, a)
+    if kind == "circle":
+        return feature(kind, p, a, radius=r)
+    if kind == "cylinder":
+        return feature(kind, p, a, radius=r, height=0.4 if height else None)
+    if kind == "sphere":
+        return feature("sphere", p, radius=r)
+    return feature("frame", transformation=_pose(rng, 0.3))
+
+
+def _bounds(pair: str, type_: str, rng: np.random.Generator, style: str) -> dict:
+    """value / min-max / min-only bounds for types that take them."""
+    if CONSTRAINT_TYPES[pair][type_] is not Bounds.VALUE_OR_RANGE:
+        return {}
+    signed = pair.startswith("plane")
+    if type_ == "distance":
+        lo = float(rng.uniform(-0.4, 0.1) if signed else rng.uniform(0.05, 0.2))
+        hi = lo + float(rng.uniform(0.05, 0.3))
+    else:
+        lo = float(rng.uniform(0.1, 1.0))
+        hi = lo + float(rng.uniform(0.1, 1.0))
+    if style == "value":
+        return {"value": lo}
+    if style == "range":
+        return {"lower": lo, "upper": hi}
+    if style == "zero" and type_ == "distance":
+        return {"value": 0.0}
+    if style == "zero":
+        return {"value": float(rng.choice([0.0, np.pi]))}
+    return {"lower": lo}
+
+
+def _spec(pair: str, type_: str, rng: np.random.Generator, flip: bool, style: str,
+          height: bool = False) -> ConstraintSpec:
+    kf, kc = pair.split("_")
+    target = _pose(rng, 0.3) if type_ == "transform" else None
+    return ConstraintSpec(0, "c0", pair, type_, flip, _feat(kf, rng, height),
+                          _feat(kc, rng, height), 0, 1, target=target,
+                          **_bounds(pair, type_, rng, style))
+
+
+def _two_moving(spec: ConstraintSpec, rng: np.random.Generator) -> Problem:
+    objs = {0: ObjectSpec(0, "a", _pose(rng), False), 1: ObjectSpec(1, "b", _pose(rng), False),
+            2: ObjectSpec(2, "ground", _pose(rng), True)}
+    return Problem(objs, (spec,), 2, "quaternions")
+
+
+def _numeric_jacobian(model: Model, x: np.ndarray, h: float = 1e-7) -> np.ndarray:
+    """Central differences with the step of thesis eq. (3.7)."""
+    cols = []
+    for i in range(model.size):
+        e = np.zeros(model.size)
+        e[i] = h
+        cols.append((model.evaluate(x + e, False)[0] - model.evaluate(x - e, False)[0]) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
+def test_every_catalogue_type_has_a_formulation_and_nothing_else() -> None:
+    assert set(FORMULATIONS) == set(PAIRS)
+
+
+@pytest.mark.parametrize("pair, type_", PAIRS, ids=[f"{p}-{t}" for p, t in PAIRS])
+@pytest.mark.parametrize("param", list(PARAMETRISATIONS))
+@settings(max_examples=10, deadline=None)
+@given(seed=seeds, flip=st.booleans(), style=st.sampled_from(["value", "range", "min", "zero"]))
+def test_analytic_jacobian_matches_central_differences(
+    pair: str, type_: str, param: str, seed: int, flip: bool, style: str
+) -> None:
+    """Both objects move, with reference points off their origins: every chain term is used."""
+    rng = np.random.default_rng(seed)
+    spec = _spec(pair, type_, rng, flip, style, height=bool(rng.integers(2)))
+    model = Model(_two_moving(spec, rng), PARAMETRISATIONS[param],
+                  reference={0: rng.normal(size=3), 1: rng.normal(size=3)})
+    x = model.x0 + rng.normal(size=model.size) * 0.3
+    G, J = model.evaluate(x)
+    # near a half turn the rotation rows are ratios of two small numbers: smooth, but too
+    # noisy in floating point for differences (their own rows; not the pair's combined rows)
+    res = model.residuals(x)
+    assume(not any(u == "rad" and v > np.pi - 0.35 for v, u in zip(res.values, res.units,
+                                                                     strict=True)))
+    np.testing.assert_allclose(G, model.evaluate(x, False)[0])
+    rows = model.row_constraint >= 0
+    Jn = _numeric_jacobian(model, x)[rows]
+    scale = max(1.0, float(np.abs(Jn).max()))
+    assert np.abs(J[rows] - Jn).max() <= 1e-6 * scale
+    f, grad = model.distance(x)
+    gn = np.array([(model.distance(x + e)[0] - model.distance(x - e)[0]) / 2e-6
+                   for e in np.eye(model.size) * 1e-6])
+    np.testing.assert_allclose(grad, gn, atol=1e-6)
+
+
+# Types whose violation we measure differently from the exact decomposition (both are zero
+# exactly when the constraint holds): the largest of the plane offset and the radial error
+# rather than the distance to the circle; the tangent's three conditions rather than the
+# mixed manifold's distance; the geodesic angle between frames rather than the largest
+# angle between two of their axes.
+OWN_MEASURE = {("circle_point", "coincident"), ("circle_line", "tangent"),
+               ("frame_frame", "transform")}
+
+
+@pytest.mark.parametrize("pair, type_", PAIRS, ids=[f"{p}-{t}" for p, t in PAIRS])
+@settings(max_examples=10, deadline=None)
+@given(seed=seeds, flip=st.booleans())
+def test_violation_measure_agrees_with_the_exact_residual(
+    pair: str, type_: str, seed: int, flip: bool
+) -> None:
+    """Where the exact decomposition has a residual, ours is the same number (m or rad)."""
+    if (pair, type_) in OWN_MEASURE:
+        pytest.skip("measured differently on purpose (see OWN_MEASURE)")
+    # spec: with flip the line-plane angle is taken to -a_c, i.e. angle(n, a_c) = pi/2 + a;
+    # cstr.solver.constraints currently maps it to a - pi/2 (reported to its owner)
+    assume(not (pair == "plane_line" and type_ == "angle" and flip))
+    rng = np.random.default_rng(seed)
+    spec = _spec(pair, type_, rng, flip, "value")
+    model = Model(_two_moving(spec, rng), PARAMETRISATIONS["axis-angles"])
+    x = model.x0 + rng.normal(size=model.size) * 0.3
+    poses = model.poses(x)
+    try:
+        expected = residual(spec, spec.fixed.transformed(poses[0]),
+                            spec.constrained.transformed(poses[1]))
+    except UnsupportedCombination:
+        pytest.skip("no exact residual for this type")
+    own = model.residuals(x).values[0]
+    assert own == pytest.approx(expected, rel=1e-7, abs=1e-9)
+
+
+@pytest.mark.parametrize("name", list(BLOCKS))
+@settings(max_examples=20, deadline=None)
+@given(seed=seeds)
+def test_block_is_invariant_to_a_common_rigid_motion(name: str, seed: int) -> None:
+    """Rows depend on the relative pose only: moving both sides together changes nothing."""
+    rng = np.random.default_rng(seed)
+    N = 4
+    D = np.stack([np.stack(list(_frame(rng))) for _ in range(2 * N)])
+    P = rng.normal(size=(2 * N, 3))
+    f, c = Side(P[:N], P[:N], D[:N]), Side(P[N:], P[N:], D[N:])
+    R = random_rotations(1, rng)[0]
+    t = rng.normal(size=3)
+    moved = [Side(s.P @ R.T + t, s.L @ R.T, s.D @ R.T) for s in (f, c)]
+    block = BLOCKS[name]
+    np.testing.assert_allclose(block.evaluate(*moved).g, block.evaluate(f, c).g, atol=1e-9)
+
+
+def _frame(rng: np.random.Generator) -> np.ndarray:
+    return random_rotations(1, rng)[0].T
+
+
+def test_cross_matches_numpy() -> None:
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(2, 5, 4, 3))
+    np.testing.assert_allclose(cross(a, b), np.cross(a, b), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", list(PARAMETRISATIONS))
+def test_parametrisation_rotation_jacobian_and_cost(name: str) -> None:
+    """R is a rotation, J_w is the angular velocity of R, the cost grows as angle**2."""
+    p = PARAMETRISATIONS[name]
+    rng = np.random.default_rng(1)
+    rv = rng.normal(size=(6, 3))
+    rv[0] = 0.0
+    rv[1] *= 1e-6
+    rho = p.from_rotvec(rv)
+    R, Jw = p.evaluate(rho)
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape),
+                               atol=1e-12)
+    np.testing.assert_allclose(matrix_to_rotvec(R), matrix_to_rotvec(p.evaluate(
+        p.from_rotvec(matrix_to_rotvec(R)))[0]), atol=1e-9)
+    h = 1e-6
+    for i in range(p.size):
+        e = np.zeros(p.size)
+        e[i] = h
+        dR = (p.evaluate(rho + e)[0] - p.evaluate(rho - e)[0]) / (2 * h)
+        np.testing.assert_allclose(dR @ np.swapaxes(R, 1, 2), skew(Jw[:, :, i]), atol=1e-6)
+    small = p.from_rotvec(np.array([[1e-3, 0.0, 0.0]]))
+    assert p.cost(small)[0][0] == pytest.approx(1e-6, rel=1e-3)
+    np.testing.assert_allclose(p.evaluate(p.identity()[None])[0][0], np.eye(3), atol=1e-15)
+    turns = rng.normal(size=(5, 3))
+    np.testing.assert_allclose(p.evaluate(p.from_rotvec(turns))[0],
+                               p.evaluate(p.from_rotvec(p.to_rotvec(p.from_rotvec(turns))))[0],
+                               atol=1e-12)
+
+
+def test_kabsch_recovers_a_rotation() -> None:
+    rng = np.random.default_rng(2)
+    R = random_rotations(1, rng)[0]
+    v = rng.normal(size=(3, 3))
+    np.testing.assert_allclose(kabsch(v, v @ R.T), R, atol=1e-12)
