@@ -44,46 +44,31 @@ TABLE_4_5 = {
 """Thesis Table 4.5 scenarios and the bundled task of each (D, the cup grasp, is mixed)."""
 
 
+def _random_starts(name: str, n: int = 100) -> list:
+    """The task ``name`` with ``n`` random initial poses of its moving objects (seed 0)."""
+    loaded = load_task(TASKS / name)
+    base = build_problem(loaded.task, loaded.path)
+    rng = np.random.default_rng(0)
+
+    def moved(o):
+        T = make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
+        return o if o.fixed else o._replace(T_world_object=T)
+
+    return [base._replace(objects={i: moved(o) for i, o in base.objects.items()}) for _ in range(n)]
+
+
 @pytest.mark.parametrize("scenario", list(TABLE_4_5))
 def test_table_4_5_exact(benchmark, scenario: str) -> None:
     """Median per exact solve from random initial poses (thesis: 0.05-0.17 ms in C++)."""
-    loaded = load_task(TASKS / TABLE_4_5[scenario])
-    base = build_problem(loaded.task, loaded.path)
-    rng = np.random.default_rng(0)
-    problems = []
-    for _ in range(100):
-        objects = {
-            i: o
-            if o.fixed
-            else o._replace(
-                T_world_object=make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
-            )
-            for i, o in base.objects.items()
-        }
-        problems.append(base._replace(objects=objects))
+    problems = _random_starts(TABLE_4_5[scenario])
     benchmark.group = "Table 4.5 exact: 100 solves from random initial poses (divide by 100)"
-    benchmark(lambda: [solve(p, reuse=False) for p in problems[:100]])
+    benchmark(lambda: [solve(p, reuse=False) for p in problems])
 
 
 @pytest.mark.parametrize("scenario", list(TABLE_4_5))
 def test_table_4_5_exact_reused(benchmark, scenario: str) -> None:
     """As above, re-using the combined constraints between solves (``solve(reuse=True)``)."""
-    loaded = load_task(TASKS / TABLE_4_5[scenario])
-    base = build_problem(loaded.task, loaded.path)
-    rng = np.random.default_rng(0)
-    problems = [
-        base._replace(
-            objects={
-                i: o
-                if o.fixed
-                else o._replace(
-                    T_world_object=make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
-                )
-                for i, o in base.objects.items()
-            }
-        )
-        for _ in range(100)
-    ]
+    problems = _random_starts(TABLE_4_5[scenario])
     benchmark.group = "Table 4.5 exact, combined constraints reused: 100 solves (divide by 100)"
     benchmark(lambda: [solve(p) for p in problems])
 

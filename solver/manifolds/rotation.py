@@ -58,6 +58,24 @@ def _list(v: np.ndarray) -> list:
     return np.asarray(v, dtype=float).tolist()
 
 
+def _turn_to_angle(R: np.ndarray, w: np.ndarray, b: np.ndarray, target) -> np.ndarray:
+    """Left-multiply ``R`` by the smallest turn bringing ``angle(w, R b)`` to ``target(angle)``.
+
+    The turn is about ``w x R b`` (any axis normal to ``w`` when they are parallel):
+    Table 2.5's ``R_AA(w_R, alpha_R - theta) R_i`` for OneAngle, rDiff for the band.
+    """
+    a = R @ b
+    k = cross(w, a)
+    s = np.linalg.norm(k, axis=-1)
+    alpha = np.arctan2(s, a @ w)
+    k = np.where(
+        (s > DEGENERATE_NORM)[..., None],
+        k / np.where(s > 0, s, 1.0)[..., None],
+        any_perpendicular(np.broadcast_to(w, a.shape)),
+    )
+    return axis_angle_matrix(k, target(alpha) - alpha) @ R
+
+
 class RotationManifold(ABC):
     """A set of admissible orientations of one object (thesis Section 2.4.5)."""
 
@@ -216,17 +234,7 @@ class OneAngle(RotationManifold):
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """Turn ``R b`` in the plane of ``(w, R b)`` until its angle to ``w`` is ``theta``."""
-        R = np.asarray(R, dtype=float)
-        a = R @ self.b
-        k = cross(self.w, a)
-        s = np.linalg.norm(k, axis=-1)
-        alpha = np.arctan2(s, a @ self.w)
-        k = np.where(
-            (s > DEGENERATE_NORM)[..., None],
-            k / np.where(s > 0, s, 1.0)[..., None],
-            any_perpendicular(np.broadcast_to(self.w, a.shape)),
-        )
-        return axis_angle_matrix(k, self.theta - alpha) @ R
+        return _turn_to_angle(np.asarray(R, dtype=float), self.w, self.b, lambda a: self.theta)
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
         """``R_AA(w, phi1) R_c R_AA(b, phi2)`` with ``R_c b`` on the cone of half-angle theta."""
@@ -263,18 +271,12 @@ class OneAngleMinMax(RotationManifold):
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """Turn ``R b`` towards or away from ``w`` just enough to enter the band."""
-        R = np.asarray(R, dtype=float)
-        a = R @ self.b
-        k = cross(self.w, a)
-        s = np.linalg.norm(k, axis=-1)
-        alpha = np.arctan2(s, a @ self.w)
-        target = np.clip(alpha, self.theta_min, self.theta_max)
-        k = np.where(
-            (s > DEGENERATE_NORM)[..., None],
-            k / np.where(s > 0, s, 1.0)[..., None],
-            any_perpendicular(np.broadcast_to(self.w, a.shape)),
+        return _turn_to_angle(
+            np.asarray(R, dtype=float),
+            self.w,
+            self.b,
+            lambda a: np.clip(a, self.theta_min, self.theta_max),
         )
-        return axis_angle_matrix(k, target - alpha) @ R
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
         """``(phi1, band fraction in [0, 1], phi2)`` -> a member rotation."""
