@@ -385,5 +385,9 @@ class OneParallelArc(RotationManifold):
         return self.base.rotation_at(phi[:, None])
 
     def params(self) -> dict[str, object]:
-        """The free axis and the admissible angle intervals."""
-        return {"axes": [_list(self.base.w)], "intervals": [list(i) for i in self.intervals]}
+        """The free axis, the admissible intervals of phi and the rotation at phi = 0."""
+        return {
+            "axes": [_list(self.base.w)],
+            "intervals": [list(i) for i in self.intervals],
+            "rotationAtZero": _list(self.base.rotation_at(np.zeros(1))),
+        }
