@@ -418,10 +418,12 @@ class SolverParams(BaseModel):
 
     model_config = _MODEL_CONFIG
 
-    f_tol: float = Field(default=1e-6, ge=0, alias="f-tol")
-    """Relative tolerance on the change of the objective function (0 disables it)."""
-    x_tol: float = Field(default=1e-6, ge=0, alias="x-tol")
-    """Relative tolerance on the change of the optimisation variables (0 disables it)."""
+    f_tol: float = Field(default=1e-8, ge=0, alias="f-tol")
+    """Relative tolerance on the change of the objective function (0 disables it; the default
+    is the thesis' evaluation setting, Section 4.7)."""
+    x_tol: float = Field(default=1e-8, ge=0, alias="x-tol")
+    """Relative tolerance on the change of the optimisation variables (0 disables it; the
+    default is the thesis' evaluation setting, Section 4.7)."""
     constraint_tol: float = Field(default=1e-6, ge=0, alias="constraint-tol")
     """Largest violation (m or rad) at which a constraint counts as satisfied."""
     stopval: float = Field(default=1e-6, ge=0, alias="stopval")

@@ -25,7 +25,7 @@ from cstr.solver.geometry.rotations import (
     skew,
 )
 from cstr.solver.iterative.blocks import BLOCKS, Side, cross
-from cstr.solver.iterative.functions import FORMULATIONS
+from cstr.solver.iterative.functions import FORMULATIONS, OWN_MEASURE
 from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
 from cstr.solver.iterative.reduction import kabsch
@@ -137,29 +137,24 @@ def test_analytic_jacobian_matches_central_differences(
     np.testing.assert_allclose(grad, gn, atol=1e-6)
 
 
-# Types whose violation we measure differently from the exact decomposition (both are zero
-# exactly when the constraint holds): the largest of the plane offset and the radial error
-# rather than the distance to the circle; the tangent's three conditions rather than the
-# mixed manifold's distance; the geodesic angle between frames rather than the largest
-# angle between two of their axes.
-OWN_MEASURE = {("circle_point", "coincident"), ("circle_line", "tangent"),
-               ("frame_frame", "transform")}
-
-
 @pytest.mark.parametrize("pair, type_", PAIRS, ids=[f"{p}-{t}" for p, t in PAIRS])
 @settings(max_examples=10, deadline=None)
-@given(seed=seeds, flip=st.booleans())
+@given(seed=seeds, flip=st.booleans(), style=st.sampled_from(["value", "range", "min"]))
 def test_violation_measure_agrees_with_the_exact_residual(
-    pair: str, type_: str, seed: int, flip: bool
+    pair: str, type_: str, seed: int, flip: bool, style: str
 ) -> None:
-    """Where the exact decomposition has a residual, ours is the same number (m or rad)."""
+    """Where the exact decomposition has a residual, ours is the same number (m or rad).
+
+    The solver reports ours for these types (it is cheaper) and the exact one for the
+    types of OWN_MEASURE, so this test is what keeps the two solvers' reports in step.
+    """
     if (pair, type_) in OWN_MEASURE:
         pytest.skip("measured differently on purpose (see OWN_MEASURE)")
     # spec: with flip the line-plane angle is taken to -a_c, i.e. angle(n, a_c) = pi/2 + a;
     # cstr.solver.constraints currently maps it to a - pi/2 (reported to its owner)
     assume(not (pair == "plane_line" and type_ == "angle" and flip))
     rng = np.random.default_rng(seed)
-    spec = _spec(pair, type_, rng, flip, "value")
+    spec = _spec(pair, type_, rng, flip, style)
     model = Model(_two_moving(spec, rng), PARAMETRISATIONS["axis-angles"])
     x = model.x0 + rng.normal(size=model.size) * 0.3
     poses = model.poses(x)

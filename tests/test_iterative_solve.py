@@ -3,10 +3,12 @@
 Comparison metric: the exact projection is the nearest pose in
 ``angle(R, R0) + |T r - T0 r|`` with ``r`` its anchor point (see
 :mod:`cstr.solver.exact`); it minimises both terms at once when the anchor's
-manifold does not depend on the rotation. The iterative solver minimises
-``|T r - T0 r|**2 + cost(angle)`` at a reference point we choose, so with
-``r`` the exact anchor both have the same minimiser and we compare
-``pose_distance(T, T0, 1, r)`` of the two solutions.
+manifold does not depend on the rotation, so it also minimises
+``sqrt(|T r - T0 r|**2 + angle**2)``, which is what the iterative solver
+minimises with ``r`` as its reference point. We compare the two solutions in
+that Euclidean combination (:func:`_distance`): the sum has a kink where one
+term is zero (a free translation, say), where the small stopping error of a
+smooth optimiser would show up linearly rather than squared.
 """
 
 from __future__ import annotations
@@ -75,6 +77,13 @@ EXACT_CASES = [
 ]
 
 
+def _distance(T: np.ndarray, T0: np.ndarray, anchor: np.ndarray) -> float:
+    """``sqrt(|T r - T0 r|**2 + angle(R, R0)**2)`` at the body point ``r = anchor``."""
+    du = T[:3, :3] @ anchor + T[:3, 3] - T0[:3, :3] @ anchor - T0[:3, 3]
+    angle = pose_distance(T, T0, 1.0, anchor) - np.linalg.norm(du)
+    return float(np.hypot(np.linalg.norm(du), angle))
+
+
 def _problem(specs, T_fixed, T0, params: dict[str, Any] | None = None) -> Problem:
     objs = {0: ObjectSpec(0, "a", T_fixed, True), 1: ObjectSpec(1, "b", T0, False)}
     return Problem(objs, tuple(specs), 0, "quaternions", params=params)
@@ -105,8 +114,8 @@ def test_single_constraint_agrees_with_the_exact_projection(case, seed: int) -> 
         assert sol.status == "solved", sol.message
         assert sol.constraints[0].satisfied and sol.constraints[0].residual <= 1e-6
         np.testing.assert_array_equal(sol.objects[0].T_world_object, T_fixed)
-        d_iter = pose_distance(sol.objects[1].T_world_object, T0, 1.0, anchor)
-        assert abs(d_iter - pose_distance(exact, T0, 1.0, anchor)) <= 1e-4
+        d_iter = _distance(sol.objects[1].T_world_object, T0, anchor)
+        assert abs(d_iter - _distance(exact, T0, anchor)) <= 1e-4
 
 
 def _anchors(problem: Problem) -> tuple[dict[int, np.ndarray], bool]:
@@ -152,18 +161,11 @@ def test_bundled_task_agrees_with_the_exact_solver(name: str, solver: str) -> No
     np.testing.assert_array_equal(iterative[problem.fixed_id], start[problem.fixed_id])
     if len(anchors) == 1 and invariant:
         (obj, anchor), = anchors.items()
-        d_iter = pose_distance(iterative[obj], start[obj], 1.0, anchor)
-        assert abs(d_iter - pose_distance(exact_poses[obj], start[obj], 1.0, anchor)) <= 1e-4
+        d_iter = _distance(iterative[obj], start[obj], anchor)
+        assert abs(d_iter - _distance(exact_poses[obj], start[obj], anchor)) <= 1e-4
     else:
         def objective(poses):
-            total = 0.0
-            for obj, r in anchors.items():
-                R, R0 = poses[obj][:3, :3], start[obj][:3, :3]
-                du = R @ r + poses[obj][:3, 3] - R0 @ r - start[obj][:3, 3]
-                angle = pose_distance(poses[obj], start[obj], 1.0, r) - np.linalg.norm(du)
-                total += du @ du + (4 * np.sin(angle / 2) ** 2 if solver == "quaternions"
-                                    else angle**2)
-            return total
+            return sum(_distance(poses[o], start[o], r) ** 2 for o, r in anchors.items())
 
         assert objective(iterative) <= objective(exact_poses) + 1e-6
 
@@ -177,13 +179,12 @@ def test_cobyla_solves_bundled_tasks(name: str) -> None:
     exact = solve_exact(problem)
     (obj, anchor), = anchors.items()
     T0 = problem.objects[obj].T_world_object
-    d_exact = pose_distance(exact.objects[obj].T_world_object, T0, 1.0, anchor)
+    d_exact = _distance(exact.objects[obj].T_world_object, T0, anchor)
     for solver in SOLVERS:
         sol = solve(problem, solver=solver, reference=anchors)
         assert sol.status == "solved" and all(c.satisfied for c in sol.constraints)
-        d = pose_distance(next(o for o in sol.objects if o.id == obj).T_world_object, T0, 1.0,
-                          anchor)
-        assert abs(d - d_exact) <= 5e-3  # COBYLA stops less precisely than SLSQP
+        d = _distance(next(o for o in sol.objects if o.id == obj).T_world_object, T0, anchor)
+        assert abs(d - d_exact) <= 1e-3  # COBYLA stops less precisely than SLSQP
 
 
 # --- priorities (Section 3.5.3, Algorithm 2) ------------------------------------------------

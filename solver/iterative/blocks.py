@@ -41,6 +41,7 @@ per-row tolerances and weights the penalty costs of eq. (3.9).
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import NamedTuple
 
@@ -50,6 +51,8 @@ from cstr.solver.geometry.rotations import rotation_angle
 
 __all__ = [
     "Side",
+    "ScalarSide",
+    "ScalarRow",
     "BlockRows",
     "Block",
     "Offset",
@@ -87,6 +90,46 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (S @ b[..., None])[..., 0]
 
 
+Vec = tuple[float, float, float]
+ScalarRow = tuple[float, Vec, Vec, Vec]
+"""One row of one instance as plain floats: ``(g, JU, JD_f, JD_c)``."""
+_ZERO: Vec = (0.0, 0.0, 0.0)
+
+
+def _dot(a: Vec, b: Vec) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: Vec, b: Vec) -> Vec:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _sub(a: Vec, b: Vec) -> Vec:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _scale(k: float, a: Vec) -> Vec:
+    return (k * a[0], k * a[1], k * a[2])
+
+
+def _neg(a: Vec) -> Vec:
+    return (-a[0], -a[1], -a[2])
+
+
+class ScalarSide(NamedTuple):
+    """World data of one side of one instance as float tuples (the scalar twin of :class:`Side`).
+
+    Attributes:
+        P: the feature's point.
+        L: the lever arm ``P - u``.
+        D: the three direction rows.
+    """
+
+    P: Vec
+    L: Vec
+    D: tuple[Vec, Vec, Vec]
+
+
 class Side(NamedTuple):
     """World data of one side (fixed or constrained) of N block instances.
 
@@ -122,6 +165,15 @@ def _interval_gap(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.maximum(lo - v, 0.0) + np.maximum(v - hi, 0.0)
 
 
+def _gap(v: float, lo: float, hi: float) -> float:
+    """Scalar :func:`_interval_gap`."""
+    return lo - v if v < lo else (v - hi if v > hi else 0.0)
+
+
+def _clip1(v: float) -> float:
+    return -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+
+
 class Block(ABC):
     """One kind of constraint rows, evaluated for a batch of instances.
 
@@ -129,15 +181,29 @@ class Block(ABC):
         rows: number of rows m per instance.
         unit: ``"m"`` or ``"rad"``, the unit of :meth:`residual`.
         default_bounds: (lb, ub) of every row when the rule gives none, each (m,).
+        reads: how many leading direction rows ``D`` of the fixed and of the constrained
+            side the block reads (the scalar path turns only those).
+        measure: how a row maps to metres or radians for the penalty of eq. (3.9):
+            ``"linear"`` (``g / scale``), ``"sqrt"`` (squared lengths) or ``"acos"`` (cosines).
     """
 
     rows: int
     unit: str
     default_bounds: tuple[tuple[float, ...], tuple[float, ...]]
+    reads: tuple[int, int] = (3, 3)
+    measure: str = "linear"
 
     @abstractmethod
     def evaluate(self, f: Side, c: Side) -> BlockRows:
         """Rows and gradients of N instances (sides with N entries)."""
+
+    @abstractmethod
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """The same rows and gradients as :meth:`evaluate` for one instance, in plain floats.
+
+        The solver's hot path calls this for small problems, where numpy's per-call
+        cost would dominate; tests check it against :meth:`evaluate`.
+        """
 
     @abstractmethod
     def residual(
@@ -156,12 +222,18 @@ class Block(ABC):
             (N,) violations.
         """
 
-    def scale(self, bound: np.ndarray) -> np.ndarray:
-        """Slope of a row against the violation measure at a bound value: (...,) -> (...,).
+    @abstractmethod
+    def scalar_residual(
+        self, f: ScalarSide, c: ScalarSide, g: list[float], lb: list[float], ub: list[float]
+    ) -> float:
+        """:meth:`residual` for one instance in plain floats (``g``, ``lb``, ``ub``: its rows)."""
 
-        1 for rows that are already lengths or angles (the default).
+    def scale(self, bound: float) -> float:
+        """Slope of a row against the violation measure at a bound value.
+
+        1 for rows that are already lengths or angles (the default); 1 at infinite bounds.
         """
-        return np.ones_like(np.asarray(bound, dtype=float))
+        return 1.0
 
 
 # --- translation blocks ---------------------------------------------------------------------
@@ -181,6 +253,11 @@ class _Project(Block):
         JD_f = cross(A, np.broadcast_to(p[:, None, :], A.shape))
         return BlockRows(g, A, JD_f, np.zeros_like(A))
 
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`evaluate`."""
+        p = _sub(c.P, f.P)
+        return [(_dot(f.D[k], p), f.D[k], _cross(f.D[k], p), _ZERO) for k in self.index]
+
     def residual(
         self, f: Side, c: Side, g: np.ndarray, lb: np.ndarray, ub: np.ndarray
     ) -> np.ndarray:
@@ -188,11 +265,18 @@ class _Project(Block):
         gap = _interval_gap(g, lb, ub)
         return np.sqrt(np.sum(gap * gap, axis=1))
 
+    def scalar_residual(
+        self, f: ScalarSide, c: ScalarSide, g: list[float], lb: list[float], ub: list[float]
+    ) -> float:
+        """Scalar twin of :meth:`residual`."""
+        return math.sqrt(sum(_gap(v, lo, hi) ** 2 for v, lo, hi in zip(g, lb, ub, strict=True)))
+
 
 class Offset(_Project):
     """Signed distance of the constrained point along the fixed normal: ``n_f . p`` (Table 3.3)."""
 
     index = (0,)
+    reads = (1, 0)
     rows = 1
     default_bounds = ((0.0,), (0.0,))
 
@@ -201,6 +285,7 @@ class OnAxis(_Project):
     """Constrained point on the fixed axis: ``n_perp1 . p = n_perp2 . p = 0``."""
 
     index = (1, 2)
+    reads = (3, 0)
     rows = 2
     default_bounds = ((0.0, 0.0), (0.0, 0.0))
 
@@ -209,6 +294,7 @@ class Coincide(_Project):
     """Constrained point on the fixed point: ``p`` along all three fixed directions is 0."""
 
     index = (0, 1, 2)
+    reads = (3, 0)
     rows = 3
     default_bounds = ((0.0,) * 3, (0.0,) * 3)
 
@@ -219,6 +305,7 @@ class _Squared(Block):
     rows = 1
     unit = "m"
     default_bounds = ((-_INF,), (_INF,))
+    measure = "sqrt"
 
     def residual(
         self, f: Side, c: Side, g: np.ndarray, lb: np.ndarray, ub: np.ndarray
@@ -229,13 +316,22 @@ class _Squared(Block):
         hi = np.sqrt(np.where(np.isfinite(ub), np.maximum(ub, 0.0), _INF))
         return _interval_gap(d, lo, hi)[:, 0]
 
-    def scale(self, bound: np.ndarray) -> np.ndarray:
+    def scalar_residual(
+        self, f: ScalarSide, c: ScalarSide, g: list[float], lb: list[float], ub: list[float]
+    ) -> float:
+        """Scalar twin of :meth:`residual`."""
+        hi = math.sqrt(max(ub[0], 0.0)) if ub[0] < _INF else _INF
+        return _gap(math.sqrt(max(g[0], 0.0)), math.sqrt(max(lb[0], 0.0)), hi)
+
+    def scale(self, bound: float) -> float:
         """``d g / d d = 2 d`` at ``g = d**2``."""
-        return 2.0 * np.sqrt(np.maximum(np.abs(bound), 0.0))
+        return 2.0 * math.sqrt(abs(bound)) if math.isfinite(bound) else 1.0
 
 
 class Distance(_Squared):
     """Point-point distance: ``|p|**2`` between ``d_min**2`` and ``d_max**2`` (Table 3.3)."""
+
+    reads = (0, 0)
 
     def evaluate(self, f: Side, c: Side) -> BlockRows:
         """``g = p . p``, ``JU = 2 p``."""
@@ -243,6 +339,11 @@ class Distance(_Squared):
         g = np.sum(p * p, axis=1)[:, None]
         zero = np.zeros((len(p), 1, 3))
         return BlockRows(g, 2.0 * p[:, None, :], zero, zero)
+
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`evaluate`."""
+        p = _sub(c.P, f.P)
+        return [(_dot(p, p), _scale(2.0, p), _ZERO, _ZERO)]
 
 
 class AxisDistance(_Squared):
@@ -255,6 +356,7 @@ class AxisDistance(_Squared):
 
     def __init__(self, side: str) -> None:
         self.side = side
+        self.reads = (1, 0) if side == "fixed" else (0, 1)
 
     def evaluate(self, f: Side, c: Side) -> BlockRows:
         """``g = p.p - (n.p)**2``: ``JU = 2 (p - (n.p) n)``, ``JD = -2 (n.p) n x p`` on n's side."""
@@ -270,6 +372,16 @@ class AxisDistance(_Squared):
             return BlockRows(g, 2.0 * q[:, None, :], JD, zero)
         return BlockRows(g, 2.0 * q[:, None, :], zero, JD)
 
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`evaluate`."""
+        p = _sub(c.P, f.P)
+        n = (f if self.side == "fixed" else c).D[0]
+        a = _dot(n, p)
+        JU = (2.0 * (p[0] - a * n[0]), 2.0 * (p[1] - a * n[1]), 2.0 * (p[2] - a * n[2]))
+        JD = _scale(-2.0 * a, _cross(n, p))
+        g = _dot(p, p) - a * a
+        return [(g, JU, JD, _ZERO) if self.side == "fixed" else (g, JU, _ZERO, JD)]
+
 
 class Tangent(_Squared):
     """A line tangent to a cylinder: the common perpendicular of the axis and the line is r.
@@ -279,6 +391,8 @@ class Tangent(_Squared):
     (``|m|**2`` below 1e-24) the distance of the line's point from the axis is
     used instead. Non-separable (thesis Fig. 2.2i, Table 2.1).
     """
+
+    reads = (1, 1)
 
     def evaluate(self, f: Side, c: Side) -> BlockRows:
         """Chain rule through ``m``: ``dg/dn_f = a_c x dg/dm``, ``dg/da_c = dg/dm x n_f``."""
@@ -302,6 +416,19 @@ class Tangent(_Squared):
             JD_c = np.where(parallel[:, None], 0.0, JD_c)
         return BlockRows(g[:, None], gp[:, None, :], JD_f[:, None, :], JD_c[:, None, :])
 
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`evaluate`."""
+        n, a_c = f.D[0], c.D[0]
+        m = _cross(n, a_c)
+        s2 = _dot(m, m)
+        if s2 < _PARALLEL_SIN2:
+            return AxisDistance("fixed").scalar_rows(f, c)
+        p = _sub(c.P, f.P)
+        t = _dot(p, m)
+        k = 2.0 * t / s2
+        gm = _scale(k, _sub(p, _scale(t / s2, m)))
+        return [(t * t / s2, _scale(k, m), _cross(n, _cross(a_c, gm)), _cross(a_c, _cross(gm, n)))]
+
 
 # --- rotation blocks ------------------------------------------------------------------------
 
@@ -321,6 +448,14 @@ class _Dots(Block):
         JD_f = cross(A, B)
         return BlockRows(g, np.zeros_like(A), JD_f, -JD_f)
 
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`evaluate`."""
+        out = []
+        for i, j in self.pairs:
+            jd = _cross(f.D[i], c.D[j])
+            out.append((_dot(f.D[i], c.D[j]), _ZERO, jd, _neg(jd)))
+        return out
+
 
 class Angle(_Dots):
     """Angle between the fixed and the constrained axis: ``n_f . n_c`` between cos bounds.
@@ -330,6 +465,7 @@ class Angle(_Dots):
     """
 
     pairs = ((0, 0),)
+    reads = (1, 1)
     rows = 1
     default_bounds = ((0.0,), (0.0,))
 
@@ -342,10 +478,20 @@ class Angle(_Dots):
         hi = np.arccos(np.clip(np.where(np.isfinite(lb), lb, -1.0), -1.0, 1.0))
         return _interval_gap(ang, lo, hi)[:, 0]
 
-    def scale(self, bound: np.ndarray) -> np.ndarray:
+    def scalar_residual(
+        self, f: ScalarSide, c: ScalarSide, g: list[float], lb: list[float], ub: list[float]
+    ) -> float:
+        """Scalar twin of :meth:`residual`."""
+        lo = math.acos(_clip1(ub[0])) if ub[0] < _INF else 0.0
+        hi = math.acos(_clip1(lb[0])) if lb[0] > -_INF else math.pi
+        return _gap(math.acos(_clip1(g[0])), lo, hi)
+
+    def scale(self, bound: float) -> float:
         """``|d cos / d theta| = sin(theta)`` at ``cos(theta) = bound``."""
-        b = np.clip(np.asarray(bound, dtype=float), -1.0, 1.0)
-        return np.sqrt(1.0 - b * b)
+        if not math.isfinite(bound):
+            return 1.0
+        b = _clip1(bound)
+        return math.sqrt(1.0 - b * b)
 
 
 class Parallel(Block):
@@ -360,6 +506,7 @@ class Parallel(Block):
     normals of touching planes negate ``n_c`` before the block sees it.
     """
 
+    reads = (3, 1)
     rows = 2
     unit = "rad"
     default_bounds = ((0.0, 0.0), (0.0, 0.0))
@@ -375,15 +522,35 @@ class Parallel(Block):
         ]
         return BlockRows(g, np.zeros_like(B), -JD_c, JD_c)
 
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`evaluate`."""
+        nf, n = f.D[0], c.D[0]
+        s = math.sqrt(2.0 * max(1.0 + _dot(nf, n), _POLE))
+        n_nf = _cross(n, nf)
+        out = []
+        for b in f.D[1:]:
+            g = _dot(b, n) / s
+            nb = _cross(n, b)
+            k = g / s
+            jd = ((nb[0] - k * n_nf[0]) / s, (nb[1] - k * n_nf[1]) / s, (nb[2] - k * n_nf[2]) / s)
+            out.append((g, _ZERO, _neg(jd), jd))
+        return out
+
     def residual(
         self, f: Side, c: Side, g: np.ndarray, lb: np.ndarray, ub: np.ndarray
     ) -> np.ndarray:
         """Angle between ``n_f`` and ``n_c``, ``2 asin |g|`` (rad)."""
         return 2.0 * np.arcsin(np.minimum(np.hypot(g[:, 0], g[:, 1]), 1.0))
 
-    def scale(self, bound: np.ndarray) -> np.ndarray:
+    def scalar_residual(
+        self, f: ScalarSide, c: ScalarSide, g: list[float], lb: list[float], ub: list[float]
+    ) -> float:
+        """Scalar twin of :meth:`residual`."""
+        return 2.0 * math.asin(min(math.hypot(g[0], g[1]), 1.0))
+
+    def scale(self, bound: float) -> float:
         """``d sin(a/2) / da = 1/2`` at the solution."""
-        return np.full_like(np.asarray(bound, dtype=float), 0.5)
+        return 0.5
 
 
 # (i, j) index pairs of E_ij = G_i . C_j read by vee(E - E^T)
@@ -405,6 +572,7 @@ class SameFrame(Block):
     (:mod:`cstr.solver.iterative.reduction`).
     """
 
+    reads = (3, 3)
     rows = 3
     unit = "rad"
     default_bounds = ((0.0,) * 3, (0.0,) * 3)
@@ -426,15 +594,44 @@ class SameFrame(Block):
         ]
         return BlockRows(g, np.zeros_like(JD_c), -JD_c, JD_c)
 
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`evaluate`."""
+        G, C = f.D, c.D
+        E = [[_dot(G[i], C[j]) for j in range(3)] for i in range(3)]
+        t = math.sqrt(max(1.0 + E[0][0] + E[1][1] + E[2][2], _POLE))
+        den = 2.0 * t
+        X = [[_cross(C[j], G[i]) for j in range(3)] for i in range(3)]
+        tr = X[0][0]
+        tr = (tr[0] + X[1][1][0] + X[2][2][0], tr[1] + X[1][1][1] + X[2][2][1],
+              tr[2] + X[1][1][2] + X[2][2][2])
+        out = []
+        for (pi, pj), (mi, mj) in zip(_VEE_PLUS, _VEE_MINUS, strict=True):
+            g = (E[pi][pj] - E[mi][mj]) / den
+            xp, xm = X[pi][pj], X[mi][mj]
+            k = g / t
+            jd = ((xp[0] - xm[0] - k * tr[0]) / den, (xp[1] - xm[1] - k * tr[1]) / den,
+                  (xp[2] - xm[2] - k * tr[2]) / den)
+            out.append((g, _ZERO, _neg(jd), jd))
+        return out
+
     def residual(
         self, f: Side, c: Side, g: np.ndarray, lb: np.ndarray, ub: np.ndarray
     ) -> np.ndarray:
         """Rotation angle between the goal and the constrained frame (rad)."""
         return rotation_angle(np.swapaxes(c.D, 1, 2), np.swapaxes(f.D, 1, 2))
 
-    def scale(self, bound: np.ndarray) -> np.ndarray:
+    def scalar_residual(
+        self, f: ScalarSide, c: ScalarSide, g: list[float], lb: list[float], ub: list[float]
+    ) -> float:
+        """Scalar twin of :meth:`residual`: ``atan2(|vee(E - E^T)| / 2, (trace E - 1) / 2)``."""
+        G, C = f.D, c.D
+        E = [[_dot(G[i], C[j]) for j in range(3)] for i in range(3)]
+        v = [E[a][b] - E[m][n] for (a, b), (m, n) in zip(_VEE_PLUS, _VEE_MINUS, strict=True)]
+        return math.atan2(0.5 * math.sqrt(_dot(v, v)), 0.5 * (E[0][0] + E[1][1] + E[2][2] - 1.0))
+
+    def scale(self, bound: float) -> float:
         """``d sin(a/2) / da = 1/2`` at the solution."""
-        return np.full_like(np.asarray(bound, dtype=float), 0.5)
+        return 0.5
 
 
 BLOCKS: dict[str, Block] = {

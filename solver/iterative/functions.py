@@ -44,6 +44,7 @@ from cstr.solver.geometry.tolerances import ANGLE_TOL
 from cstr.solver.problem import ConstraintSpec
 
 __all__ = [
+    "OWN_MEASURE",
     "SideData",
     "Part",
     "Formulation",
@@ -81,6 +82,16 @@ class Formulation(NamedTuple):
 
 
 Rule = Callable[[ConstraintSpec], tuple[Part, ...]]
+
+OWN_MEASURE: frozenset[tuple[str, str]] = frozenset(
+    {("circle_point", "coincident"), ("circle_line", "tangent"), ("frame_frame", "transform")}
+)
+"""Types whose violation the blocks measure differently from the exact decomposition's
+residual (:func:`cstr.solver.constraints.residual`); both are 0 exactly when the constraint
+holds. Ours: the larger of the plane offset and the radial error (not the distance to the
+circle); the tangent's three conditions (not the mixed manifold's distance); the geodesic
+angle between the frames (not the larger angle between two of their axes). For every other
+type the two are the same number (tests/test_iterative.py)."""
 
 
 def side_data(f: Feature) -> SideData:

@@ -25,18 +25,32 @@ gradients are chained through the parametrisation's angular Jacobian.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
 
-from cstr.solver.geometry.rotations import make_pose
-from cstr.solver.iterative.blocks import BLOCKS, Block, Side, cross
+from cstr.solver.iterative.blocks import BLOCKS, Block, ScalarSide, Side, cross
 from cstr.solver.iterative.functions import formulate
 from cstr.solver.iterative.parametrisation import Parametrisation
 from cstr.solver.problem import Problem
 
-__all__ = ["Instance", "Group", "Residuals", "Model"]
+__all__ = ["Instance", "Group", "Residuals", "Model", "SCALAR_MAX_INSTANCES"]
+
+_COMPILED: OrderedDict[tuple, tuple[tuple, dict]] = OrderedDict()
+_COMPILED_SIZE = 32  # constraint sets whose compiled rows are kept (least recently used out)
+_COMPILED_ATTRS = (
+    "instances", "n_instances", "_side_obj", "_p_rel", "_D_body", "aux", "groups", "n_rows",
+    "lb", "ub", "tol_lb", "tol_ub", "row_constraint", "inst_constraint", "_row_inst",
+    "instance_rows", "_scatter", "x0", "_lb_list", "_ub_list", "_inst_constraint_list",
+    "_inst_block", "selections",
+)
+"""What :meth:`Model._compiled` shares between models of one constraint set (read-only)."""
+
+SCALAR_MAX_INSTANCES = 32
+"""Up to this many blocks, rows are evaluated in plain floats (numpy's per-call cost would
+dominate); beyond, in batched numpy."""
 
 
 class Instance(NamedTuple):
@@ -120,10 +134,36 @@ class Model:
         )
         self.R0 = T0[:, :3, :3].copy()
         self.u0 = (self.R0 @ ref[:, :, None])[:, :, 0] + T0[:, :3, 3]
+        self._u0_list = self.u0.tolist()
         self._R = self.R0.copy()
         self._u = self.u0.copy()
+        self._compiled(problem, slot)
+        self._D_body = self._D_body.copy()  # the combined-rotation goals are per model
+        self.scalar = self.n_instances <= SCALAR_MAX_INSTANCES
+        self._plan = self._plan_entries(range(self.n_instances))
+
+    def _compiled(self, problem: Problem, slot: Mapping[int, int]) -> None:
+        """Set the pose-independent rows, from the cache when this constraint set was seen.
+
+        The key holds the constraints tuple's identity (the entry keeps the tuple alive, so
+        the identity stays valid), the fixed object, the parametrisation and the reference
+        points. A problem derived with ``_replace`` (new initial poses) hits the cache.
+        """
+        key = (id(problem.constraints), problem.fixed_id, self.param.name, self.ref.tobytes())
+        entry = _COMPILED.get(key)
+        if entry is not None and entry[0] is problem.constraints:
+            _COMPILED.move_to_end(key)
+            self.__dict__.update(entry[1])
+            return
         self._build_rows(problem, slot)
-        self.x0 = np.tile(np.concatenate([np.zeros(3), parametrisation.identity()]), K)
+        self.x0 = np.tile(np.concatenate([np.zeros(3), self.param.identity()]), len(self.moving))
+        self._lb_list, self._ub_list = self.lb.tolist(), self.ub.tolist()
+        self._inst_constraint_list = self.inst_constraint.tolist()
+        self._inst_block = [BLOCKS[inst.block] for inst in self.instances]
+        self.selections: dict = {}
+        _COMPILED[key] = (problem.constraints, {k: self.__dict__[k] for k in _COMPILED_ATTRS})
+        if len(_COMPILED) > _COMPILED_SIZE:
+            _COMPILED.popitem(last=False)
 
     # --- set-up -----------------------------------------------------------------------------
 
@@ -168,14 +208,10 @@ class Model:
         self.instances = tuple(items)
         N = len(items)
         self.n_instances = N
-        side_obj = np.empty(2 * N, dtype=int)
-        p_rel = np.empty((2 * N, 3))
-        D_body = np.empty((2 * N, 3, 3))
-        for i, inst in enumerate(items):
-            for k, (obj, point, D) in ((i, inst.fixed), (N + i, inst.constrained)):
-                side_obj[k] = obj
-                p_rel[k] = point - self.ref[obj]
-                D_body[k] = D
+        sides = [inst.fixed for inst in items] + [inst.constrained for inst in items]
+        side_obj = np.array([s[0] for s in sides], dtype=int)
+        p_rel = np.array([s[1] for s in sides], dtype=float).reshape(-1, 3) - self.ref[side_obj]
+        D_body = np.array([s[2] for s in sides], dtype=float).reshape(-1, 3, 3)
         self._side_obj, self._p_rel, self._D_body = side_obj, p_rel[:, :, None], D_body
         self.aux = {
             (inst.fixed[0], inst.constrained[0]): i
@@ -191,10 +227,10 @@ class Model:
             if not groups or groups[-1].block is not block:
                 groups.append(Group(block, i, i, r, r))
             groups[-1] = groups[-1]._replace(stop=i + 1, r1=r + block.rows)
-            lb += list(inst.lb)
-            ub += list(inst.ub)
-            tol_lb += list(block.scale(inst.lb))
-            tol_ub += list(block.scale(inst.ub))
+            lb += inst.lb.tolist()
+            ub += inst.ub.tolist()
+            tol_lb += [block.scale(b) for b in lb[-block.rows :]]
+            tol_ub += [block.scale(b) for b in ub[-block.rows :]]
             row_con += [inst.constraint] * block.rows
             row_inst += [i] * block.rows
             self.instance_rows.append(np.arange(r, r + block.rows))
@@ -202,8 +238,8 @@ class Model:
         self.groups = tuple(groups)
         self.n_rows = r
         self.lb, self.ub = np.array(lb, dtype=float), np.array(ub, dtype=float)
-        self.tol_lb = np.maximum(np.nan_to_num(np.array(tol_lb), posinf=1.0), 1e-3)
-        self.tol_ub = np.maximum(np.nan_to_num(np.array(tol_ub), posinf=1.0), 1e-3)
+        self.tol_lb = np.maximum(np.array(tol_lb), 1e-3)
+        self.tol_ub = np.maximum(np.array(tol_ub), 1e-3)
         self.row_constraint = np.array(row_con, dtype=int)
         self.inst_constraint = np.array([inst.constraint for inst in items], dtype=int)
         self._row_inst = np.array(row_inst, dtype=int)
@@ -222,7 +258,42 @@ class Model:
         """
         i = self.aux[pair]
         self._D_body[i] = np.asarray(R_ab, dtype=float).T
+        self._plan[i] = self._plan_entries([i])[0]
         return self.instance_rows[i]
+
+    def _plan_entries(self, which: Sequence[int]) -> list[tuple]:
+        """Instances for the scalar path: kernel, first row, and their two sides.
+
+        A side on a moving object holds its point and directions turned by the object's
+        initial rotation (the solver applies ``R_delta`` and the reference point); one on
+        the fixed object holds its world data.
+        """
+        K, N = len(self.moving), self.n_instances
+        idx = np.concatenate([np.asarray(which, dtype=int), np.asarray(which, dtype=int) + N])
+        slots = self._side_obj[idx]
+        R0 = self.R0[slots]
+        p = (R0 @ self._p_rel[idx])[:, :, 0]
+        P = (p + self.u0[slots]).tolist()
+        D = (self._D_body[idx] @ np.swapaxes(R0, 1, 2)).tolist()
+        p = p.tolist()
+        slots = slots.tolist()
+        n = len(which)
+        reads = [self._inst_block_of(i).reads for i in which]
+        sides = []
+        for k in range(len(idx)):
+            rows = (tuple(D[k][0]), tuple(D[k][1]), tuple(D[k][2]))
+            if slots[k] < K:
+                sides.append((slots[k], tuple(p[k]), rows[: reads[k % n][k // n]]))
+            else:
+                sides.append((slots[k], ScalarSide(tuple(P[k]), tuple(p[k]), rows)))
+        return [
+            (self._inst_block_of(i).scalar_rows, int(self.instance_rows[i][0]), sides[j],
+             sides[n + j])
+            for j, i in enumerate(which)
+        ]
+
+    def _inst_block_of(self, i: int) -> Block:
+        return BLOCKS[self.instances[i].block]
 
     # --- evaluation -------------------------------------------------------------------------
 
@@ -276,6 +347,80 @@ class Model:
             J[r_idx, c_idx] += np.concatenate([ju, jrho], axis=1)
         return G, J
 
+    def evaluate_full(
+        self, x: np.ndarray, jacobian: bool = True, active: Sequence[int] | None = None
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray | None]:
+        """Objective (3.5), its gradient, the rows and their Jacobian at ``x``, in one pass.
+
+        Small problems (at most ``SCALAR_MAX_INSTANCES`` blocks) take the scalar path, whose
+        results equal :meth:`distance` and :meth:`evaluate` (tested); it evaluates only the
+        ``active`` instances (default all) and leaves the other rows at 0.
+        """
+        if not self.scalar:
+            f, grad = self.distance(x)
+            G, J = self.evaluate(x, jacobian)
+            return f, grad, G, J
+        return self._scalar(x, jacobian, range(self.n_instances) if active is None else active)
+
+    def evaluate_lists(
+        self, x: np.ndarray, jacobian: bool = True, active: Sequence[int] | None = None
+    ) -> tuple[float, list[float], list[float], list[list[float]] | None]:
+        """:meth:`evaluate_full` as Python lists (what the NLopt callbacks consume)."""
+        if self.scalar:
+            return self._scalar(
+                x, jacobian, range(self.n_instances) if active is None else active, lists=True
+            )
+        f, grad, G, J = self.evaluate_full(x, jacobian)
+        return f, grad.tolist(), G.tolist(), None if J is None else J.tolist()
+
+    def block_of_row(self, r: int) -> Block:
+        """The block kind of row ``r``."""
+        return self._inst_block[int(self._row_inst[r])]
+
+    def active_instances(self, rows: np.ndarray) -> list[int]:
+        """The instances owning these rows, in order."""
+        return sorted(set(self._row_inst[np.asarray(rows, dtype=int)].tolist()))
+
+    def _scalar(
+        self, x: np.ndarray, jacobian: bool, active: Sequence[int], lists: bool = False
+    ) -> tuple:
+        K, bs, nr = len(self.moving), self.block_size, self.param.size
+        X = x.tolist()
+        w2 = self.weight2
+        states = []
+        f = 0.0
+        fgrad: list[float] = []
+        for k in range(K):
+            x0 = k * bs
+            du = X[x0 : x0 + 3]
+            rho = X[x0 + 3 : x0 + bs]
+            R, Jw = self.param.scalar_evaluate(rho)
+            cost, dcost = self.param.scalar_cost(rho, Jw)
+            f += du[0] * du[0] + du[1] * du[1] + du[2] * du[2] + w2 * cost
+            fgrad += [2.0 * du[0], 2.0 * du[1], 2.0 * du[2]] + [w2 * d for d in dcost]
+            u0 = self._u0_list[k]
+            states.append((R, (u0[0] + du[0], u0[1] + du[1], u0[2] + du[2]), Jw))
+        M, n = self.n_rows, self.size
+        G = [0.0] * M
+        J = [[0.0] * n for _ in range(M)] if jacobian else None
+        plan = self._plan
+        for i in active:
+            kernel, r0, fside, cside = plan[i]
+            fs = _world_side(fside, states, K)
+            cs = _world_side(cside, states, K)
+            for r, (g, JU, JDf, JDc) in enumerate(kernel(fs, cs), start=r0):
+                G[r] = g
+                if J is None:
+                    continue
+                row = J[r]
+                if cside[0] < K:
+                    _chain(row, cside[0] * bs, nr, JU, cs.L, JDc, states[cside[0]][2], 1.0)
+                if fside[0] < K:
+                    _chain(row, fside[0] * bs, nr, JU, fs.L, JDf, states[fside[0]][2], -1.0)
+        if lists:
+            return f, fgrad, G, J
+        return f, np.array(fgrad), np.array(G), None if J is None else np.array(J)
+
     def twist_jacobian(self, x: np.ndarray) -> np.ndarray:
         """``dg / d(du, phi)`` of every row (M, 6K): world translation and rotation per object."""
         self._state(x)
@@ -312,15 +457,21 @@ class Model:
 
     def poses(self, x: np.ndarray) -> dict[int, np.ndarray]:
         """World poses (4, 4) of every object of the problem at ``x``."""
-        self._state(x)
+        bs = self.block_size
+        X = x.tolist()
         out = {obj: o.T_world_object for obj, o in self.problem.objects.items()}
         for i, obj in enumerate(self.moving):
-            R = self._R[i].copy()
-            out[obj] = make_pose(R, self._u[i] - R @ self.ref[i])
+            T = np.eye(4)
+            R = np.array(self.param.scalar_evaluate(X[i * bs + 3 : (i + 1) * bs])[0]) @ self.R0[i]
+            T[:3, :3] = R
+            T[:3, 3] = self.u0[i] + x[i * bs : i * bs + 3] - R @ self.ref[i]
+            out[obj] = T
         return out
 
     def residuals(self, x: np.ndarray) -> Residuals:
         """Each constraint's violation at ``x`` in metres or radians (max over its blocks)."""
+        if self.scalar:
+            return self._scalar_residuals(x)
         self._state(x)
         f, c = self._sides()
         C = len(self.problem.constraints)
@@ -342,9 +493,80 @@ class Model:
                     units[pos] = grp.block.unit
         return Residuals(values, tuple(units))
 
+    def _scalar_residuals(self, x: np.ndarray) -> Residuals:
+        K, bs = len(self.moving), self.block_size
+        X = x.tolist()
+        states = []
+        for k in range(K):
+            R, _ = self.param.scalar_evaluate(X[k * bs + 3 : (k + 1) * bs])
+            u0 = self._u0_list[k]
+            states.append((R, (u0[0] + X[k * bs], u0[1] + X[k * bs + 1], u0[2] + X[k * bs + 2]),
+                           None))
+        C = len(self.problem.constraints)
+        values = [0.0] * C
+        units = ["m"] * C
+        best = [-1.0] * C
+        lb, ub = self._lb_list, self._ub_list
+        for i, (kernel, r0, fside, cside) in enumerate(self._plan):
+            pos = self._inst_constraint_list[i]
+            if pos < 0:
+                continue
+            fs = _world_side(fside, states, K)
+            cs = _world_side(cside, states, K)
+            g = [row[0] for row in kernel(fs, cs)]
+            r1 = r0 + len(g)
+            block = self._inst_block[i]
+            res = block.scalar_residual(fs, cs, g, lb[r0:r1], ub[r0:r1])
+            if res > best[pos]:
+                best[pos] = values[pos] = res
+                units[pos] = block.unit
+        return Residuals(np.array(values), tuple(units))
+
     def rows_of(self, constraints: Sequence[int]) -> np.ndarray:
         """Indices of the rows of the constraints at these positions: (k,) ints."""
         return np.flatnonzero(np.isin(self.row_constraint, list(constraints)))
+
+
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _world_side(side: tuple, states: list, K: int) -> ScalarSide:
+    """World data of one side for the scalar path (see :meth:`Model._plan_entry`)."""
+    slot = side[0]
+    if slot >= K:
+        return side[1]
+    (a, b, c), u, _ = states[slot]
+    px, py, pz = side[1]
+    L = (a[0] * px + a[1] * py + a[2] * pz, b[0] * px + b[1] * py + b[2] * pz,
+         c[0] * px + c[1] * py + c[2] * pz)
+    D = [
+        (a[0] * x + a[1] * y + a[2] * z, b[0] * x + b[1] * y + b[2] * z,
+         c[0] * x + c[1] * y + c[2] * z)
+        for x, y, z in side[2]
+    ]
+    while len(D) < 3:  # rows the block does not read
+        D.append(_ZERO3)
+    return ScalarSide((L[0] + u[0], L[1] + u[1], L[2] + u[2]), L, tuple(D))
+
+
+def _chain(
+    row: list[float], c0: int, nr: int, JU: tuple, L: tuple, JD: tuple, Jw: list, sign: float
+) -> None:
+    """Add one side's gradient to a Jacobian row: ``sign JU`` and ``(L x sign JU + JD) J_w``."""
+    ux, uy, uz = sign * JU[0], sign * JU[1], sign * JU[2]
+    px = L[1] * uz - L[2] * uy + JD[0]
+    py = L[2] * ux - L[0] * uz + JD[1]
+    pz = L[0] * uy - L[1] * ux + JD[2]
+    row[c0] += ux
+    row[c0 + 1] += uy
+    row[c0 + 2] += uz
+    J0, J1, J2 = Jw
+    c3 = c0 + 3
+    row[c3] += px * J0[0] + py * J1[0] + pz * J2[0]
+    row[c3 + 1] += px * J0[1] + py * J1[1] + pz * J2[1]
+    row[c3 + 2] += px * J0[2] + py * J1[2] + pz * J2[2]
+    if nr == 4:
+        row[c3 + 3] += px * J0[3] + py * J1[3] + pz * J2[3]
 
 
 def _slice(s: Side, grp: Group) -> Side:

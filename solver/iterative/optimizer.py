@@ -39,6 +39,7 @@ STOPPED_EARLY = frozenset({"MAXTIME_REACHED", "MAXEVAL_REACHED"})
 _TOL_SHARE = 0.5  # NLopt's row tolerance, as a share of constraint-tol (in m/rad)
 _COBYLA_STEP = 0.1  # initial step of COBYLA (m, or the rotation parameters' units)
 _RECENTRE = 3  # extra runs after moving rotation parameters off the edge of their chart
+_SQRT_FLOOR = 1e-18  # floor under a square root whose derivative the penalty needs
 
 
 class Settings(NamedTuple):
@@ -52,10 +53,10 @@ class Settings(NamedTuple):
     """
 
     algorithm: str = "slsqp"
-    f_tol: float = 1e-6
-    f_tol_abs: float = 0.0
-    x_tol: float = 1e-6
-    x_tol_abs: float = 0.0
+    f_tol: float = 1e-8
+    f_tol_abs: float = 1e-14
+    x_tol: float = 1e-8
+    x_tol_abs: float = 1e-10
     stopval: float = 1e-6
     max_time: float = 0.05
     max_evals: int | None = None
@@ -71,6 +72,8 @@ class Run(NamedTuple):
         result: NLopt's result name (``FTOL_REACHED``, ``MAXTIME_REACHED``, ...).
         evaluations: objective evaluations.
         feasible: whether every hard row is within its NLopt tolerance at ``x``.
+        jacobian: ``dg/dx`` of every row at ``x`` (lists; rows of blocks the run did not
+            use are 0), when NLopt asked for it there; else None.
     """
 
     x: np.ndarray
@@ -78,6 +81,7 @@ class Run(NamedTuple):
     result: str
     evaluations: int
     feasible: bool
+    jacobian: list[list[float]] | None = None
 
 
 _RESULT_NAMES = {
@@ -95,8 +99,38 @@ _RESULT_NAMES = {
 }
 
 
+def _penalty_row(model: Model, r: int, lb: float, ub: float) -> tuple:
+    """``(row, measure, lo, hi, scale)``: the row's bounds in m or rad, for eq. (3.9)."""
+    block = model.block_of_row(r)
+    if block.measure == "sqrt":
+        lo = math.sqrt(max(lb, 0.0)) if lb > -math.inf else -math.inf
+        hi = math.sqrt(max(ub, 0.0)) if ub < math.inf else math.inf
+        return (r, "sqrt", lo, hi, 1.0)
+    if block.measure == "acos":  # the angle grows as the cosine falls
+        lo = math.acos(max(-1.0, min(1.0, ub))) if ub < math.inf else -math.inf
+        hi = math.acos(max(-1.0, min(1.0, lb))) if lb > -math.inf else math.inf
+        return (r, "acos", lo, hi, 1.0)
+    scale = block.scale(0.0)
+    return (r, "linear", lb / scale, ub / scale, scale)
+
+
+def _measured(measure: str, g: float, scale: float) -> tuple[float, float]:
+    """A row value in m or rad, and its derivative against the row."""
+    if measure == "sqrt":
+        m = math.sqrt(max(g, _SQRT_FLOOR))
+        return m, 0.5 / m
+    if measure == "acos":
+        c = max(-1.0, min(1.0, g))
+        return math.acos(c), -1.0 / math.sqrt(max(1.0 - c * c, _SQRT_FLOOR))
+    return g / scale, 1.0 / scale
+
+
 class _Problem:
-    """NLopt callbacks over one model, sharing one evaluation per point."""
+    """NLopt callbacks over one model, sharing one evaluation per point.
+
+    The rows arrive as Python lists (:meth:`Model.evaluate_lists`): on the few rows of
+    a typical task, list arithmetic costs less than numpy's per-call overhead.
+    """
 
     def __init__(
         self,
@@ -106,90 +140,115 @@ class _Problem:
         settings: Settings,
     ) -> None:
         self.model = model
-        self.eq = selection.eq
         lb, ub = selection.lb, selection.ub
-        self.eq_target = lb[self.eq]
-        self.ineq = np.concatenate([selection.upper, selection.lower]).astype(int)
-        self.sign = np.concatenate([np.ones(len(selection.upper)), -np.ones(len(selection.lower))])
-        self.offset = np.concatenate([ub[selection.upper], -lb[selection.lower]])
         ctol = _TOL_SHARE * settings.constraint_tol
-        self.eq_tol = ctol * np.minimum(model.tol_lb[self.eq], model.tol_ub[self.eq])
-        self.ineq_tol = ctol * np.concatenate(
-            [model.tol_ub[selection.upper], model.tol_lb[selection.lower]]
-        )
-        self.penalty = penalty
+        tol_lb, tol_ub = model.tol_lb, model.tol_ub
+        # equalities g_r - lb_r = 0; inequalities s (g_r - bound) <= 0, s = +1 (upper), -1 (lower)
+        self.eq = [int(r) for r in selection.eq]
+        self.eq_target = [float(lb[r]) for r in self.eq]
+        self.eq_inv_tol = [1.0 / (ctol * min(tol_lb[r], tol_ub[r])) for r in self.eq]
+        self.ineq = [int(r) for r in selection.upper] + [int(r) for r in selection.lower]
+        self.sign = [1.0] * len(selection.upper) + [-1.0] * len(selection.lower)
+        self.offset = [float(ub[r]) for r in selection.upper] + [
+            -float(lb[r]) for r in selection.lower
+        ]
+        self.ineq_inv_tol = [1.0 / (ctol * tol_ub[r]) for r in selection.upper] + [
+            1.0 / (ctol * tol_lb[r]) for r in selection.lower
+        ]
+        self.eq_tol = np.array([1.0 / v for v in self.eq_inv_tol])
+        self.ineq_tol = np.array([1.0 / v for v in self.ineq_inv_tol])
+        used = [selection.eq, selection.upper, selection.lower]
+        used += [] if penalty is None else [penalty]
+        self.active = model.active_instances(np.concatenate(used))
+        self.penalty = None
         if penalty is not None:
-            self.p_lb, self.p_ub = lb[penalty], ub[penalty]
-            w_lb, w_ub = model.tol_lb[penalty], model.tol_ub[penalty]
-            self.p_wlb, self.p_wub = 1.0 / (w_lb * w_lb), 1.0 / (w_ub * w_ub)
+            self.penalty = [_penalty_row(model, int(r), float(lb[r]), float(ub[r]))
+                            for r in penalty]
         self._key: bytes | None = None
-        self._G: np.ndarray | None = None
-        self._J: np.ndarray | None = None
+        self._full: tuple | None = None
+        self._has_jacobian = False
         self.best_x: np.ndarray | None = None
         self.best_f = math.inf
         self.best_viol = math.inf
+        self.best_jacobian: list[list[float]] | None = None
         self._f = math.inf
+        self._eq_viol = 0.0
         self.K = len(model.moving)
         self.watch_edge = type(model.param).near_edge is not Parametrisation.near_edge
         self.edge_x: np.ndarray | None = None
         self.opt = None
 
-    def rows(self, x: np.ndarray, jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    def full(self, x: np.ndarray, jacobian: bool) -> tuple:
+        """``(f, grad f, G, J)`` at ``x`` as lists, evaluated once per point."""
         key = x.tobytes()
-        if key != self._key or (jacobian and self._J is None):
-            self._G, self._J = self.model.evaluate(x, jacobian)
-            self._key = key
-        return self._G, self._J
+        if key != self._key or (jacobian and not self._has_jacobian):
+            self._full = self.model.evaluate_lists(x, jacobian, self.active)
+            self._key, self._has_jacobian = key, jacobian
+        return self._full
 
     def objective(self, x: np.ndarray, grad: np.ndarray) -> float:
-        if self.watch_edge and self.model.param.near_edge(x.reshape(self.K, -1)[:, 3:]):
+        if self.watch_edge and self.model.param.near_edge(x.tolist(), self.model.block_size):
             self.edge_x = x.copy()
             self.opt.force_stop()
+        f, fgrad, G, J = self.full(x, grad.size > 0)
         if self.penalty is None:
-            f, g = self.model.distance(x)
             if grad.size:
-                grad[:] = g
-        else:
-            G, J = self.rows(x, grad.size > 0)
-            v = G[self.penalty]
-            above = np.maximum(v - self.p_ub, 0.0)
-            below = np.maximum(self.p_lb - v, 0.0)
-            f = float(np.sum(self.p_wub * above * above + self.p_wlb * below * below))
-            if grad.size:
-                coef = 2.0 * (self.p_wub * above - self.p_wlb * below)
-                grad[:] = coef @ J[self.penalty]
+                grad[:] = fgrad
+        else:  # eq. (3.9), each row's excess in m or rad
+            f = 0.0
+            total = [0.0] * len(x) if grad.size else None
+            for r, measure, lo, hi, scale in self.penalty:
+                m, dm = _measured(measure, G[r], scale)
+                if m > hi:
+                    excess = m - hi
+                elif m < lo:
+                    excess = m - lo
+                else:
+                    continue
+                f += excess * excess
+                if total is not None:
+                    coef = 2.0 * excess * dm
+                    total = [t + coef * j for t, j in zip(total, J[r], strict=True)]
+            if total is not None:
+                grad[:] = total
         self._f = f
-        if not len(self.eq) and not len(self.ineq):
+        if not self.eq and not self.ineq:
             self._note(x, 0.0)
         return f
 
     def equalities(self, result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
-        G, J = self.rows(x, grad.size > 0)
-        result[:] = G[self.eq] - self.eq_target
+        _, _, G, J = self.full(x, grad.size > 0)
+        r = [G[i] - t for i, t in zip(self.eq, self.eq_target, strict=True)]
+        result[:] = r
         if grad.size:
-            grad[:] = J[self.eq]
-        if not len(self.ineq):
-            self._note(x, self._violation(G))
+            grad[:] = [J[i] for i in self.eq]
+        self._eq_viol = max(abs(v) * w for v, w in zip(r, self.eq_inv_tol, strict=True))
+        if not self.ineq:
+            self._note(x, self._eq_viol)
 
     def inequalities(self, result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
-        G, J = self.rows(x, grad.size > 0)
-        result[:] = self.sign * G[self.ineq] - self.offset
+        _, _, G, J = self.full(x, grad.size > 0)
+        r = [s * G[i] - o for i, s, o in zip(self.ineq, self.sign, self.offset, strict=True)]
+        result[:] = r
         if grad.size:
-            grad[:] = self.sign[:, None] * J[self.ineq]
-        self._note(x, self._violation(G))
+            grad[:] = [J[i] if s > 0 else [-v for v in J[i]] for i, s in
+                       zip(self.ineq, self.sign, strict=True)]
+        v = max(v * w for v, w in zip(r, self.ineq_inv_tol, strict=True))
+        self._note(x, max(v, self._eq_viol) if self.eq else v)
 
-    def _violation(self, G: np.ndarray) -> float:
+    def _violation(self, G: list[float]) -> float:
         """Largest row violation in units of its tolerance (<= 1: feasible)."""
         v = 0.0
-        if len(self.eq):
-            v = float(np.max(np.abs(G[self.eq] - self.eq_target) / self.eq_tol))
-        if len(self.ineq):
-            v = max(v, float(np.max((self.sign * G[self.ineq] - self.offset) / self.ineq_tol)))
+        for i, t, w in zip(self.eq, self.eq_target, self.eq_inv_tol, strict=True):
+            v = max(v, abs(G[i] - t) * w)
+        for i, s, o, w in zip(self.ineq, self.sign, self.offset, self.ineq_inv_tol, strict=True):
+            v = max(v, (s * G[i] - o) * w)
         return v
 
     def forget_best(self) -> None:
         """Start tracking the best point afresh (the parameters were changed, not the poses)."""
         self.best_x, self.best_f, self.best_viol = None, math.inf, math.inf
+        self.best_jacobian = None
 
     def _note(self, x: np.ndarray, viol: float) -> None:
         """Keep the best point as NLopt does: feasible with lower f, else less infeasible."""
@@ -198,6 +257,13 @@ class _Problem:
             not best_feasible and viol < self.best_viol
         ):
             self.best_x, self.best_f, self.best_viol = x.copy(), self._f, viol
+            self.best_jacobian = self._full[3] if self._full is not None else None
+
+    def final_violation(self, x: np.ndarray) -> float:
+        """:meth:`_violation` at ``x`` (the tracked value when ``x`` is the best point)."""
+        if self.best_x is not None and x is self.best_x:
+            return self.best_viol
+        return self._violation(self.full(x, False)[2])
 
 
 def optimise(
@@ -208,6 +274,10 @@ def optimise(
     penalty: np.ndarray | None = None,
 ) -> Run:
     """Run NLopt once (eq. 3.4).
+
+    The penalty of eq. (3.9) sums the squared excess of each soft row over its bounds,
+    measured in metres or radians (:attr:`Block.measure`): Table 3.3's squared
+    distances would make it quartic in the pose, and badly scaled.
 
     Args:
         model: the problem's rows and objective.
@@ -231,9 +301,9 @@ def optimise(
     upper = np.tile(np.concatenate([np.full(3, np.inf), np.full(nr, model.param.bound)]), K)
     opt.set_lower_bounds(-upper)
     opt.set_upper_bounds(upper)
-    if len(prob.eq):
+    if prob.eq:
         opt.add_equality_mconstraint(prob.equalities, prob.eq_tol)
-    if len(prob.ineq):
+    if prob.ineq:
         opt.add_inequality_mconstraint(prob.inequalities, prob.ineq_tol)
     opt.set_ftol_rel(settings.f_tol)
     opt.set_ftol_abs(settings.f_tol_abs)
@@ -271,7 +341,7 @@ def optimise(
         X = prob.edge_x.reshape(K, -1)
         x = np.concatenate([X[:, :3], model.param.recentred(X[:, 3:])], axis=1).ravel()
         prob.forget_best()
-    G, _ = model.evaluate(x, jacobian=False)
-    feasible = prob._violation(G) <= 1.0
+    feasible = prob.final_violation(x) <= 1.0
     f = prob.best_f if prob.best_x is not None else math.inf
-    return Run(x, f, result, evaluations, feasible)
+    jacobian = prob.best_jacobian if x is prob.best_x else None
+    return Run(x, f, result, evaluations, feasible, jacobian)

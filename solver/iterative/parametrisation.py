@@ -43,6 +43,7 @@ import numpy as np
 from cstr.solver.geometry.rotations import matrix_to_rotvec, rotvec_to_matrix
 
 __all__ = [
+    "Matrix3",
     "Parametrisation",
     "Quaternion",
     "RotationVector",
@@ -60,6 +61,16 @@ def _skew(v: np.ndarray) -> np.ndarray:
     out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
     out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
     return out
+
+
+Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+"""A 3x3 matrix as three row tuples."""
+
+
+def _cost_gradient(Jw: list[list[float]], e: tuple[float, float, float]) -> list[float]:
+    """``2 J_w^T e``."""
+    J0, J1, J2 = Jw
+    return [2.0 * (J0[j] * e[0] + J1[j] * e[1] + J2[j] * e[2]) for j in range(len(J0))]
 
 
 def _quaternion_rotvec(q: np.ndarray) -> np.ndarray:
@@ -117,6 +128,14 @@ class Parametrisation(ABC):
     def from_rotvec(self, r: np.ndarray) -> np.ndarray:
         """Parameters of the rotations with rotation vectors ``r`` (K, 3): -> (K, size)."""
 
+    @abstractmethod
+    def scalar_evaluate(self, rho: list[float]) -> tuple[Matrix3, list[list[float]]]:
+        """:meth:`evaluate` for one rotation in plain floats: ``R`` rows and ``J_w`` rows."""
+
+    @abstractmethod
+    def scalar_cost(self, rho: list[float], Jw: list[list[float]]) -> tuple[float, list[float]]:
+        """:meth:`cost` for one rotation in plain floats, given its ``J_w`` rows."""
+
     def to_rotvec(self, rho: np.ndarray) -> np.ndarray:
         """Rotation vectors (angle in [0, pi]) of the parametrised rotations: (K, 3)."""
         return matrix_to_rotvec(self.evaluate(rho)[0])
@@ -128,8 +147,11 @@ class Parametrisation(ABC):
         """
         return None
 
-    def near_edge(self, rho: np.ndarray) -> bool:
-        """Whether ``rho`` (K, size) is so near the chart's edge that it should be recentred."""
+    def near_edge(self, x: list[float], block: int) -> bool:
+        """Whether rotation parameters are so near the chart's edge they should be recentred.
+
+        ``x`` holds the solver's variables, ``block`` numbers per object, rotation last.
+        """
         return False
 
 
@@ -172,6 +194,44 @@ class Quaternion(Parametrisation):
         grad = 2.0 * (np.swapaxes(J, 1, 2) @ e[:, :, None])[:, :, 0]
         grad += (4.0 * (s - 1.0))[:, None] * rho
         return np.sum(e * e, axis=-1) + (s - 1.0) ** 2, grad
+
+    def scalar_evaluate(self, rho: list[float]) -> tuple[Matrix3, list[list[float]]]:
+        """Scalar twin of :meth:`evaluate`."""
+        x, y, z, w = rho
+        norm = math.sqrt(x * x + y * y + z * z + w * w)
+        x, y, z, w = x / norm, y / norm, z / norm, w / norm
+        xx, yy, zz = x * x, y * y, z * z
+        xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+        R = (
+            (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)),
+            (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
+            (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)),
+        )
+        k = 2.0 / norm
+        Jw = [
+            [k * w, -k * z, k * y, -k * x],
+            [k * z, k * w, -k * x, -k * y],
+            [-k * y, k * x, k * w, -k * z],
+        ]
+        return R, Jw
+
+    def scalar_cost(self, rho: list[float], Jw: list[list[float]]) -> tuple[float, list[float]]:
+        """Scalar twin of :meth:`cost`."""
+        x, y, z, w = rho
+        s = x * x + y * y + z * z + w * w
+        if w < 0:
+            x, y, z, w = -x, -y, -z, -w
+        sv = math.sqrt(x * x + y * y + z * z)
+        if sv < 1e-12 * max(w, 1e-300):
+            factor = 2.0 / max(w, 1e-300)
+        else:
+            factor = 2.0 * math.atan2(sv, w) / sv
+        e = (x * factor, y * factor, z * factor)
+        grad = _cost_gradient(Jw, e)
+        k = 4.0 * (s - 1.0)
+        return e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + (s - 1.0) ** 2, [
+            g + k * q for g, q in zip(grad, rho, strict=True)
+        ]
 
     def from_rotvec(self, r: np.ndarray) -> np.ndarray:
         """``(sin(a/2) axis, cos(a/2))``."""
@@ -220,6 +280,40 @@ class RotationVector(Parametrisation):
         grad = 2.0 * (np.swapaxes(J, 1, 2) @ e[:, :, None])[:, :, 0]
         return np.sum(e * e, axis=-1), grad
 
+    def scalar_evaluate(self, rho: list[float]) -> tuple[Matrix3, list[list[float]]]:
+        """Scalar twin of :meth:`evaluate`."""
+        x, y, z = rho
+        t2 = x * x + y * y + z * z
+        if t2 < _SMALL_ANGLE * _SMALL_ANGLE:
+            a, b, c = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+        else:
+            t = math.sqrt(t2)
+            st = math.sin(t)
+            a, b, c = st / t, (1.0 - math.cos(t)) / t2, (t - st) / (t2 * t)
+        # K = [r]x and K @ K = r r^T - |r|**2 I
+        xx, yy, zz, xy, xz, yz = x * x - t2, y * y - t2, z * z - t2, x * y, x * z, y * z
+        R = (
+            (1.0 + b * xx, -a * z + b * xy, a * y + b * xz),
+            (a * z + b * xy, 1.0 + b * yy, -a * x + b * yz),
+            (-a * y + b * xz, a * x + b * yz, 1.0 + b * zz),
+        )
+        Jw = [
+            [1.0 + c * xx, -b * z + c * xy, b * y + c * xz],
+            [b * z + c * xy, 1.0 + c * yy, -b * x + c * yz],
+            [-b * y + c * xz, b * x + c * yz, 1.0 + c * zz],
+        ]
+        return R, Jw
+
+    def scalar_cost(self, rho: list[float], Jw: list[list[float]]) -> tuple[float, list[float]]:
+        """Scalar twin of :meth:`cost`."""
+        x, y, z = rho
+        t2 = x * x + y * y + z * z
+        if t2 <= math.pi * math.pi:
+            return t2, [2.0 * x, 2.0 * y, 2.0 * z]
+        k = 1.0 - 2.0 * math.pi / math.sqrt(t2)
+        e = (k * x, k * y, k * z)
+        return e[0] * e[0] + e[1] * e[1] + e[2] * e[2], _cost_gradient(Jw, e)
+
     def from_rotvec(self, r: np.ndarray) -> np.ndarray:
         """The rotation vectors themselves."""
         return np.array(r, dtype=float)
@@ -228,9 +322,12 @@ class RotationVector(Parametrisation):
         """Rotation vectors with the angle wrapped into [0, pi]."""
         return matrix_to_rotvec(rotvec_to_matrix(rho))
 
-    def near_edge(self, rho: np.ndarray) -> bool:
-        """A vector more than ``_EDGE`` past a half turn."""
-        return bool(np.max(np.sum(rho * rho, axis=-1)) > _EDGE_SQ)
+    def near_edge(self, x: list[float], block: int) -> bool:
+        """A rotation vector more than 0.25 rad past a half turn."""
+        for k in range(block - 3, len(x), block):
+            if x[k] * x[k] + x[k + 1] * x[k + 1] + x[k + 2] * x[k + 2] > _EDGE_SQ:
+                return True
+        return False
 
     def recentred(self, rho: np.ndarray) -> np.ndarray | None:
         """Vectors past a half turn replaced by the shorter one of the same rotation."""

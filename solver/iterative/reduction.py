@@ -80,16 +80,20 @@ def _canonical(inst: Instance) -> tuple[tuple[int, int], bool]:
 
 
 def _key(inst: Instance, lb: np.ndarray, ub: np.ndarray) -> tuple:
-    def side(s: tuple[int, np.ndarray, np.ndarray]) -> tuple:
-        return (s[0], tuple(np.round(s[1], 12)), tuple(np.round(s[2], 12).ravel()))
-
-    return (inst.block, side(inst.fixed), side(inst.constrained), tuple(lb), tuple(ub))
+    """Equal for two instances with the same block, sides and bounds (bit for bit)."""
+    f, c = inst.fixed, inst.constrained
+    return (inst.block, f[0], f[1].tobytes(), f[2].tobytes(), c[0], c[1].tobytes(),
+            c[2].tobytes(), lb.tobytes(), ub.tobytes())
 
 
 def _rotation(
     model: Model, chosen: list[int], lb: np.ndarray, ub: np.ndarray
-) -> tuple[set[int], list[np.ndarray]]:
-    """Drop redundant rotation blocks; returns dropped instances and combined-goal rows."""
+) -> tuple[set[int], list[np.ndarray], list[tuple[tuple[int, int], np.ndarray]]]:
+    """Drop redundant rotation blocks.
+
+    Returns the dropped instances, the rows of the combined goals and the goals themselves
+    (object-slot pair, relative rotation).
+    """
     pairs: dict[tuple[int, int], list[int]] = defaultdict(list)
     for i in chosen:
         inst = model.instances[i]
@@ -97,6 +101,7 @@ def _rotation(
             pairs[_canonical(inst)[0]].append(i)
     dropped: set[int] = set()
     extra: list[np.ndarray] = []
+    goals: list[tuple[tuple[int, int], np.ndarray]] = []
     for pair, members in pairs.items():
         u, v, first_axis = [], [], None
         for i in members:
@@ -138,8 +143,10 @@ def _rotation(
                 else:
                     first_axis = (ua, vb, -1)  # one angle fixes the turn about the axis
         if pinned:
-            extra.append(model.set_rotation_goal(pair, kabsch(V, np.array(u))))
-    return dropped, extra
+            R_ab = kabsch(V, np.array(u))
+            extra.append(model.set_rotation_goal(pair, R_ab))
+            goals.append((pair, R_ab))
+    return dropped, extra, goals
 
 
 def _translation(
@@ -150,7 +157,7 @@ def _translation(
     for i in chosen:
         inst = model.instances[i]
         if inst.block in _LINEAR_POINT and _is_eq(model, i, lb, ub):
-            key = (inst.fixed[0], inst.constrained[0], tuple(np.round(inst.constrained[1], 12)))
+            key = (inst.fixed[0], inst.constrained[0], inst.constrained[1].tobytes())
             for k, row in enumerate(_ROW_INDEX[inst.block]):
                 groups[key].append((i, k, inst.fixed[2][row]))
     dropped = set()
@@ -181,10 +188,18 @@ def select_rows(
         ub: (M,) row upper bounds in force.
 
     Returns:
-        The rows to pass as equalities and as upper/lower inequalities.
+        The rows to pass as equalities and as upper/lower inequalities. The choice depends
+        only on the constraints and bounds, so it is cached with the model's compiled rows.
     """
     lb = model.lb if lb is None else lb
     ub = model.ub if ub is None else ub
+    cache_key = (tuple(constraints), lb.tobytes(), ub.tobytes())
+    cached = model.selections.get(cache_key)
+    if cached is not None:
+        selection, goals = cached
+        for pair, R_ab in goals:
+            model.set_rotation_goal(pair, R_ab)
+        return selection._replace(lb=lb, ub=ub)
     wanted = set(constraints)
     chosen, seen = [], set()
     for i, inst in enumerate(model.instances):
@@ -194,7 +209,7 @@ def select_rows(
             if key not in seen:
                 seen.add(key)
                 chosen.append(i)
-    dropped, extra = _rotation(model, chosen, lb, ub)
+    dropped, extra, goals = _rotation(model, chosen, lb, ub)
     dropped_rows = _translation(model, chosen, lb, ub)
     eq, upper, lower = [], [], []
     for i in chosen:
@@ -213,4 +228,6 @@ def select_rows(
     for rows in extra:
         eq.extend(rows)
     as_int = [np.array(v, dtype=int) for v in (eq, upper, lower)]
-    return Selection(*as_int, lb, ub)
+    selection = Selection(*as_int, lb, ub)
+    model.selections[cache_key] = (selection, goals)
+    return selection

@@ -49,8 +49,9 @@ import numpy as np
 
 from cstr.solver.errors import UnsupportedCombination
 from cstr.solver.geometry.rotations import matrix_to_rotvec, random_rotations
+from cstr.solver.iterative.functions import OWN_MEASURE
 from cstr.solver.iterative.model import Model
-from cstr.solver.iterative.optimizer import STOPPED_EARLY, Settings, optimise
+from cstr.solver.iterative.optimizer import STOPPED_EARLY, Run, Settings, optimise
 from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
 from cstr.solver.iterative.reduction import select_rows
 from cstr.solver.problem import Problem
@@ -72,12 +73,16 @@ class Attempt(NamedTuple):
         violation: (C,) each constraint's violation (m or rad) by the solver's own measure.
         stopped_early: whether an NLopt run stopped on time or evaluations.
         distance: ``||delta x||`` (eq. 3.5) from the initial poses.
+        units: ``"m"`` or ``"rad"``, the unit of each violation.
+        jacobian: ``dg/dx`` at ``x`` if the run that found ``x`` computed it, else None.
     """
 
     x: np.ndarray
     violation: np.ndarray
     stopped_early: bool
     distance: float
+    units: tuple[str, ...] = ()
+    jacobian: list[list[float]] | None = None
 
 
 def settings_from(params: Mapping[str, Any] | None) -> Settings:
@@ -111,9 +116,9 @@ def _attempt(
     stopped = False
     if len(levels) == 1:
         run = optimise(model, select_rows(model, everything), x_start, settings)
-        violation = model.residuals(run.x).values
-        if violation.max(initial=0.0) <= ctol:
-            return Attempt(run.x, violation, run.result in STOPPED_EARLY, _distance(model, run.x))
+        direct = _finish(model, run.x, run.result in STOPPED_EARLY, run)
+        if direct.violation.max(initial=0.0) <= ctol:
+            return direct
         # unsatisfied: whether that is infeasibility is for the levels' runs below to tell
     lb, ub = model.lb.copy(), model.ub.copy()
     x = x_start
@@ -134,13 +139,20 @@ def _attempt(
     # the nearest pose within the frozen bounds, from the start as the direct solve would,
     # else from the levels' solution (which lies within them)
     sel = select_rows(model, everything, lb, ub)
-    best = Attempt(x, model.residuals(x).values, stopped, _distance(model, x))
+    best = _finish(model, x, stopped)
     for start in (x_start, x):
         run = optimise(model, sel, start, settings)
         stopped |= run.result in STOPPED_EARLY
         if run.feasible and _distance(model, run.x) <= best.distance:
-            return Attempt(run.x, model.residuals(run.x).values, stopped, _distance(model, run.x))
+            return _finish(model, run.x, stopped, run)
     return best._replace(stopped_early=stopped)
+
+
+def _finish(model: Model, x: np.ndarray, stopped: bool, run: Run | None = None) -> Attempt:
+    """An :class:`Attempt` at ``x`` (``run``: the NLopt run that returned ``x``, if any)."""
+    res = model.residuals(x)
+    jacobian = run.jacobian if run is not None and run.x is x else None
+    return Attempt(x, res.values, stopped, _distance(model, x), res.units, jacobian)
 
 
 def _distance(model: Model, x: np.ndarray) -> float:
@@ -226,11 +238,19 @@ def solve(
 def _reported_residuals(
     problem: Problem, poses: Mapping[int, np.ndarray], own: np.ndarray
 ) -> np.ndarray:
-    """Residuals as the exact solver measures them (m or rad), or ours where it cannot."""
+    """Residuals as the exact solver measures them (m or rad).
+
+    Ours is the same number except for the types of
+    :data:`~cstr.solver.iterative.functions.OWN_MEASURE` (tests/test_iterative.py keeps
+    it so), so only those call :func:`cstr.solver.constraints.residual`; where that
+    cannot measure a constraint, ours stays.
+    """
     from cstr.solver.constraints import residual
 
     out = np.array(own, dtype=float)
     for i, spec in enumerate(problem.constraints):
+        if (spec.geometries, spec.type) not in OWN_MEASURE:
+            continue
         f_world = spec.fixed.transformed(poses[spec.fixed_object])
         c_world = spec.constrained.transformed(poses[spec.constrained_object])
         try:
@@ -240,17 +260,28 @@ def _reported_residuals(
     return out
 
 
-def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray) -> int:
-    """``6`` per moving object minus the rank of the equality rows of satisfied constraints."""
+def _dof(
+    model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | None = None
+) -> int:
+    """``6`` per moving object minus the rank of the equality rows of satisfied constraints.
+
+    The rank is taken on ``dg/dx``: it equals that against the objects' twists, since
+    every parametrisation's angular Jacobian has full row rank.
+    """
     free = 6 * sum(1 for o in model.problem.objects.values() if not o.fixed)
     rows = np.flatnonzero(
-        (model.lb == model.ub)
-        & (model.row_constraint >= 0)
+        (model.lb == model.ub) & (model.row_constraint >= 0)
         & satisfied[np.maximum(model.row_constraint, 0)]
     )
     if not len(rows):
         return free
-    J = model.twist_jacobian(x)[rows]
+    if jacobian is not None:  # rows of unused blocks are 0 there: evaluate them here
+        J = np.array(jacobian)[rows]
+        missing = ~np.any(J, axis=1)
+        if missing.any():
+            J[missing] = model.evaluate_full(x)[3][rows[missing]]
+    else:
+        J = model.evaluate_full(x)[3][rows]
     s = np.linalg.svd(J, compute_uv=False)
     rank = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
     return free - rank
@@ -275,7 +306,7 @@ def _solution(
 ) -> Solution:
     ctol = settings.constraint_tol
     poses = model.poses(best.x)
-    units = model.residuals(best.x).units
+    units = best.units
     res = _reported_residuals(problem, poses, best.violation)
     satisfied = res <= ctol
     top = priorities.min(initial=1)
@@ -312,5 +343,5 @@ def _solution(
     objects = tuple(
         ObjectSolution(o.id, o.name, o.fixed, poses[o.id], None) for o in problem.objects.values()
     )
-    dof = _dof(model, best.x, satisfied)
+    dof = _dof(model, best.x, satisfied, best.jacobian)
     return Solution(status, name, objects, tuple(reports), dof, message, {})

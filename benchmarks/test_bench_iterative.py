@@ -1,0 +1,70 @@
+"""Iterative solver speed: Table 4.5 scenarios from random initial poses, SLSQP and COBYLA.
+
+Run with ``make bench`` (``pytest benchmarks --benchmark-only``). Each benchmark
+round is one whole ``solve()`` (model, row selection, NLopt, residuals, DoF)
+from the next of 200 random initial poses (seeded), so the reported median is
+the median per solve. Thesis Table 4.5, "Iterative" column (C++, NLopt): A 0.6,
+B 0.8, C 0.8, D 1.2, E 2.0 ms. Target of issue 4: SLSQP median <= 1 ms for
+A-E. ``extra_info["solved"]`` is the share of starts that ended ``solved``.
+Figures go in the closing notes, not in assertions.
+"""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cstr.schemas.loader import load_task
+from cstr.solver.geometry.rotations import make_pose, random_rotations
+from cstr.solver.iterative import solve
+from cstr.solver.problem import build_problem
+
+TASKS = Path(__file__).resolve().parent.parent / "tasks"
+
+TABLE_4_5 = {
+    "A plane distance": ("plane_distance.json", 0.6),
+    "B seam welding": ("seam_welding.json", 0.8),
+    "C cylinder grasp": ("cylinder_grasp.json", 0.8),
+    "D cup grasp": ("cup_grasp.json", 1.2),
+    "E tray grasp": ("tray_grasp.json", 2.0),
+    "F tray with object": ("tray_with_assembly.json", None),
+}
+"""Scenario -> (bundled task, thesis iterative runtime in ms; F: N/A in the thesis)."""
+
+
+def _random_starts(name: str, algorithm: str, n: int = 200) -> list:
+    """The task with ``n`` random initial poses of its moving objects (seed 0)."""
+    loaded = load_task(TASKS / name)
+    base = build_problem(loaded.task, loaded.path)
+    base = base._replace(params={**base.params, "algorithm": algorithm})
+    rng = np.random.default_rng(0)
+
+    def moved(o):
+        T = make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
+        return o if o.fixed else o._replace(T_world_object=T)
+
+    return [base._replace(objects={i: moved(o) for i, o in base.objects.items()}) for _ in range(n)]
+
+
+@pytest.mark.parametrize("solver", ["quaternions", "axis-angles"])
+@pytest.mark.parametrize("algorithm", ["slsqp", "cobyla"])
+@pytest.mark.parametrize("scenario", list(TABLE_4_5))
+def test_table_4_5_iterative(benchmark, scenario: str, algorithm: str, solver: str) -> None:
+    name, thesis_ms = TABLE_4_5[scenario]
+    problems = _random_starts(name, algorithm)
+    starts = itertools.cycle(problems)
+    statuses = []
+
+    def one(problem):
+        sol = solve(problem, solver=solver)
+        statuses.append(sol.status)
+        return sol
+
+    benchmark.group = f"Table 4.5 iterative ({algorithm}): one solve from a random initial pose"
+    benchmark.extra_info["thesis_ms"] = thesis_ms
+    benchmark.pedantic(one, setup=lambda: ((next(starts),), {}), rounds=len(problems),
+                       warmup_rounds=5)
+    benchmark.extra_info["solved"] = statuses.count("solved") / len(statuses)
