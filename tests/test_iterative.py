@@ -4,7 +4,8 @@ Every catalogue ``(geometries, type)`` has a formulation; every formulation's
 analytic Jacobian (blocks, lever arms and rotation parametrisation chained)
 matches central differences on random features and random poses of two
 moving objects; each block's violation measure agrees with the exact
-solver's residual where that one exists.
+solver's residual where that one exists; the scalar fast path gives the same
+numbers as the batched numpy code.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from cstr.solver.geometry.rotations import (
     random_rotations,
     skew,
 )
-from cstr.solver.iterative.blocks import BLOCKS, Side, cross
+from cstr.solver.iterative.blocks import BLOCKS, ScalarSide, Side, cross
 from cstr.solver.iterative.functions import FORMULATIONS, OWN_MEASURE
 from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
@@ -228,3 +229,81 @@ def test_kabsch_recovers_a_rotation() -> None:
     R = random_rotations(1, rng)[0]
     v = rng.normal(size=(3, 3))
     np.testing.assert_allclose(kabsch(v, v @ R.T), R, atol=1e-12)
+
+
+# --- the scalar fast path against the batched numpy code ------------------------------------
+
+
+def _scalar(side: Side, i: int) -> ScalarSide:
+    return ScalarSide(tuple(side.P[i]), tuple(side.L[i]), tuple(map(tuple, side.D[i])))
+
+
+@pytest.mark.parametrize("name", list(BLOCKS))
+def test_scalar_block_rows_and_residuals_match_the_batched_ones(name: str) -> None:
+    rng = np.random.default_rng(8)
+    N = 40
+    D = random_rotations(2 * N, rng).transpose(0, 2, 1)
+    P, L = rng.normal(size=(2, 2 * N, 3))
+    f, c = Side(P[:N], L[:N], D[:N]), Side(P[N:], L[N:], D[N:])
+    block = BLOCKS[name]
+    rows = block.evaluate(f, c)
+    lb = np.tile(rng.uniform(-0.5, 0.2, size=block.rows), (N, 1))
+    ub = lb + rng.uniform(0.0, 0.5, size=block.rows)
+    res = block.residual(f, c, rows.g, lb, ub)
+    for i in range(N):
+        out = block.scalar_rows(_scalar(f, i), _scalar(c, i))
+        for k, (g, JU, JDf, JDc) in enumerate(out):
+            np.testing.assert_allclose(
+                [g, *JU, *JDf, *JDc],
+                [rows.g[i, k], *rows.JU[i, k], *rows.JD_f[i, k], *rows.JD_c[i, k]],
+                atol=1e-9,
+            )
+        r = block.scalar_residual(_scalar(f, i), _scalar(c, i), rows.g[i].tolist(),
+                                  lb[i].tolist(), ub[i].tolist())
+        assert r == pytest.approx(res[i], abs=1e-9)
+
+
+@pytest.mark.parametrize("name", list(PARAMETRISATIONS))
+def test_scalar_parametrisation_matches_the_batched_one(name: str) -> None:
+    p = PARAMETRISATIONS[name]
+    rng = np.random.default_rng(9)
+    rho = p.from_rotvec(np.concatenate([rng.normal(size=(20, 3)) * 1.5,
+                                        [[1e-6, 0, 0], [4.0, 0, 0], [0, 3.3, 1.0]]]))
+    if name == "quaternions":
+        rho = rho * rng.uniform(0.5, 1.5, size=(len(rho), 1))
+        rho[3] *= -1
+    R, J = p.evaluate(rho)
+    cost, grad = p.cost(rho)
+    for i in range(len(rho)):
+        Rs, Js = p.scalar_evaluate(rho[i].tolist())
+        cs, gs = p.scalar_cost(rho[i].tolist(), Js)
+        np.testing.assert_allclose(Rs, R[i], atol=1e-12)
+        np.testing.assert_allclose(Js, J[i], atol=1e-12)
+        assert cs == pytest.approx(cost[i], abs=1e-12)
+        np.testing.assert_allclose(gs, grad[i], atol=1e-12)
+
+
+@pytest.mark.parametrize("pair, type_", PAIRS, ids=[f"{p}-{t}" for p, t in PAIRS])
+@pytest.mark.parametrize("param", list(PARAMETRISATIONS))
+def test_scalar_model_matches_the_batched_one(pair: str, type_: str, param: str) -> None:
+    rng = np.random.default_rng(10)
+    for style in ("value", "range"):
+        spec = _spec(pair, type_, rng, bool(rng.integers(2)), style, height=True)
+        model = Model(_two_moving(spec, rng), PARAMETRISATIONS[param],
+                      reference={0: rng.normal(size=3), 1: rng.normal(size=3)})
+        assert model.scalar
+        x = model.x0 + rng.normal(size=model.size) * 0.5
+        f, grad, G, J = model.evaluate_full(x)
+        f_np, grad_np = model.distance(x)
+        G_np, J_np = model.evaluate(x)
+        assert f == pytest.approx(f_np, abs=1e-12)
+        np.testing.assert_allclose(grad, grad_np, atol=1e-10)
+        rows = model.row_constraint >= 0  # the pair's combined rows may sit at a half turn
+        np.testing.assert_allclose(G[rows], G_np[rows], atol=1e-10)
+        np.testing.assert_allclose(J[rows], J_np[rows], atol=1e-8)
+        model.scalar = False
+        batched = model.residuals(x)
+        model.scalar = True
+        scalar = model.residuals(x)
+        np.testing.assert_allclose(scalar.values, batched.values, atol=1e-10)
+        assert scalar.units == batched.units

@@ -167,7 +167,8 @@ def test_bundled_task_agrees_with_the_exact_solver(name: str, solver: str) -> No
         def objective(poses):
             return sum(_distance(poses[o], start[o], r) ** 2 for o, r in anchors.items())
 
-        assert objective(iterative) <= objective(exact_poses) + 1e-6
+        exact_value = objective(exact_poses)
+        assert objective(iterative) <= exact_value * (1 + 1e-6) + 1e-9
 
 
 @pytest.mark.parametrize("name", ["point_welding.json", "plane_distance.json", "assembly.json"])

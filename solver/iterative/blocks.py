@@ -23,11 +23,12 @@ world rotation ``phi`` of an object, ``dP = phi x L`` and ``dD_k = phi x D_k``,
 so ``dg/dphi = L x dg/dP + sum_k D_k x dg/dD_k``.
 
 Rows and bounds follow thesis Table 3.3 where it has them (the signed plane
-offset ``n_1 . p``, squared distances ``|p|**2`` and ``|p - (n . p) n|**2``,
-``n_1 . n_2`` between ``cos`` bounds). Where a Table 3.3 row has a zero
-gradient at its solution (``|p|**2 = 0`` for coincident points,
-``n_1 . n_2 = +-1`` for parallel directions), an equivalent *regular* form is
-used instead, so that SLSQP converges quadratically: coincidence as the
+offset ``n_1 . p``, the distances ``|p|`` and ``|p - (n . p) n|`` (Table 3.3
+squares them; see :class:`_Length`), ``n_1 . n_2`` between ``cos`` bounds).
+Where a Table 3.3 row has a zero gradient at its solution (``|p|**2 = 0`` for
+coincident points, ``n_1 . n_2 = +-1`` for parallel directions), an
+equivalent *regular* form is used instead, so that SLSQP converges
+quadratically: coincidence as the
 components of ``p`` along three (or two) directions, parallelism as
 the vector part of the quaternion taking ``n_f`` to ``n_c`` (and, between
 frames, of the rotation still to go); neither has a spurious root at the
@@ -184,7 +185,7 @@ class Block(ABC):
         reads: how many leading direction rows ``D`` of the fixed and of the constrained
             side the block reads (the scalar path turns only those).
         measure: how a row maps to metres or radians for the penalty of eq. (3.9):
-            ``"linear"`` (``g / scale``), ``"sqrt"`` (squared lengths) or ``"acos"`` (cosines).
+            ``"linear"`` (``g / scale``) or ``"acos"`` (cosines).
     """
 
     rows: int
@@ -299,55 +300,76 @@ class Coincide(_Project):
     default_bounds = ((0.0,) * 3, (0.0,) * 3)
 
 
-class _Squared(Block):
-    """Rows that are squared lengths: bounds are ``d**2``, violations compare ``sqrt(g)``."""
+class _Length(Block):
+    """Rows that are lengths ``d = sqrt(q)`` of a squared length ``q`` a subclass computes.
+
+    Table 3.3 bounds the squared lengths themselves; a Newton step on ``q = r**2``
+    from far away only halves the gap (``(q - r**2) / 2 d``), one on ``d = r`` closes
+    it, so SLSQP needs fewer iterations from a distant start. ``dd = dq / (2 d)``,
+    taken as 0 where ``d = 0`` (there ``dq`` vanishes too).
+    """
 
     rows = 1
     unit = "m"
     default_bounds = ((-_INF,), (_INF,))
-    measure = "sqrt"
+
+    @abstractmethod
+    def squared(self, f: Side, c: Side) -> BlockRows:
+        """Rows ``q`` (N, 1) and their gradients."""
+
+    @abstractmethod
+    def scalar_squared(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`squared`."""
+
+    def evaluate(self, f: Side, c: Side) -> BlockRows:
+        """``sqrt`` of :meth:`squared`, gradients divided by ``2 d``."""
+        q = self.squared(f, c)
+        d = np.sqrt(np.maximum(q.g, 0.0))
+        k = np.divide(0.5, d, out=np.zeros_like(d), where=d > 0)[:, :, None]
+        return BlockRows(d, q.JU * k, q.JD_f * k, q.JD_c * k)
+
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`evaluate`."""
+        out = []
+        for q, JU, JDf, JDc in self.scalar_squared(f, c):
+            d = math.sqrt(q) if q > 0 else 0.0
+            k = 0.5 / d if d > 0 else 0.0
+            out.append((d, _scale(k, JU), _scale(k, JDf), _scale(k, JDc)))
+        return out
 
     def residual(
         self, f: Side, c: Side, g: np.ndarray, lb: np.ndarray, ub: np.ndarray
     ) -> np.ndarray:
-        """Distance of ``sqrt(g)`` from ``[sqrt(lb), sqrt(ub)]`` (m)."""
-        d = np.sqrt(np.maximum(g, 0.0))
-        lo = np.sqrt(np.maximum(lb, 0.0))
-        hi = np.sqrt(np.where(np.isfinite(ub), np.maximum(ub, 0.0), _INF))
-        return _interval_gap(d, lo, hi)[:, 0]
+        """Distance of the length from its bounds (m)."""
+        return _interval_gap(g, lb, ub)[:, 0]
 
     def scalar_residual(
         self, f: ScalarSide, c: ScalarSide, g: list[float], lb: list[float], ub: list[float]
     ) -> float:
         """Scalar twin of :meth:`residual`."""
-        hi = math.sqrt(max(ub[0], 0.0)) if ub[0] < _INF else _INF
-        return _gap(math.sqrt(max(g[0], 0.0)), math.sqrt(max(lb[0], 0.0)), hi)
-
-    def scale(self, bound: float) -> float:
-        """``d g / d d = 2 d`` at ``g = d**2``."""
-        return 2.0 * math.sqrt(abs(bound)) if math.isfinite(bound) else 1.0
+        return _gap(g[0], lb[0], ub[0])
 
 
-class Distance(_Squared):
-    """Point-point distance: ``|p|**2`` between ``d_min**2`` and ``d_max**2`` (Table 3.3)."""
+class Distance(_Length):
+    """Point-point distance ``|p|`` between ``d_min`` and ``d_max`` (Table 3.3, unsquared)."""
 
     reads = (0, 0)
 
-    def evaluate(self, f: Side, c: Side) -> BlockRows:
+    def squared(self, f: Side, c: Side) -> BlockRows:
         """``g = p . p``, ``JU = 2 p``."""
         p = c.P - f.P
         g = np.sum(p * p, axis=1)[:, None]
         zero = np.zeros((len(p), 1, 3))
         return BlockRows(g, 2.0 * p[:, None, :], zero, zero)
 
-    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
-        """Scalar twin of :meth:`evaluate`."""
+    def scalar_squared(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`squared`."""
         p = _sub(c.P, f.P)
         return [(_dot(p, p), _scale(2.0, p), _ZERO, _ZERO)]
 
 
-class AxisDistance(_Squared):
-    """Distance of a point from an axis: ``|p - (n . p) n|**2`` (Table 3.3, Pt-L and L-L Dist).
+class AxisDistance(_Length):
+    """Distance of a point from an axis: ``|p - (n . p) n|`` (Table 3.3 Pt-L and L-L Dist).
 
     ``side`` says whose axis: ``"fixed"`` (the constrained point around the
     fixed axis) or ``"constrained"`` (the fixed point around the constrained
@@ -358,7 +380,7 @@ class AxisDistance(_Squared):
         self.side = side
         self.reads = (1, 0) if side == "fixed" else (0, 1)
 
-    def evaluate(self, f: Side, c: Side) -> BlockRows:
+    def squared(self, f: Side, c: Side) -> BlockRows:
         """``g = p.p - (n.p)**2``: ``JU = 2 (p - (n.p) n)``, ``JD = -2 (n.p) n x p`` on n's side."""
         p = c.P - f.P
         n = (f if self.side == "fixed" else c).D[:, 0]
@@ -372,8 +394,8 @@ class AxisDistance(_Squared):
             return BlockRows(g, 2.0 * q[:, None, :], JD, zero)
         return BlockRows(g, 2.0 * q[:, None, :], zero, JD)
 
-    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
-        """Scalar twin of :meth:`evaluate`."""
+    def scalar_squared(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`squared`."""
         p = _sub(c.P, f.P)
         n = (f if self.side == "fixed" else c).D[0]
         a = _dot(n, p)
@@ -383,18 +405,18 @@ class AxisDistance(_Squared):
         return [(g, JU, JD, _ZERO) if self.side == "fixed" else (g, JU, _ZERO, JD)]
 
 
-class Tangent(_Squared):
+class Tangent(_Length):
     """A line tangent to a cylinder: the common perpendicular of the axis and the line is r.
 
-    ``g = (p . m)**2 / |m|**2`` with ``m = n_f x a_c`` (the squared distance
-    between the two infinite lines), bounds ``r**2``. For parallel lines
+    ``g = |p . m| / |m|`` with ``m = n_f x a_c`` (the distance between the two
+    infinite lines), bounds ``r``. For parallel lines
     (``|m|**2`` below 1e-24) the distance of the line's point from the axis is
     used instead. Non-separable (thesis Fig. 2.2i, Table 2.1).
     """
 
     reads = (1, 1)
 
-    def evaluate(self, f: Side, c: Side) -> BlockRows:
+    def squared(self, f: Side, c: Side) -> BlockRows:
         """Chain rule through ``m``: ``dg/dn_f = a_c x dg/dm``, ``dg/da_c = dg/dm x n_f``."""
         p = c.P - f.P
         n, a_c = f.D[:, 0], c.D[:, 0]
@@ -409,20 +431,20 @@ class Tangent(_Squared):
         JD_f = cross(n, cross(a_c, gm))
         JD_c = cross(a_c, cross(gm, n))
         if parallel.any():
-            radial = AxisDistance("fixed").evaluate(f, c)
+            radial = AxisDistance("fixed").squared(f, c)
             g = np.where(parallel, radial.g[:, 0], g)
             gp = np.where(parallel[:, None], radial.JU[:, 0], gp)
             JD_f = np.where(parallel[:, None], radial.JD_f[:, 0], JD_f)
             JD_c = np.where(parallel[:, None], 0.0, JD_c)
         return BlockRows(g[:, None], gp[:, None, :], JD_f[:, None, :], JD_c[:, None, :])
 
-    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
-        """Scalar twin of :meth:`evaluate`."""
+    def scalar_squared(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """Scalar twin of :meth:`squared`."""
         n, a_c = f.D[0], c.D[0]
         m = _cross(n, a_c)
         s2 = _dot(m, m)
         if s2 < _PARALLEL_SIN2:
-            return AxisDistance("fixed").scalar_rows(f, c)
+            return AxisDistance("fixed").scalar_squared(f, c)
         p = _sub(c.P, f.P)
         t = _dot(p, m)
         k = 2.0 * t / s2

@@ -16,6 +16,8 @@ solver's decomposition (:mod:`cstr.solver.constraints`) does.
 
 Types beyond Table 3.3, in our own formulation:
 
+- distances as lengths, where Table 3.3 squares them (fewer SLSQP iterations from
+  far away, :class:`~cstr.solver.iterative.blocks.Distance`);
 - ``tangent`` (cylinder_line): the common perpendicular of the cylinder axis
   and the line has the cylinder's radius; (circle_line): the line lies in
   the circle's plane at the radius from its centre;
@@ -123,9 +125,9 @@ def _range(spec: ConstraintSpec, lower_default: float) -> tuple[float, float]:
     return lo, hi
 
 
-def _squared(lo: float, hi: float) -> tuple[tuple[float], tuple[float]]:
-    """Bounds on a squared length for lengths in ``[lo, hi]`` (lo >= 0)."""
-    return ((lo * lo if lo > 0 else -_INF),), ((hi * hi if hi < _INF else _INF),)
+def _lengths(lo: float, hi: float) -> tuple[tuple[float], tuple[float]]:
+    """Bounds on a length in ``[lo, hi]`` (lo >= 0; a zero lower bound always holds)."""
+    return ((lo if lo > 0 else -_INF),), (hi,)
 
 
 def _same(spec: ConstraintSpec) -> bool:
@@ -170,14 +172,14 @@ def _point_point(spec: ConstraintSpec) -> tuple[Part, ...]:
     lo, hi = (0.0, 0.0) if spec.type == "coincident" else _range(spec, 0.0)
     if hi <= 0.0:
         return (Part("coincide", (0.0,) * 3, (0.0,) * 3),)
-    return (Part("distance", *_squared(lo, hi)),)
+    return (Part("distance", *_lengths(lo, hi)),)
 
 
 def _line_point(spec: ConstraintSpec) -> tuple[Part, ...]:
     lo, hi = (0.0, 0.0) if spec.type == "coincident" else _range(spec, 0.0)
     if hi <= 0.0:
         return (Part("on_axis", (0.0, 0.0), (0.0, 0.0)),)
-    return (Part("axis_distance", *_squared(lo, hi)),)
+    return (Part("axis_distance", *_lengths(lo, hi)),)
 
 
 def _plane_point(spec: ConstraintSpec) -> tuple[Part, ...]:
@@ -186,12 +188,12 @@ def _plane_point(spec: ConstraintSpec) -> tuple[Part, ...]:
 
 def _sphere_point(spec: ConstraintSpec) -> tuple[Part, ...]:
     r = spec.fixed.radius
-    return (Part("distance", (r * r,), (r * r,)),)
+    return (Part("distance", (r,), (r,)),)
 
 
 def _cylinder_point(spec: ConstraintSpec) -> tuple[Part, ...]:
     r = spec.fixed.radius
-    parts = (Part("axis_distance", (r * r,), (r * r,)),)
+    parts = (Part("axis_distance", (r,), (r,)),)
     if spec.fixed.height is not None:
         h = 0.5 * spec.fixed.height
         parts += (Part("offset", (-h,), (h,)),)
@@ -200,7 +202,7 @@ def _cylinder_point(spec: ConstraintSpec) -> tuple[Part, ...]:
 
 def _circle_point(spec: ConstraintSpec) -> tuple[Part, ...]:
     r = spec.fixed.radius
-    return (Part("offset", (0.0,), (0.0,)), Part("distance", (r * r,), (r * r,)))
+    return (Part("offset", (0.0,), (0.0,)), Part("distance", (r,), (r,)))
 
 
 def _axes_coincide(spec: ConstraintSpec) -> tuple[Part, ...]:
@@ -218,7 +220,7 @@ def _axis_distance(spec: ConstraintSpec) -> tuple[Part, ...]:
     lo, hi = _range(spec, 0.0)
     if hi <= 0.0:
         return _axes_coincide(spec)
-    return (_parallel(_same(spec)), Part("axis_distance", *_squared(lo, hi)))
+    return (_parallel(_same(spec)), Part("axis_distance", *_lengths(lo, hi)))
 
 
 def _directions_parallel(spec: ConstraintSpec) -> tuple[Part, ...]:
@@ -248,7 +250,7 @@ def _plane_line_angle(spec: ConstraintSpec) -> tuple[Part, ...]:
 
 def _cylinder_line_tangent(spec: ConstraintSpec) -> tuple[Part, ...]:
     r = spec.fixed.radius
-    return (Part("tangent", (r * r,), (r * r,)),)
+    return (Part("tangent", (r,), (r,)),)
 
 
 def _circle_line_tangent(spec: ConstraintSpec) -> tuple[Part, ...]:
@@ -257,7 +259,7 @@ def _circle_line_tangent(spec: ConstraintSpec) -> tuple[Part, ...]:
     return (
         Part("angle", (0.0,), (0.0,)),
         Part("offset", (0.0,), (0.0,)),
-        Part("line_distance", (r * r,), (r * r,)),
+        Part("line_distance", (r,), (r,)),
     )
 
 

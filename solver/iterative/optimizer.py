@@ -39,7 +39,7 @@ STOPPED_EARLY = frozenset({"MAXTIME_REACHED", "MAXEVAL_REACHED"})
 _TOL_SHARE = 0.5  # NLopt's row tolerance, as a share of constraint-tol (in m/rad)
 _COBYLA_STEP = 0.1  # initial step of COBYLA (m, or the rotation parameters' units)
 _RECENTRE = 3  # extra runs after moving rotation parameters off the edge of their chart
-_SQRT_FLOOR = 1e-18  # floor under a square root whose derivative the penalty needs
+_SQRT_FLOOR = 1e-18  # floor under 1 - cos**2, whose square root the penalty's acos needs
 
 
 class Settings(NamedTuple):
@@ -102,10 +102,6 @@ _RESULT_NAMES = {
 def _penalty_row(model: Model, r: int, lb: float, ub: float) -> tuple:
     """``(row, measure, lo, hi, scale)``: the row's bounds in m or rad, for eq. (3.9)."""
     block = model.block_of_row(r)
-    if block.measure == "sqrt":
-        lo = math.sqrt(max(lb, 0.0)) if lb > -math.inf else -math.inf
-        hi = math.sqrt(max(ub, 0.0)) if ub < math.inf else math.inf
-        return (r, "sqrt", lo, hi, 1.0)
     if block.measure == "acos":  # the angle grows as the cosine falls
         lo = math.acos(max(-1.0, min(1.0, ub))) if ub < math.inf else -math.inf
         hi = math.acos(max(-1.0, min(1.0, lb))) if lb > -math.inf else math.inf
@@ -116,9 +112,6 @@ def _penalty_row(model: Model, r: int, lb: float, ub: float) -> tuple:
 
 def _measured(measure: str, g: float, scale: float) -> tuple[float, float]:
     """A row value in m or rad, and its derivative against the row."""
-    if measure == "sqrt":
-        m = math.sqrt(max(g, _SQRT_FLOOR))
-        return m, 0.5 / m
     if measure == "acos":
         c = max(-1.0, min(1.0, g))
         return math.acos(c), -1.0 / math.sqrt(max(1.0 - c * c, _SQRT_FLOOR))
@@ -276,8 +269,8 @@ def optimise(
     """Run NLopt once (eq. 3.4).
 
     The penalty of eq. (3.9) sums the squared excess of each soft row over its bounds,
-    measured in metres or radians (:attr:`Block.measure`): Table 3.3's squared
-    distances would make it quartic in the pose, and badly scaled.
+    measured in metres or radians (:attr:`Block.measure`), so that every term is
+    about quadratic in the pose and the levels are weighed in the units users read.
 
     Args:
         model: the problem's rows and objective.

@@ -18,9 +18,12 @@ parametrisation gives, for a batch of K parameter vectors:
   fixed vector of the Jacobians of SO(3)), so ``d cost / d rho = 2 J_w^T e``:
   both parametrisations minimise the same objective.
 
-``"quaternions"``: ``rho = q = (x, y, z, w)`` (4 numbers, thesis Section 2.2),
-normalised inside (``R = R(q / |q|)``), so every ``q`` is a valid rotation;
-the cost adds ``(|q|**2 - 1)**2``, which keeps ``|q|`` near 1.
+``"quaternions"``: ``rho = 2 q``, ``q = (x, y, z, w)`` (4 numbers, thesis
+Section 2.2), normalised inside (``R = R(rho / |rho|)``), so every ``rho`` is a
+valid rotation; the cost adds ``(|rho|**2 / 4 - 1)**2``, which keeps ``|q|``
+near 1. The factor 2 gives the objective the Hessian ``2 I`` at the identity,
+as for translations and rotation vectors, which is what SLSQP's quasi-Newton
+start assumes (with ``q`` itself it would be ``8 I``: more iterations).
 
 ``"axis-angles"``: ``rho = r``, the rotation vector (axis times angle, 3
 numbers; thesis Section 3.5 writes the axis and the angle separately);
@@ -52,6 +55,8 @@ __all__ = [
 
 _SMALL_ANGLE = 1e-4  # below this angle (rad) the rotation-vector formulas use their series
 _EDGE_SQ = (math.pi + 0.25) ** 2  # |r|**2 past which a rotation-vector run is recentred
+_Q_SCALE = 2.0  # quaternion variables are 2 q (see the module docstring)
+_Q_SCALE2 = _Q_SCALE * _Q_SCALE
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -156,15 +161,15 @@ class Parametrisation(ABC):
 
 
 class Quaternion(Parametrisation):
-    """Quaternions ``(x, y, z, w)`` normalised inside (Section 2.2; solver "quaternions")."""
+    """Quaternions ``2 (x, y, z, w)`` normalised inside (Section 2.2; solver "quaternions")."""
 
     name = "quaternions"
     size = 4
     bound = math.inf  # any q is a rotation; the cost's (|q|**2 - 1)**2 keeps |q| near 1
 
     def identity(self) -> np.ndarray:
-        """``(0, 0, 0, 1)``."""
-        return np.array([0.0, 0.0, 0.0, 1.0])
+        """``2 (0, 0, 0, 1)``."""
+        return np.array([0.0, 0.0, 0.0, _Q_SCALE])
 
     def evaluate(self, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``R(q / |q|)`` and ``J_w = 2 [w I + [v]x, -v] / |q|`` (unit ``(v, w)``)."""
@@ -187,13 +192,13 @@ class Quaternion(Parametrisation):
         return R, J
 
     def cost(self, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``angle**2 + (|q|**2 - 1)**2`` and its gradient."""
-        s = np.sum(rho * rho, axis=-1)
+        """``angle**2 + (|rho|**2 / 4 - 1)**2`` and its gradient."""
+        s = np.sum(rho * rho, axis=-1) / _Q_SCALE2 - 1.0
         e = _quaternion_rotvec(rho)
         _, J = self.evaluate(rho)
         grad = 2.0 * (np.swapaxes(J, 1, 2) @ e[:, :, None])[:, :, 0]
-        grad += (4.0 * (s - 1.0))[:, None] * rho
-        return np.sum(e * e, axis=-1) + (s - 1.0) ** 2, grad
+        grad += (4.0 * s / _Q_SCALE2)[:, None] * rho
+        return np.sum(e * e, axis=-1) + s * s, grad
 
     def scalar_evaluate(self, rho: list[float]) -> tuple[Matrix3, list[list[float]]]:
         """Scalar twin of :meth:`evaluate`."""
@@ -218,7 +223,7 @@ class Quaternion(Parametrisation):
     def scalar_cost(self, rho: list[float], Jw: list[list[float]]) -> tuple[float, list[float]]:
         """Scalar twin of :meth:`cost`."""
         x, y, z, w = rho
-        s = x * x + y * y + z * z + w * w
+        s = (x * x + y * y + z * z + w * w) / _Q_SCALE2 - 1.0
         if w < 0:
             x, y, z, w = -x, -y, -z, -w
         sv = math.sqrt(x * x + y * y + z * z)
@@ -228,17 +233,17 @@ class Quaternion(Parametrisation):
             factor = 2.0 * math.atan2(sv, w) / sv
         e = (x * factor, y * factor, z * factor)
         grad = _cost_gradient(Jw, e)
-        k = 4.0 * (s - 1.0)
-        return e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + (s - 1.0) ** 2, [
+        k = 4.0 * s / _Q_SCALE2
+        return e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + s * s, [
             g + k * q for g, q in zip(grad, rho, strict=True)
         ]
 
     def from_rotvec(self, r: np.ndarray) -> np.ndarray:
-        """``(sin(a/2) axis, cos(a/2))``."""
+        """``2 (sin(a/2) axis, cos(a/2))``."""
         angle = np.linalg.norm(r, axis=-1)
         half = 0.5 * angle
         factor = np.where(angle > _SMALL_ANGLE, np.sin(half) / np.maximum(angle, 1e-300), 0.5)
-        return np.concatenate([r * factor[:, None], np.cos(half)[:, None]], axis=-1)
+        return _Q_SCALE * np.concatenate([r * factor[:, None], np.cos(half)[:, None]], axis=-1)
 
 
 class RotationVector(Parametrisation):

@@ -156,7 +156,7 @@ def _finish(model: Model, x: np.ndarray, stopped: bool, run: Run | None = None) 
 
 
 def _distance(model: Model, x: np.ndarray) -> float:
-    return math.sqrt(max(model.distance(x)[0], 0.0))
+    return math.sqrt(max(model.evaluate_full(x, False, ())[0], 0.0))
 
 
 def _better(a: Attempt, b: Attempt, priorities: np.ndarray, ctol: float) -> bool:
@@ -275,11 +275,12 @@ def _dof(
     )
     if not len(rows):
         return free
-    if jacobian is not None:  # rows of unused blocks are 0 there: evaluate them here
+    if jacobian is not None:  # rows of blocks the run did not use are 0 there: add them
         J = np.array(jacobian)[rows]
         missing = ~np.any(J, axis=1)
         if missing.any():
-            J[missing] = model.evaluate_full(x)[3][rows[missing]]
+            active = model.active_instances(rows[missing])
+            J[missing] = model.evaluate_full(x, True, active)[3][rows[missing]]
     else:
         J = model.evaluate_full(x)[3][rows]
     s = np.linalg.svd(J, compute_uv=False)
