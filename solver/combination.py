@@ -1,16 +1,18 @@
 """Combination rules (thesis Table 3.2): reduce constraint parts to one manifold.
 
-Rotation parts ``angle(w, R b) = theta`` (``w`` world, ``b`` body) are folded
-into a rotation manifold; translation parts, once the rotation is known, are
-translation manifolds of the anchor point that are intersected pairwise.
-Every rule also checks consistency: a contradicting pair raises
-:class:`InconsistentConstraints` naming both constraints; a part implied by
-the others is recorded as redundant.
+Rotation parts ``lo <= angle(w, R b) <= hi`` (``w`` world, ``b`` body) are
+folded into a rotation manifold (:func:`combine_rotations`); translation
+parts, for a given rotation, are translation manifolds of the anchor point
+that are intersected (:func:`combine_translations`). Every rule also checks
+consistency: a contradicting pair raises :class:`InconsistentConstraints`
+naming both constraints; a part implied by the others is recorded as
+redundant.
 
-The translation rules are a table keyed by the two manifold types
-(``TRANSLATION_RULES``); the affine ones (point, line, plane) share one
-linear-algebra rule, which covers Table 3.2's plane-plane -> line and
-plane-line -> point rows and their degenerate cases.
+Translation: the affine parts (point, line, plane) and the slabs of distance
+bands are intersected together first, equation by equation (Table 3.2's
+plane-plane -> line, plane-line -> point, slab rows, Fig. 3.5); the curved
+parts are then folded in pairwise through ``TRANSLATION_RULES``, a table
+keyed by the two manifold types.
 """
 
 from __future__ import annotations

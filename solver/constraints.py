@@ -333,14 +333,6 @@ def frame_transform(f: Feature, c: Feature, spec: ConstraintSpec) -> Decompositi
     )
 
 
-def _not_yet(reason: str) -> Rule:
-    def rule(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
-        raise UnsupportedCombination([spec.name], reason)
-
-    rule.__doc__ = f"Not available in the exact solver yet: {reason}."
-    return rule
-
-
 def cylinder_line_tangent(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
     """Line tangent to a cylinder: its distance from the axis is the radius (Fig. 2.2l).
 

@@ -652,3 +652,11 @@ def test_line_tangent_to_a_cylinder_and_to_a_circle(seed: int) -> None:
     assert abs(np.dot(fw.a, cw.a)) < 1e-9 and abs(np.dot(fw.a, cw.p - fw.p)) < 1e-9
     assert abs(float(np.linalg.norm(np.cross(cw.p - fw.p, cw.a))) - 0.1) < 1e-9
     assert sol.dof == 2 + 1 and all(c.satisfied for c in sol.constraints)
+
+
+def test_every_catalogue_type_has_an_exact_decomposition() -> None:
+    from cstr.solver.catalogue import CONSTRAINT_TYPES
+    from cstr.solver.constraints import DECOMPOSITIONS
+
+    listed = {(pair, t) for pair, types in CONSTRAINT_TYPES.items() for t in types}
+    assert listed == set(DECOMPOSITIONS)
