@@ -124,6 +124,9 @@ class Decomposition(NamedTuple):
 
     rotation: tuple[RotationPart, ...]
     translation: tuple[TranslationPart, ...]
+    mismatch: float = (
+        0.0  # a violation no pose can change (e.g. unequal radii of coincident circles)
+    )
 
 
 Rule = Callable[[Feature, Feature, ConstraintSpec], Decomposition]
@@ -272,6 +275,11 @@ def centres_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decompos
     )
 
 
+def circles_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
+    """Circles coincide: concentric, and their radii must be equal (``mismatch`` otherwise)."""
+    return centres_coincident(f, c, spec)._replace(mismatch=abs(f.radius - c.radius))
+
+
 def point_on(
     shape_of: Callable[[Feature, ConstraintSpec], TranslationManifold],
     core_of: Callable[[Feature], AffineSet],
@@ -410,6 +418,7 @@ DECOMPOSITIONS: Mapping[tuple[str, str], Rule] = MappingProxyType(
         ("cylinder_cylinder", "angle"): directions(_angle_range),
         ("cylinder_cylinder", "distance"): axis_distance,
         ("circle_circle", "concentric"): centres_coincident,
+        ("circle_circle", "coincident"): circles_coincident,
         ("cylinder_line", "concentric"): axis_coincident,
         ("line_cylinder", "concentric"): axis_coincident,
         ("circle_line", "concentric"): axis_coincident,
@@ -450,4 +459,4 @@ def residual(spec: ConstraintSpec, f_world: Feature, c_world: Feature) -> float:
     parts = decompose(spec, f_world, c_world)
     errs = [p.violation(float(angle_between(p.v_fixed, p.v_constrained))) for p in parts.rotation]
     errs += [float(p.shape_for(p.direction).distance(p.q)) for p in parts.translation]
-    return max(errs, default=0.0)
+    return max(errs + [parts.mismatch], default=0.0)

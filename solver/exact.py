@@ -38,8 +38,9 @@ import numpy as np
 from cstr.solver.affine import AffineAccumulator
 from cstr.solver.combination import Tagged, combine_rotations, combine_translations
 from cstr.solver.constraints import AffineSet, TranslationPart, decompose
-from cstr.solver.errors import UnorderableObjects
+from cstr.solver.errors import InconsistentConstraints, UnorderableObjects
 from cstr.solver.geometry import vec3 as v3
+from cstr.solver.geometry.tolerances import LENGTH_TOL
 from cstr.solver.manifolds.pose import PoseManifold
 from cstr.solver.manifolds.rotation import FixedRotation, RotationManifold
 from cstr.solver.manifolds.translation import R3, TranslationManifold
@@ -194,6 +195,10 @@ def _compile(
         else:
             f, c = spec.fixed.transformed(T_other), spec.constrained
         parts = decompose(spec, f, c)
+        if parts.mismatch > LENGTH_TOL:
+            raise InconsistentConstraints(
+                spec.name, spec.name, f"it cannot hold for any pose (off by {parts.mismatch:g})"
+            )
         for p in parts.rotation:
             w, b = (p.v_constrained, p.v_fixed) if is_reversed else (p.v_fixed, p.v_constrained)
             rot_parts.append(Tagged((w, b, p.lo, p.hi), spec.name))

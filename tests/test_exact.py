@@ -660,3 +660,13 @@ def test_every_catalogue_type_has_an_exact_decomposition() -> None:
 
     listed = {(pair, t) for pair, types in CONSTRAINT_TYPES.items() for t in types}
     assert listed == set(DECOMPOSITIONS)
+
+
+def test_coincident_circles_need_equal_radii() -> None:
+    mk = lambda r: feature("circle", [0, 0, 0], [0, 0, 1.0], radius=r)  # noqa: E731
+    spec = ConstraintSpec(0, "rims", "circle_circle", "coincident", False, mk(0.1), mk(0.1), 0, 1)
+    sol = solve(_problem([spec], np.eye(4), _pose(np.random.default_rng(4))))
+    np.testing.assert_allclose(sol.objects[1].T_world_object[:3, 3], 0, atol=1e-12)
+    assert sol.dof == 1
+    with pytest.raises(InconsistentConstraints, match="rims"):
+        solve(_problem([spec._replace(constrained=mk(0.2))], np.eye(4), np.eye(4)))
