@@ -3,10 +3,13 @@
 Run with ``make bench`` (``pytest benchmarks --benchmark-only``). Each benchmark
 round is one whole ``solve()`` (model, row selection, NLopt, residuals, DoF)
 from the next of 200 random initial poses (seeded), so the reported median is
-the median per solve. Thesis Table 4.5, "Iterative" column (C++, NLopt): A 0.6,
-B 0.8, C 0.8, D 1.2, E 2.0 ms. Target of issue 4: SLSQP median <= 1 ms for
-A-E. ``extra_info["solved"]`` is the share of starts that ended ``solved``.
-Figures go in the closing notes, not in assertions.
+the median per solve. The starts share their constraints (as a controller or
+the benchmark of the thesis re-solving one task would), so the model's
+compiled rows are reused; ``..._cold`` gives every start its own copy of the
+constraints, so each solve compiles them too. Thesis Table 4.5, "Iterative"
+column (C++, NLopt): A 0.6, B 0.8, C 0.8, D 1.2, E 2.0 ms. Target of issue 4:
+SLSQP median <= 1 ms for A-E. ``extra_info["solved"]`` is the share of starts
+that ended ``solved``. Figures go in the closing notes, not in assertions.
 """
 
 from __future__ import annotations
@@ -35,8 +38,11 @@ TABLE_4_5 = {
 """Scenario -> (bundled task, thesis iterative runtime in ms; F: N/A in the thesis)."""
 
 
-def _random_starts(name: str, algorithm: str, n: int = 200) -> list:
-    """The task with ``n`` random initial poses of its moving objects (seed 0)."""
+def _random_starts(name: str, algorithm: str, n: int = 200, cold: bool = False) -> list:
+    """The task with ``n`` random initial poses of its moving objects (seed 0).
+
+    ``cold``: each start gets its own copy of the constraints tuple.
+    """
     loaded = load_task(TASKS / name)
     base = build_problem(loaded.task, loaded.path)
     base = base._replace(params={**base.params, "algorithm": algorithm})
@@ -46,7 +52,13 @@ def _random_starts(name: str, algorithm: str, n: int = 200) -> list:
         T = make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
         return o if o.fixed else o._replace(T_world_object=T)
 
-    return [base._replace(objects={i: moved(o) for i, o in base.objects.items()}) for _ in range(n)]
+    return [
+        base._replace(
+            objects={i: moved(o) for i, o in base.objects.items()},
+            constraints=tuple(base.constraints) if not cold else tuple(list(base.constraints)),
+        )
+        for _ in range(n)
+    ]
 
 
 @pytest.mark.parametrize("solver", ["quaternions", "axis-angles"])
@@ -68,3 +80,15 @@ def test_table_4_5_iterative(benchmark, scenario: str, algorithm: str, solver: s
     benchmark.pedantic(one, setup=lambda: ((next(starts),), {}), rounds=len(problems),
                        warmup_rounds=5)
     benchmark.extra_info["solved"] = statuses.count("solved") / len(statuses)
+
+
+@pytest.mark.parametrize("solver", ["quaternions", "axis-angles"])
+@pytest.mark.parametrize("scenario", list(TABLE_4_5))
+def test_table_4_5_iterative_cold(benchmark, scenario: str, solver: str) -> None:
+    """SLSQP, every start with its own constraints: the rows are compiled in every solve."""
+    name, thesis_ms = TABLE_4_5[scenario]
+    starts = iter(_random_starts(name, "slsqp", 205, cold=True))
+    benchmark.group = "Table 4.5 iterative (slsqp), constraints compiled in each solve"
+    benchmark.extra_info["thesis_ms"] = thesis_ms
+    benchmark.pedantic(lambda p: solve(p, solver=solver), setup=lambda: ((next(starts),), {}),
+                       rounds=200, warmup_rounds=5)

@@ -104,6 +104,24 @@ def _numeric_jacobian(model: Model, x: np.ndarray, h: float = 1e-7) -> np.ndarra
     return np.stack(cols, axis=1)
 
 
+def _largest_turn(model: Model, x: np.ndarray) -> float:
+    """The largest angle measured by any rotation block of the constraints at ``x``."""
+    model.evaluate(x)
+    f, c = model._sides()
+    out = 0.0
+    for grp in model.groups:
+        if grp.block.unit != "rad":
+            continue
+        fs = Side(f.P[grp.start : grp.stop], f.L[grp.start : grp.stop], f.D[grp.start : grp.stop])
+        cs = Side(c.P[grp.start : grp.stop], c.L[grp.start : grp.stop], c.D[grp.start : grp.stop])
+        lb = model.lb[grp.r0 : grp.r1].reshape(-1, grp.block.rows)
+        ub = model.ub[grp.r0 : grp.r1].reshape(-1, grp.block.rows)
+        res = grp.block.residual(fs, cs, grp.block.evaluate(fs, cs).g, lb, ub)
+        own = model.inst_constraint[grp.start : grp.stop] >= 0
+        out = max(out, float(np.max(res[own], initial=0.0)))
+    return out
+
+
 def test_every_catalogue_type_has_a_formulation_and_nothing_else() -> None:
     assert set(FORMULATIONS) == set(PAIRS)
 
@@ -124,9 +142,7 @@ def test_analytic_jacobian_matches_central_differences(
     G, J = model.evaluate(x)
     # near a half turn the rotation rows are ratios of two small numbers: smooth, but too
     # noisy in floating point for differences (their own rows; not the pair's combined rows)
-    res = model.residuals(x)
-    assume(not any(u == "rad" and v > np.pi - 0.35 for v, u in zip(res.values, res.units,
-                                                                     strict=True)))
+    assume(_largest_turn(model, x) < np.pi - 0.35)
     np.testing.assert_allclose(G, model.evaluate(x, False)[0])
     rows = model.row_constraint >= 0
     Jn = _numeric_jacobian(model, x)[rows]

@@ -255,9 +255,16 @@ class _Project(Block):
         return BlockRows(g, A, JD_f, np.zeros_like(A))
 
     def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
-        """Scalar twin of :meth:`evaluate`."""
-        p = _sub(c.P, f.P)
-        return [(_dot(f.D[k], p), f.D[k], _cross(f.D[k], p), _ZERO) for k in self.index]
+        """Scalar twin of :meth:`evaluate` (written out)."""
+        (cx, cy, cz), (fx, fy, fz) = c.P, f.P
+        px, py, pz = cx - fx, cy - fy, cz - fz
+        out = []
+        for k in self.index:
+            d = f.D[k]
+            dx, dy, dz = d
+            out.append((dx * px + dy * py + dz * pz, d,
+                        (dy * pz - dz * py, dz * px - dx * pz, dx * py - dy * px), _ZERO))
+        return out
 
     def residual(
         self, f: Side, c: Side, g: np.ndarray, lb: np.ndarray, ub: np.ndarray
@@ -545,17 +552,19 @@ class Parallel(Block):
         return BlockRows(g, np.zeros_like(B), -JD_c, JD_c)
 
     def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
-        """Scalar twin of :meth:`evaluate`."""
-        nf, n = f.D[0], c.D[0]
-        s = math.sqrt(2.0 * max(1.0 + _dot(nf, n), _POLE))
-        n_nf = _cross(n, nf)
+        """Scalar twin of :meth:`evaluate` (written out)."""
+        (fx, fy, fz), b1, b2 = f.D
+        nx, ny, nz = c.D[0]
+        s = math.sqrt(2.0 * max(1.0 + fx * nx + fy * ny + fz * nz, _POLE))
+        # n_c x n_f
+        qx, qy, qz = ny * fz - nz * fy, nz * fx - nx * fz, nx * fy - ny * fx
         out = []
-        for b in f.D[1:]:
-            g = _dot(b, n) / s
-            nb = _cross(n, b)
+        for bx, by, bz in (b1, b2):
+            g = (bx * nx + by * ny + bz * nz) / s
             k = g / s
-            jd = ((nb[0] - k * n_nf[0]) / s, (nb[1] - k * n_nf[1]) / s, (nb[2] - k * n_nf[2]) / s)
-            out.append((g, _ZERO, _neg(jd), jd))
+            jd = ((ny * bz - nz * by - k * qx) / s, (nz * bx - nx * bz - k * qy) / s,
+                  (nx * by - ny * bx - k * qz) / s)
+            out.append((g, _ZERO, (-jd[0], -jd[1], -jd[2]), jd))
         return out
 
     def residual(
@@ -617,23 +626,38 @@ class SameFrame(Block):
         return BlockRows(g, np.zeros_like(JD_c), -JD_c, JD_c)
 
     def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
-        """Scalar twin of :meth:`evaluate`."""
-        G, C = f.D, c.D
-        E = [[_dot(G[i], C[j]) for j in range(3)] for i in range(3)]
-        t = math.sqrt(max(1.0 + E[0][0] + E[1][1] + E[2][2], _POLE))
+        """Scalar twin of :meth:`evaluate` (written out: it is the hottest scalar kernel)."""
+        (g0x, g0y, g0z), (g1x, g1y, g1z), (g2x, g2y, g2z) = f.D
+        (c0x, c0y, c0z), (c1x, c1y, c1z), (c2x, c2y, c2z) = c.D
+        e00 = g0x * c0x + g0y * c0y + g0z * c0z
+        e11 = g1x * c1x + g1y * c1y + g1z * c1z
+        e22 = g2x * c2x + g2y * c2y + g2z * c2z
+        e01 = g0x * c1x + g0y * c1y + g0z * c1z
+        e10 = g1x * c0x + g1y * c0y + g1z * c0z
+        e02 = g0x * c2x + g0y * c2y + g0z * c2z
+        e20 = g2x * c0x + g2y * c0y + g2z * c0z
+        e12 = g1x * c2x + g1y * c2y + g1z * c2z
+        e21 = g2x * c1x + g2y * c1y + g2z * c1z
+        t = math.sqrt(max(1.0 + e00 + e11 + e22, _POLE))
         den = 2.0 * t
-        X = [[_cross(C[j], G[i]) for j in range(3)] for i in range(3)]
-        tr = X[0][0]
-        tr = (tr[0] + X[1][1][0] + X[2][2][0], tr[1] + X[1][1][1] + X[2][2][1],
-              tr[2] + X[1][1][2] + X[2][2][2])
+        # X_ij = C_j x G_i for the pairs that vee(E - E^T) and the trace read
+        trx = (c0y * g0z - c0z * g0y) + (c1y * g1z - c1z * g1y) + (c2y * g2z - c2z * g2y)
+        tr_y = (c0z * g0x - c0x * g0z) + (c1z * g1x - c1x * g1z) + (c2z * g2x - c2x * g2z)
+        trz = (c0x * g0y - c0y * g0x) + (c1x * g1y - c1y * g1x) + (c2x * g2y - c2y * g2x)
         out = []
-        for (pi, pj), (mi, mj) in zip(_VEE_PLUS, _VEE_MINUS, strict=True):
-            g = (E[pi][pj] - E[mi][mj]) / den
-            xp, xm = X[pi][pj], X[mi][mj]
+        for v, (ax, ay, az), (bx, by, bz), (mx, my, mz), (nx, ny, nz) in (
+            (e21 - e12, (c1x, c1y, c1z), (g2x, g2y, g2z), (c2x, c2y, c2z), (g1x, g1y, g1z)),
+            (e02 - e20, (c2x, c2y, c2z), (g0x, g0y, g0z), (c0x, c0y, c0z), (g2x, g2y, g2z)),
+            (e10 - e01, (c0x, c0y, c0z), (g1x, g1y, g1z), (c1x, c1y, c1z), (g0x, g0y, g0z)),
+        ):
+            g = v / den
             k = g / t
-            jd = ((xp[0] - xm[0] - k * tr[0]) / den, (xp[1] - xm[1] - k * tr[1]) / den,
-                  (xp[2] - xm[2] - k * tr[2]) / den)
-            out.append((g, _ZERO, _neg(jd), jd))
+            jd = (
+                ((ay * bz - az * by) - (my * nz - mz * ny) - k * trx) / den,
+                ((az * bx - ax * bz) - (mz * nx - mx * nz) - k * tr_y) / den,
+                ((ax * by - ay * bx) - (mx * ny - my * nx) - k * trz) / den,
+            )
+            out.append((g, _ZERO, (-jd[0], -jd[1], -jd[2]), jd))
         return out
 
     def residual(

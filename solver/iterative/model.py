@@ -41,10 +41,29 @@ __all__ = ["Instance", "Group", "Residuals", "Model", "SCALAR_MAX_INSTANCES"]
 _COMPILED: OrderedDict[tuple, tuple[tuple, dict]] = OrderedDict()
 _COMPILED_SIZE = 32  # constraint sets whose compiled rows are kept (least recently used out)
 _COMPILED_ATTRS = (
-    "instances", "n_instances", "_side_obj", "_p_rel", "_D_body", "aux", "groups", "n_rows",
-    "lb", "ub", "tol_lb", "tol_ub", "row_constraint", "inst_constraint", "_row_inst",
-    "instance_rows", "_scatter", "x0", "_lb_list", "_ub_list", "_inst_constraint_list",
-    "_inst_block", "selections",
+    "instances",
+    "n_instances",
+    "_side_obj",
+    "_p_rel",
+    "_D_body",
+    "aux",
+    "groups",
+    "n_rows",
+    "lb",
+    "ub",
+    "tol_lb",
+    "tol_ub",
+    "row_constraint",
+    "inst_constraint",
+    "_row_inst",
+    "instance_rows",
+    "_scatter",
+    "x0",
+    "_lb_list",
+    "_ub_list",
+    "_inst_constraint_list",
+    "_inst_block",
+    "selections",
 )
 """What :meth:`Model._compiled` shares between models of one constraint set (read-only)."""
 
@@ -287,8 +306,12 @@ class Model:
             else:
                 sides.append((slots[k], ScalarSide(tuple(P[k]), tuple(p[k]), rows)))
         return [
-            (self._inst_block_of(i).scalar_rows, int(self.instance_rows[i][0]), sides[j],
-             sides[n + j])
+            (
+                self._inst_block_of(i).scalar_rows,
+                int(self.instance_rows[i][0]),
+                sides[j],
+                sides[n + j],
+            )
             for j, i in enumerate(which)
         ]
 
@@ -500,8 +523,9 @@ class Model:
         for k in range(K):
             R, _ = self.param.scalar_evaluate(X[k * bs + 3 : (k + 1) * bs])
             u0 = self._u0_list[k]
-            states.append((R, (u0[0] + X[k * bs], u0[1] + X[k * bs + 1], u0[2] + X[k * bs + 2]),
-                           None))
+            states.append(
+                (R, (u0[0] + X[k * bs], u0[1] + X[k * bs + 1], u0[2] + X[k * bs + 2]), None)
+            )
         C = len(self.problem.constraints)
         values = [0.0] * C
         units = ["m"] * C
@@ -528,6 +552,7 @@ class Model:
 
 
 _ZERO3 = (0.0, 0.0, 0.0)
+_PAD = ((_ZERO3,) * 3, (_ZERO3,) * 2, (_ZERO3,))
 
 
 def _world_side(side: tuple, states: list, K: int) -> ScalarSide:
@@ -537,11 +562,17 @@ def _world_side(side: tuple, states: list, K: int) -> ScalarSide:
         return side[1]
     (a, b, c), u, _ = states[slot]
     px, py, pz = side[1]
-    L = (a[0] * px + a[1] * py + a[2] * pz, b[0] * px + b[1] * py + b[2] * pz,
-         c[0] * px + c[1] * py + c[2] * pz)
+    L = (
+        a[0] * px + a[1] * py + a[2] * pz,
+        b[0] * px + b[1] * py + b[2] * pz,
+        c[0] * px + c[1] * py + c[2] * pz,
+    )
     D = [
-        (a[0] * x + a[1] * y + a[2] * z, b[0] * x + b[1] * y + b[2] * z,
-         c[0] * x + c[1] * y + c[2] * z)
+        (
+            a[0] * x + a[1] * y + a[2] * z,
+            b[0] * x + b[1] * y + b[2] * z,
+            c[0] * x + c[1] * y + c[2] * z,
+        )
         for x, y, z in side[2]
     ]
     while len(D) < 3:  # rows the block does not read

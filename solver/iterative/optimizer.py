@@ -155,8 +155,9 @@ class _Problem:
         self.active = model.active_instances(np.concatenate(used))
         self.penalty = None
         if penalty is not None:
-            self.penalty = [_penalty_row(model, int(r), float(lb[r]), float(ub[r]))
-                            for r in penalty]
+            self.penalty = [
+                _penalty_row(model, int(r), float(lb[r]), float(ub[r])) for r in penalty
+            ]
         self._key: bytes | None = None
         self._full: tuple | None = None
         self._has_jacobian = False
@@ -224,8 +225,10 @@ class _Problem:
         r = [s * G[i] - o for i, s, o in zip(self.ineq, self.sign, self.offset, strict=True)]
         result[:] = r
         if grad.size:
-            grad[:] = [J[i] if s > 0 else [-v for v in J[i]] for i, s in
-                       zip(self.ineq, self.sign, strict=True)]
+            grad[:] = [
+                J[i] if s > 0 else [-v for v in J[i]]
+                for i, s in zip(self.ineq, self.sign, strict=True)
+            ]
         v = max(v * w for v, w in zip(r, self.ineq_inv_tol, strict=True))
         self._note(x, max(v, self._eq_viol) if self.eq else v)
 

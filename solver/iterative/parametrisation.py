@@ -279,8 +279,9 @@ class RotationVector(Parametrisation):
         wrap = t > math.pi
         if not wrap.any():
             return t * t, 2.0 * rho
-        e = np.where(wrap[:, None], rho * (1.0 - 2.0 * math.pi / np.maximum(t, 1e-300))[:, None],
-                     rho)
+        e = np.where(
+            wrap[:, None], rho * (1.0 - 2.0 * math.pi / np.maximum(t, 1e-300))[:, None], rho
+        )
         _, J = self.evaluate(rho)
         grad = 2.0 * (np.swapaxes(J, 1, 2) @ e[:, :, None])[:, :, 0]
         return np.sum(e * e, axis=-1), grad
@@ -340,8 +341,9 @@ class RotationVector(Parametrisation):
         wrap = t > math.pi
         if not wrap.any():
             return None
-        return np.where(wrap[:, None], rho * (1.0 - 2.0 * math.pi / np.maximum(t, 1e-300))[:, None],
-                        rho)
+        return np.where(
+            wrap[:, None], rho * (1.0 - 2.0 * math.pi / np.maximum(t, 1e-300))[:, None], rho
+        )
 
 
 PARAMETRISATIONS: Mapping[str, Parametrisation] = MappingProxyType(

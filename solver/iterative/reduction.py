@@ -82,8 +82,17 @@ def _canonical(inst: Instance) -> tuple[tuple[int, int], bool]:
 def _key(inst: Instance, lb: np.ndarray, ub: np.ndarray) -> tuple:
     """Equal for two instances with the same block, sides and bounds (bit for bit)."""
     f, c = inst.fixed, inst.constrained
-    return (inst.block, f[0], f[1].tobytes(), f[2].tobytes(), c[0], c[1].tobytes(),
-            c[2].tobytes(), lb.tobytes(), ub.tobytes())
+    return (
+        inst.block,
+        f[0],
+        f[1].tobytes(),
+        f[2].tobytes(),
+        c[0],
+        c[1].tobytes(),
+        c[2].tobytes(),
+        lb.tobytes(),
+        ub.tobytes(),
+    )
 
 
 def _rotation(

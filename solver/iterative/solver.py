@@ -222,8 +222,9 @@ def solve(
             if _better(other, best, priorities, settings.constraint_tol):
                 best = other
         if best is not first:  # one more, tighter run from the winner, whose start was far
-            tight = settings._replace(f_tol=min(settings.f_tol, _REFINE_TOL),
-                                      x_tol=min(settings.x_tol, _REFINE_TOL))
+            tight = settings._replace(
+                f_tol=min(settings.f_tol, _REFINE_TOL), x_tol=min(settings.x_tol, _REFINE_TOL)
+            )
             refined = _attempt(model, best.x, tight, priorities)
             if not _better(best, refined, priorities, settings.constraint_tol):
                 best = refined
@@ -260,9 +261,7 @@ def _reported_residuals(
     return out
 
 
-def _dof(
-    model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | None = None
-) -> int:
+def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | None = None) -> int:
     """``6`` per moving object minus the rank of the equality rows of satisfied constraints.
 
     The rank is taken on ``dg/dx``: it equals that against the objects' twists, since
@@ -270,7 +269,8 @@ def _dof(
     """
     free = 6 * sum(1 for o in model.problem.objects.values() if not o.fixed)
     rows = np.flatnonzero(
-        (model.lb == model.ub) & (model.row_constraint >= 0)
+        (model.lb == model.ub)
+        & (model.row_constraint >= 0)
         & satisfied[np.maximum(model.row_constraint, 0)]
     )
     if not len(rows):
