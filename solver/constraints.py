@@ -183,9 +183,13 @@ def _angle_range(spec: ConstraintSpec) -> tuple[float, float]:
 
 
 def _plane_line_angle(spec: ConstraintSpec) -> tuple[float, float]:
-    # line-plane angle a <=> angle(normal, direction) = pi/2 - a (Table 2.2)
-    lo, hi = _angle_range(spec)
-    return _HALF_PI - hi, _HALF_PI - lo
+    """Line-plane angle ``a`` <=> ``angle(normal, direction) = pi/2 - a`` (Table 2.2).
+
+    With ``flip`` the angle is taken to the negated direction, so
+    ``angle(normal, direction) = pi/2 + a``.
+    """
+    lo, hi = bounds(spec)
+    return (_HALF_PI + lo, _HALF_PI + hi) if spec.flip else (_HALF_PI - hi, _HALF_PI - lo)
 
 
 # --- rules: (f, c, spec) -> Decomposition ---------------------------------------------------

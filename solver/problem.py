@@ -7,7 +7,7 @@ everything downstream works on the NamedTuples defined here.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -72,7 +72,7 @@ class Problem(NamedTuple):
     solver: str
     constraint_tol: float = REPORT_TOL
     task_file: Path | None = None
-    params: dict[str, float] | None = None
+    params: dict[str, Any] | None = None
 
 
 def _feature(kind: str, f: FeatureModel) -> Feature:

@@ -670,3 +670,14 @@ def test_coincident_circles_need_equal_radii() -> None:
     assert sol.dof == 1
     with pytest.raises(InconsistentConstraints, match="rims"):
         solve(_problem([spec._replace(constrained=mk(0.2))], np.eye(4), np.eye(4)))
+
+
+@pytest.mark.parametrize("flip, expected", [(False, np.pi / 2 - 0.3), (True, np.pi / 2 + 0.3)])
+def test_plane_line_angle_follows_the_flip_rule(flip: bool, expected: float) -> None:
+    """Spec: with flip the line-plane angle is measured to the negated line direction."""
+    spec = ConstraintSpec(0, "tilt", "plane_line", "angle", flip,
+                          feature("plane", [0, 0, 0], [0, 0, 1.0]),
+                          feature("line", [0, 0, 0], [1.0, 0, 0]), 0, 1, value=0.3)
+    sol = solve(_problem([spec], np.eye(4), _pose(np.random.default_rng(8))))
+    R = sol.objects[1].T_world_object[:3, :3]
+    assert abs(_ang([0, 0, 1.0], R @ [1.0, 0, 0]) - expected) < 1e-9

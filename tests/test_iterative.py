@@ -167,9 +167,6 @@ def test_violation_measure_agrees_with_the_exact_residual(
     """
     if (pair, type_) in OWN_MEASURE:
         pytest.skip("measured differently on purpose (see OWN_MEASURE)")
-    # spec: with flip the line-plane angle is taken to -a_c, i.e. angle(n, a_c) = pi/2 + a;
-    # cstr.solver.constraints currently maps it to a - pi/2 (reported to its owner)
-    assume(not (pair == "plane_line" and type_ == "angle" and flip))
     rng = np.random.default_rng(seed)
     spec = _spec(pair, type_, rng, flip, style)
     model = Model(_two_moving(spec, rng), PARAMETRISATIONS["axis-angles"])
