@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 from hypothesis import given, settings
-from hypothesis import strategies as st
+from random_features import random_feature, random_pose, seeds
 
 from cstr.solver.errors import InconsistentConstraints, UnorderableObjects
 from cstr.solver.exact import object_manifold, solve
@@ -29,27 +29,6 @@ from cstr.solver.geometry.rotations import (
     rotvec_to_matrix,
 )
 from cstr.solver.problem import ConstraintSpec, ObjectSpec, Problem
-
-seeds = st.integers(min_value=0, max_value=2**32 - 1)
-
-
-def _pose(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
-    return make_pose(random_rotations(1, rng)[0], rng.normal(size=3) * scale)
-
-
-def _feat(kind: str, rng: np.random.Generator):
-    p = rng.normal(size=3) * 0.3
-    a = rng.normal(size=3)
-    r = float(rng.uniform(0.05, 0.5))
-    if kind == "point":
-        return feature("point", p)
-    if kind in ("line", "plane"):
-        return feature(kind, p, a)
-    if kind in ("circle", "cylinder"):
-        return feature(kind, p, a, radius=r)
-    if kind == "sphere":
-        return feature("sphere", p, radius=r)
-    return feature("frame", transformation=_pose(rng, 0.3))
 
 
 class W(NamedTuple):
@@ -139,13 +118,13 @@ def _spec(i: int, case: Case, f, c, value=None, target=None, fo=0, co=1, flip=Fa
 
 def _draw(case: Case, rng: np.random.Generator):
     kf, kc = case.geometries.split("_")
-    f, c = _feat(kf, rng), _feat(kc, rng)
+    f, c = random_feature(kf, rng), random_feature(kc, rng)
     value = None
     if case.bound == "distance":
         value = float(rng.uniform(-0.5, 0.5) if "plane" in kf else rng.uniform(0.05, 0.6))
     elif case.bound == "angle":
         value = float(rng.uniform(0.1, np.pi - 0.1))
-    target = _pose(rng, 0.3) if case.type == "transform" else None
+    target = random_pose(rng, 0.3) if case.type == "transform" else None
     return f, c, value, target
 
 
@@ -165,7 +144,7 @@ def test_single_constraint_is_satisfied_idempotent_nearest_with_table_dof(
 ) -> None:
     rng = np.random.default_rng(seed)
     f, c, value, target = _draw(case, rng)
-    T_fixed, T0 = _pose(rng), _pose(rng)
+    T_fixed, T0 = random_pose(rng), random_pose(rng)
     spec = _spec(0, case, f, c, value, target)
     sol = solve(_problem([spec], T_fixed, T0))
     T = sol.objects[1].T_world_object
@@ -196,7 +175,7 @@ def test_constraint_on_the_fixed_objects_constrained_side(case: Case, seed: int)
     """Roles exchanged: the moving object carries the constraint's *fixed* feature."""
     rng = np.random.default_rng(seed)
     f, c, value, target = _draw(case, rng)
-    T_a0, T_b = _pose(rng), _pose(rng)
+    T_a0, T_b = random_pose(rng), random_pose(rng)
     spec = _spec(0, case, f, c, value, target)
     sol = solve(_problem([spec], T_a0, T_b, fixed_id=1))  # object 1 (constrained side) fixed
     T_a = sol.objects[0].T_world_object
@@ -223,7 +202,7 @@ def _assembly_specs():
 def test_assembly_leaves_one_rotation_about_the_axis(seed: int) -> None:
     """Thesis Fig. 3.7: plane coincident + cylinder concentric -> OneParallel x Point."""
     rng = np.random.default_rng(seed)
-    T_fixed, T0 = _pose(rng), _pose(rng)
+    T_fixed, T0 = random_pose(rng), random_pose(rng)
     sol = solve(_problem(_assembly_specs(), T_fixed, T0))
     ns = sol.objects[1].nullspace
     assert (ns.dof, ns.rotation.name, ns.translation.name) == (1, "OneParallel", "Point")
@@ -243,7 +222,7 @@ def test_contradicting_planes_are_inconsistent_and_named() -> None:
               feature("plane", [0, 0, 0], [0, 0, 1.0])),
     ]
     with pytest.raises(InconsistentConstraints) as err:
-        solve(_problem(specs, np.eye(4), _pose(np.random.default_rng(0))))
+        solve(_problem(specs, np.eye(4), random_pose(np.random.default_rng(0))))
     assert {err.value.first, err.value.second} == {"c0", "c1"}
     assert err.value.status == "inconsistent"
 
@@ -251,16 +230,16 @@ def test_contradicting_planes_are_inconsistent_and_named() -> None:
 def test_repeated_constraint_is_reported_redundant() -> None:
     specs = _assembly_specs()
     dup = specs[0]._replace(index=2, name="c2")
-    sol = solve(_problem(specs + [dup], np.eye(4), _pose(np.random.default_rng(1))))
+    sol = solve(_problem(specs + [dup], np.eye(4), random_pose(np.random.default_rng(1))))
     assert sol.dof == 1
     assert [c.redundant for c in sol.constraints] == [False, False, True]
     assert all(c.satisfied for c in sol.constraints)
 
 
-def test_three_plane_coincidences_fix_the_pose() -> None:
+def test_three_plane_coincidences_fix_therandom_pose() -> None:
     """Woodworking panel (Fig. 4.17): three mutually perpendicular planes -> 0 DoF."""
     rng = np.random.default_rng(7)
-    T_fixed = _pose(rng)
+    T_fixed = random_pose(rng)
     case = CASES[0]
     axes = np.eye(3)
     specs = [
@@ -268,7 +247,7 @@ def test_three_plane_coincidences_fix_the_pose() -> None:
                                                                    -axes[i]))
         for i in range(3)
     ]
-    sol = solve(_problem(specs, T_fixed, _pose(rng)))
+    sol = solve(_problem(specs, T_fixed, random_pose(rng)))
     assert sol.dof == 0
     ns = sol.objects[1].nullspace
     assert (ns.rotation.name, ns.translation.name) == ("TwoParallel", "Point")
@@ -293,7 +272,7 @@ def test_angle_mismatch_between_parallel_pairs_is_inconsistent() -> None:
 def test_chain_of_objects_is_solved_in_dependency_order() -> None:
     rng = np.random.default_rng(3)
     case = CASES[11]  # point_point coincident
-    objs = {i: ObjectSpec(i, f"o{i}", _pose(rng), i == 0) for i in range(3)}
+    objs = {i: ObjectSpec(i, f"o{i}", random_pose(rng), i == 0) for i in range(3)}
     specs = (
         # object 2 is placed on object 1, which is placed on the fixed object 0
         ConstraintSpec(0, "c0", case.geometries, case.type, False, feature("point", [0, 0, 1.0]),
@@ -312,7 +291,7 @@ def test_chain_of_objects_is_solved_in_dependency_order() -> None:
 def test_group_not_connected_to_the_fixed_object_floats_freely() -> None:
     case = CASES[11]
     rng = np.random.default_rng(2)
-    objs = {i: ObjectSpec(i, f"o{i}", _pose(rng), i == 0) for i in range(3)}
+    objs = {i: ObjectSpec(i, f"o{i}", random_pose(rng), i == 0) for i in range(3)}
     p = feature("point", [0, 0, 0.0])
     specs = (
         ConstraintSpec(0, "c0", case.geometries, case.type, False, p, p, 1, 2),
@@ -369,7 +348,7 @@ def test_min_max_constraint_keeps_the_quantity_in_its_band(
     """Inequalities (Tables 2.4, 2.5): in the band, inside stays put, nearest, DoF counted."""
     rng = np.random.default_rng(seed)
     kf, kc = geometries.split("_")
-    f, c = _feat(kf, rng), _feat(kc, rng)
+    f, c = random_feature(kf, rng), random_feature(kc, rng)
     if signed is None:
         lo, hi = sorted(rng.uniform(0.2, np.pi - 0.2, size=2))
     elif signed:
@@ -377,7 +356,7 @@ def test_min_max_constraint_keeps_the_quantity_in_its_band(
     else:
         lo, hi = sorted(rng.uniform(0.05, 0.6, size=2))
     spec = ConstraintSpec(0, "c0", geometries, type_, False, f, c, 0, 1, lower=lo, upper=hi)
-    T_fixed, T0 = _pose(rng), _pose(rng)
+    T_fixed, T0 = random_pose(rng), random_pose(rng)
     sol = solve(_problem([spec], T_fixed, T0))
     T = sol.objects[1].T_world_object
     fw, cw = _world(f, T_fixed), _world(c, T)
@@ -410,7 +389,7 @@ def _slab(i: int, n, lo: float, hi: float, p=(0, 0, 0)) -> ConstraintSpec:
 def test_three_plane_bands_make_a_box(seed: int) -> None:
     """Tray grasp (Fig. 4.7, Fig. 3.5c): three perpendicular distance bands -> Box, 3 DoF."""
     rng = np.random.default_rng(seed)
-    T_fixed, T0 = _pose(rng), _pose(rng)
+    T_fixed, T0 = random_pose(rng), random_pose(rng)
     specs = [_slab(0, [1, 0, 0], -0.05, 0.05), _slab(1, [0, 1, 0], 0.0, 0.08),
              _slab(2, [0, 0, 1], 0.0, 0.3)]
     sol = solve(_problem(specs, T_fixed, T0))
@@ -435,7 +414,7 @@ def test_three_plane_bands_make_a_box(seed: int) -> None:
 
 def test_two_bands_make_an_infinite_parallelepiped_and_a_line_a_segment() -> None:
     specs = [_slab(0, [1, 0, 0], -0.1, 0.1), _slab(1, [0, 1, 1], 0.0, 0.2)]
-    sol = solve(_problem(specs, np.eye(4), _pose(np.random.default_rng(5))))
+    sol = solve(_problem(specs, np.eye(4), random_pose(np.random.default_rng(5))))
     assert sol.objects[1].nullspace.translation.name == "InfiniteParallelepiped"
     assert sol.dof == 0 + 3
     seg = [
@@ -470,7 +449,7 @@ def test_angle_band_on_a_one_parallel_is_an_arc() -> None:
                        lower=0.2, upper=0.5),
     ]
     for _ in range(20):
-        T0 = _pose(rng)
+        T0 = random_pose(rng)
         sol = solve(_problem(specs, np.eye(4), T0))
         R = sol.objects[1].T_world_object[:3, :3]
         assert abs(R[2, 2] - 1) < 1e-9
@@ -534,7 +513,7 @@ def _spec_from(i: int, item) -> ConstraintSpec:
 def test_combination_rules(items, dof: int, seed: int) -> None:
     """Table 3.2: combined constraints all hold, DoF as expected, projection idempotent."""
     rng = np.random.default_rng(seed)
-    T_fixed, T0 = _pose(rng), _pose(rng)
+    T_fixed, T0 = random_pose(rng), random_pose(rng)
     specs = [_spec_from(i, it) for i, it in enumerate(items)]
     sol = solve(_problem(specs, T_fixed, T0))
     T = sol.objects[1].T_world_object
@@ -599,7 +578,7 @@ def test_two_angle_constraints_make_a_two_angle_manifold(seed: int) -> None:
         ConstraintSpec(1, "a1", "line_line", "angle", False, feature("line", [0, 0, 0], d2),
                        feature("line", [0, 0, 0], d2), 0, 1, value=float(t2)),
     ]
-    T0 = _pose(rng)
+    T0 = random_pose(rng)
     sol = solve(_problem(specs, np.eye(4), T0))
     R = sol.objects[1].T_world_object[:3, :3]
     assert abs(_ang(d1, R @ d1) - t1) < 1e-9 and abs(_ang(d2, R @ d2) - t2) < 1e-9
@@ -637,7 +616,7 @@ def _line_line_distance(p1, a1, p2, a2) -> float:
 def test_line_tangent_to_a_cylinder_and_to_a_circle(seed: int) -> None:
     """Tangent (Fig. 2.2i/l): mixed manifolds; the line touches the cylinder / circle."""
     rng = np.random.default_rng(seed)
-    T_fixed, T0 = _pose(rng), _pose(rng)
+    T_fixed, T0 = random_pose(rng), random_pose(rng)
     cyl = feature("cylinder", rng.normal(size=3) * 0.2, rng.normal(size=3), radius=0.1)
     line = feature("line", rng.normal(size=3) * 0.2, rng.normal(size=3))
     spec = ConstraintSpec(0, "touch", "cylinder_line", "tangent", False, cyl, line, 0, 1)
@@ -665,7 +644,7 @@ def test_every_catalogue_type_has_an_exact_decomposition() -> None:
 def test_coincident_circles_need_equal_radii() -> None:
     mk = lambda r: feature("circle", [0, 0, 0], [0, 0, 1.0], radius=r)  # noqa: E731
     spec = ConstraintSpec(0, "rims", "circle_circle", "coincident", False, mk(0.1), mk(0.1), 0, 1)
-    sol = solve(_problem([spec], np.eye(4), _pose(np.random.default_rng(4))))
+    sol = solve(_problem([spec], np.eye(4), random_pose(np.random.default_rng(4))))
     np.testing.assert_allclose(sol.objects[1].T_world_object[:3, 3], 0, atol=1e-12)
     assert sol.dof == 1
     with pytest.raises(InconsistentConstraints, match="rims"):
@@ -678,6 +657,6 @@ def test_plane_line_angle_follows_the_flip_rule(flip: bool, expected: float) -> 
     spec = ConstraintSpec(0, "tilt", "plane_line", "angle", flip,
                           feature("plane", [0, 0, 0], [0, 0, 1.0]),
                           feature("line", [0, 0, 0], [1.0, 0, 0]), 0, 1, value=0.3)
-    sol = solve(_problem([spec], np.eye(4), _pose(np.random.default_rng(8))))
+    sol = solve(_problem([spec], np.eye(4), random_pose(np.random.default_rng(8))))
     R = sol.objects[1].T_world_object[:3, :3]
     assert abs(_ang([0, 0, 1.0], R @ [1.0, 0, 0]) - expected) < 1e-9

@@ -14,13 +14,12 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from random_features import random_feature, random_pose, seeds
 
 from cstr.solver.catalogue import CONSTRAINT_TYPES, Bounds
 from cstr.solver.constraints import residual
 from cstr.solver.errors import UnsupportedCombination
-from cstr.solver.geometry.features import feature
 from cstr.solver.geometry.rotations import (
-    make_pose,
     matrix_to_rotvec,
     random_rotations,
     skew,
@@ -32,29 +31,7 @@ from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
 from cstr.solver.iterative.reduction import kabsch
 from cstr.solver.problem import ConstraintSpec, ObjectSpec, Problem
 
-seeds = st.integers(min_value=0, max_value=2**32 - 1)
 PAIRS = [(pair, t) for pair, types in CONSTRAINT_TYPES.items() for t in types]
-
-
-def _pose(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
-    return make_pose(random_rotations(1, rng)[0], rng.normal(size=3) * scale)
-
-
-def _feat(kind: str, rng: np.random.Generator, height: bool = False):
-    p = rng.normal(size=3) * 0.3
-    a = rng.normal(size=3)
-    r = float(rng.uniform(0.05, 0.5))
-    if kind == "point":
-        return feature("point", p)
-    if kind in ("line", "plane"):
-        return feature(kind, p, a)
-    if kind == "circle":
-        return feature(kind, p, a, radius=r)
-    if kind == "cylinder":
-        return feature(kind, p, a, radius=r, height=0.4 if height else None)
-    if kind == "sphere":
-        return feature("sphere", p, radius=r)
-    return feature("frame", transformation=_pose(rng, 0.3))
 
 
 def _bounds(pair: str, type_: str, rng: np.random.Generator, style: str) -> dict:
@@ -82,15 +59,18 @@ def _bounds(pair: str, type_: str, rng: np.random.Generator, style: str) -> dict
 def _spec(pair: str, type_: str, rng: np.random.Generator, flip: bool, style: str,
           height: bool = False) -> ConstraintSpec:
     kf, kc = pair.split("_")
-    target = _pose(rng, 0.3) if type_ == "transform" else None
-    return ConstraintSpec(0, "c0", pair, type_, flip, _feat(kf, rng, height),
-                          _feat(kc, rng, height), 0, 1, target=target,
+    target = random_pose(rng, 0.3) if type_ == "transform" else None
+    return ConstraintSpec(0, "c0", pair, type_, flip, random_feature(kf, rng, height),
+                          random_feature(kc, rng, height), 0, 1, target=target,
                           **_bounds(pair, type_, rng, style))
 
 
 def _two_moving(spec: ConstraintSpec, rng: np.random.Generator) -> Problem:
-    objs = {0: ObjectSpec(0, "a", _pose(rng), False), 1: ObjectSpec(1, "b", _pose(rng), False),
-            2: ObjectSpec(2, "ground", _pose(rng), True)}
+    objs = {
+        0: ObjectSpec(0, "a", random_pose(rng), False),
+        1: ObjectSpec(1, "b", random_pose(rng), False),
+        2: ObjectSpec(2, "ground", random_pose(rng), True),
+    }
     return Problem(objs, (spec,), 2, "quaternions")
 
 

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from hypothesis import given, settings
-from hypothesis import strategies as st
+from random_features import random_feature, random_pose, seeds
 
 from cstr.cli.main import main as cli
 from cstr.schemas.loader import load_task
@@ -31,32 +31,12 @@ from cstr.solver.errors import NoSolution
 from cstr.solver.exact import object_manifold, solve_order
 from cstr.solver.exact import solve as solve_exact
 from cstr.solver.geometry.features import feature
-from cstr.solver.geometry.rotations import make_pose, pose_distance, random_rotations
+from cstr.solver.geometry.rotations import pose_distance
 from cstr.solver.iterative import solve
 from cstr.solver.problem import ConstraintSpec, ObjectSpec, Problem, build_problem
 
 TASKS = Path(__file__).resolve().parent.parent / "tasks"
 SOLVERS = ("quaternions", "axis-angles")
-seeds = st.integers(min_value=0, max_value=2**32 - 1)
-
-
-def _pose(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
-    return make_pose(random_rotations(1, rng)[0], rng.normal(size=3) * scale)
-
-
-def _feat(kind: str, rng: np.random.Generator):
-    p = rng.normal(size=3) * 0.3
-    a = rng.normal(size=3)
-    r = float(rng.uniform(0.05, 0.5))
-    if kind == "point":
-        return feature("point", p)
-    if kind in ("line", "plane"):
-        return feature(kind, p, a)
-    if kind in ("circle", "cylinder"):
-        return feature(kind, p, a, radius=r)
-    if kind == "sphere":
-        return feature("sphere", p, radius=r)
-    return feature("frame", transformation=_pose(rng, 0.3))
 
 
 # the single equality constraints the exact solver projects onto exactly (cf. tests/test_exact.py)
@@ -101,10 +81,11 @@ def test_single_constraint_agrees_with_the_exact_projection(case, seed: int) -> 
         value = float(rng.uniform(-0.5, 0.5) if kf == "plane" else rng.uniform(0.05, 0.6))
     elif bound == "a":
         value = float(rng.uniform(0.1, np.pi - 0.1))
-    target = _pose(rng, 0.3) if type_ == "transform" else None
-    spec = ConstraintSpec(0, "c0", geometries, type_, bool(rng.integers(2)), _feat(kf, rng),
-                          _feat(kc, rng), 0, 1, value=value, target=target)
-    T_fixed, T0 = _pose(rng), _pose(rng)
+    target = random_pose(rng, 0.3) if type_ == "transform" else None
+    flip = bool(rng.integers(2))
+    f, c = random_feature(kf, rng), random_feature(kc, rng)
+    spec = ConstraintSpec(0, "c0", geometries, type_, flip, f, c, 0, 1, value=value, target=target)
+    T_fixed, T0 = random_pose(rng), random_pose(rng)
     # restarts guard against the occasional local minimum of a local optimiser
     problem = _problem([spec], T_fixed, T0, {"restarts": 3, "max-time": 0.5})
     exact = solve_exact(problem).objects[1].T_world_object
@@ -204,7 +185,7 @@ def _plane_and_point(priorities: tuple[int, int], rng: np.random.Generator) -> P
     near = ConstraintSpec(1, "near the lamp", "point_point", "distance", False,
                           feature("point", [0.2, -0.1, 1.0]), feature("point", [0, 0, 0]), 0, 1,
                           priority=priorities[1], value=0.5)
-    return _problem([plane, near], np.eye(4), _pose(rng, 0.5))
+    return _problem([plane, near], np.eye(4), random_pose(rng, 0.5))
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
@@ -302,7 +283,7 @@ def test_redundant_and_two_moving_objects() -> None:
                            feature("plane", [0, 0, 0], [0, 0, -1.0]), 0, 1)
     chain = ConstraintSpec(2, "c2", "point_point", "coincident", False,
                            feature("point", [0.1, 0, 0]), feature("point", [0, 0, 0]), 1, 2)
-    objs = {i: ObjectSpec(i, f"o{i}", np.eye(4) if i == 0 else _pose(rng), i == 0)
+    objs = {i: ObjectSpec(i, f"o{i}", np.eye(4) if i == 0 else random_pose(rng), i == 0)
             for i in range(3)}
     problem = Problem(objs, (coinc, coinc._replace(index=1, name="c1"), chain), 0, "quaternions")
     sol = solve(problem)
