@@ -41,6 +41,6 @@ def solve_task(
         from cstr.solver.iterative import solve as solve_iterative
 
         return solve_iterative(problem, solver=name, seed=seed)
-    from cstr.solver.errors import UnsupportedCombination
+    from cstr.solver.errors import UnsupportedSolver
 
-    raise UnsupportedCombination([], f"the '{name}' solver is not available yet")
+    raise UnsupportedSolver(name, ("exact", "quaternions", "axis-angles"))

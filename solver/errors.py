@@ -17,6 +17,7 @@ __all__ = [
     "InconsistentConstraints",
     "UnsupportedCombination",
     "UnorderableObjects",
+    "UnsupportedSolver",
 ]
 
 
@@ -98,4 +99,18 @@ class UnorderableObjects(NoSolution):
             "the exact solver cannot order objects "
             + ", ".join(self.objects)
             + ": their constraints form a cycle (use the 'hybrid' solver)"
+        )
+
+
+class UnsupportedSolver(NoSolution):
+    """The task asks for a solver that cstr does not have yet."""
+
+    status = "unsupported"
+
+    def __init__(self, name: str, available: tuple[str, ...]) -> None:
+        self.name = name
+        self.available = available
+        super().__init__(
+            f"the '{name}' solver is not available yet; use "
+            + ", ".join(f"'{a}'" for a in available)
         )
