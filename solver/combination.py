@@ -667,7 +667,6 @@ _AFFINE = (Point, Line, Plane)
 
 TRANSLATION_RULES: Mapping[tuple[type, type], Callable] = MappingProxyType(
     {
-        **{(a, b): intersect_affine for a in _AFFINE for b in _AFFINE if Point not in (a, b)},
         (Plane, Sphere): _plane_sphere,
         (Sphere, Plane): _swap(_plane_sphere),
         (Plane, Cylinder): _plane_cylinder_any,
@@ -688,8 +687,9 @@ TRANSLATION_RULES: Mapping[tuple[type, type], Callable] = MappingProxyType(
         (Sphere, Sphere): _sphere_sphere,
     }
 )
-"""(type of current manifold, type of next) -> rule; Point and PointSet are handled
-generically (membership tests), identical curved shapes are redundant."""
+"""(type of current manifold, type of curved next) -> rule. Affine parts never get
+here (they are accumulated first); Point, PointSet and Union are handled generically
+(membership tests, member by member), identical curved shapes are redundant."""
 
 
 def _distribute(m1: TranslationManifold, m2: TranslationManifold):
