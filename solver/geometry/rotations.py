@@ -56,8 +56,11 @@ def normalize(v: np.ndarray) -> np.ndarray:
     """Unit vectors along ``v``: (..., 3) -> (..., 3). Zero vectors stay zero."""
     v = np.asarray(v, dtype=float)
     if v.ndim == 1:
-        n1 = math.sqrt(float(v @ v))
-        return v / n1 if n1 > DEGENERATE_NORM else np.zeros(3)
+        x, y, z = v.tolist()
+        n1 = math.sqrt(x * x + y * y + z * z)
+        if n1 <= DEGENERATE_NORM:
+            return np.zeros(3)
+        return np.array((x / n1, y / n1, z / n1))
     n = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
     return np.divide(v, n, out=np.zeros_like(v), where=n > DEGENERATE_NORM)
 
