@@ -665,7 +665,7 @@ def _swap(rule: Callable) -> Callable:
 
 _AFFINE = (Point, Line, Plane)
 
-TRANSLATION_RULES: Mapping[tuple[type, type], Callable] = MappingProxyType(
+TRANSLATION_RULES: Mapping[tuple[type, type], TransRule] = MappingProxyType(
     {
         (Plane, Sphere): _plane_sphere,
         (Sphere, Plane): _swap(_plane_sphere),
