@@ -18,6 +18,10 @@ __all__ = [
     "UnsupportedCombination",
     "UnorderableObjects",
     "UnsupportedSolver",
+    "UnknownName",
+    "UnknownRobot",
+    "UnknownTool",
+    "UnknownFrame",
 ]
 
 
@@ -114,3 +118,35 @@ class UnsupportedSolver(NoSolution):
             f"the '{name}' solver is not available yet; use "
             + ", ".join(f"'{a}'" for a in available)
         )
+
+
+class UnknownName(InputError):
+    """A name (robot, tool, frame, ...) that is not among the available ones."""
+
+    kind = "name"
+
+    def __init__(self, name: str, available: Sequence[str], where: str = "") -> None:
+        self.name = name
+        self.available = tuple(available)
+        prefix = f"{where}: " if where else ""
+        super().__init__(
+            f"{prefix}unknown {self.kind} '{name}'; available: " + ", ".join(self.available)
+        )
+
+
+class UnknownRobot(UnknownName):
+    """A robot model name that cstr does not ship."""
+
+    kind = "robot"
+
+
+class UnknownTool(UnknownName):
+    """A tool name that is not in robots/tools/."""
+
+    kind = "tool"
+
+
+class UnknownFrame(UnknownName):
+    """A frame (link, joint or tool feature) name that the robot or tool does not have."""
+
+    kind = "frame"

@@ -1,0 +1,1 @@
+"""Robots: pinocchio models, kinematics, tools, collision distances and IK (thesis 2.5, 3.5.2)."""
