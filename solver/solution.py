@@ -17,6 +17,8 @@ __all__ = [
     "ObjectSolution",
     "ConstraintReport",
     "Solution",
+    "RobotSolution",
+    "EnvironmentReport",
 ]
 
 
@@ -75,6 +77,33 @@ class ConstraintReport(NamedTuple):
     message: str | None = None
 
 
+class RobotSolution(NamedTuple):
+    """One robot of the task after solving: its configuration (rad or m, model joint order)."""
+
+    name: str
+    model: str
+    joints: tuple[str, ...]
+    configuration: np.ndarray
+    start: np.ndarray
+
+
+class EnvironmentReport(NamedTuple):
+    """How one environment constraint or goal holds (thesis Table 2.6).
+
+    ``value`` is the term's own measure (least distance in m, manipulability,
+    largest speed share, goal value); ``residual`` its violation (0 inside
+    bounds, and always 0 for goals).
+    """
+
+    index: int
+    name: str
+    type: str
+    value: float
+    residual: float
+    satisfied: bool
+    message: str | None = None
+
+
 class Solution(NamedTuple):
     """The outcome of a solve.
 
@@ -90,3 +119,5 @@ class Solution(NamedTuple):
     dof: int
     message: str | None
     timing: Mapping[str, float]
+    robots: tuple[RobotSolution, ...] = ()
+    environment: tuple[EnvironmentReport, ...] = ()
