@@ -16,12 +16,11 @@ carries each problem's own location so the loader can name the exact key.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
-from typing import Annotated, Any, Literal
+from collections.abc import Iterable
+from typing import Any, Literal
 
 from pydantic import (
     BaseModel,
-    BeforeValidator,
     ConfigDict,
     Field,
     ValidationInfo,
@@ -30,7 +29,17 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
+from cstr.schemas.fields import (
+    IDENTITY,
+    ISSUES_ERROR,
+    RIGID_TOL,
+    ZERO_VECTOR_TOL,
+    Mat4,
+    Vec3,
+    fail,
+)
 from cstr.schemas.names import SOLVER_NAMES
+from cstr.schemas.robots import EnvironmentConstraint, Obstacle, RobotEntry
 from cstr.solver.catalogue import (
     CONSTRAINT_TYPES,
     FEATURE_KEYS,
@@ -55,128 +64,6 @@ __all__ = [
     "Task",
     "feature_key_names",
 ]
-
-RIGID_TOL = 1e-6
-"""Largest deviation of a pose's rotation block from orthonormal (|R^T R - I|, |det R - 1|),
-and of its last row from ``[0, 0, 0, 1]``."""
-
-ZERO_VECTOR_TOL = 1e-12
-"""A direction or normal whose length is at most this is treated as the zero vector."""
-
-IDENTITY: tuple[tuple[float, float, float, float], ...] = (
-    (1.0, 0.0, 0.0, 0.0),
-    (0.0, 1.0, 0.0, 0.0),
-    (0.0, 0.0, 1.0, 0.0),
-    (0.0, 0.0, 0.0, 1.0),
-)
-"""The identity pose, the default ``transformation`` of an object."""
-
-ISSUES_ERROR = "cstr_issues"
-"""Pydantic error type of :func:`_fail`; its context ``issues`` holds ``(loc, message)`` pairs."""
-
-
-def _fail(issues: Sequence[tuple[tuple[str | int, ...], str]]) -> None:
-    """Raise one pydantic error that carries several located problems.
-
-    Args:
-        issues: ``(loc, message)`` pairs; ``loc`` is relative to the model being
-            validated, in file keys (aliases), e.g. ``("fixed", "radius")``.
-    """
-    summary = "; ".join(
-        ".".join(str(part) for part in loc) + ": " + message if loc else message
-        for loc, message in issues
-    )
-    raise PydanticCustomError(ISSUES_ERROR, "{summary}", {"summary": summary, "issues": issues})
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-def _as_vec3(value: object) -> object:
-    """Check that ``value`` is 3 finite numbers and return it as a float tuple."""
-    if (
-        not isinstance(value, (list, tuple))
-        or len(value) != 3
-        or not all(_is_number(x) and math.isfinite(x) for x in value)
-    ):
-        raise PydanticCustomError(
-            "vec3", "expected 3 finite numbers, got {got}", {"got": _brief(value)}
-        )
-    return tuple(float(x) for x in value)
-
-
-def _as_mat4(value: object) -> object:
-    """Check that ``value`` is a rigid 4x4 pose (rows of numbers) and return it as tuples."""
-    if (
-        not isinstance(value, (list, tuple))
-        or len(value) != 4
-        or not all(isinstance(row, (list, tuple)) and len(row) == 4 for row in value)
-        or not all(_is_number(x) and math.isfinite(x) for row in value for x in row)
-    ):
-        raise PydanticCustomError(
-            "mat4",
-            "expected a 4x4 matrix: 4 rows of 4 finite numbers, got {got}",
-            {"got": _brief(value)},
-        )
-    m = tuple(tuple(float(x) for x in row) for row in value)
-    last_dev = max(abs(m[3][j] - (1.0 if j == 3 else 0.0)) for j in range(4))
-    if last_dev > RIGID_TOL:
-        raise PydanticCustomError(
-            "mat4_rigid",
-            "the last row of a pose must be [0, 0, 0, 1], got {row}",
-            {"row": str(list(m[3]))},
-        )
-    # Orthonormality: every entry of R^T R must match the identity.
-    ortho_dev = max(
-        abs(sum(m[k][i] * m[k][j] for k in range(3)) - (1.0 if i == j else 0.0))
-        for i in range(3)
-        for j in range(3)
-    )
-    if ortho_dev > RIGID_TOL:
-        raise PydanticCustomError(
-            "mat4_rigid",
-            "the rotation block (first 3 rows and columns) is not orthonormal: R^T R differs "
-            "from the identity by {dev} (tolerance {tol}; give rotation entries to at "
-            "least 7 significant digits)",
-            {"dev": f"{ortho_dev:.1e}", "tol": f"{RIGID_TOL:.0e}"},
-        )
-    det = (
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    )
-    if abs(det - 1.0) > RIGID_TOL:
-        raise PydanticCustomError(
-            "mat4_rigid",
-            "the rotation block has determinant {det}, expected +1 (a reflection is not a pose)",
-            {"det": f"{det:.6g}"},
-        )
-    return m
-
-
-def _brief(value: object, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-Vec3 = Annotated[tuple[float, float, float], BeforeValidator(_as_vec3)]
-"""Three finite numbers (a point or a direction in metres / unitless)."""
-
-Mat4 = Annotated[
-    tuple[
-        tuple[float, float, float, float],
-        tuple[float, float, float, float],
-        tuple[float, float, float, float],
-        tuple[float, float, float, float],
-    ],
-    BeforeValidator(_as_mat4),
-    Field(
-        description="A rigid 4x4 homogeneous transformation, row-major: orthonormal rotation "
-        "block with determinant +1 and last row [0, 0, 0, 1]."
-    ),
-]
-"""A rigid 4x4 homogeneous pose as 4 rows of 4 floats (checked within :data:`RIGID_TOL`)."""
 
 SolverName = Literal[SOLVER_NAMES]  # type: ignore[valid-type]
 """The solvers a task may name."""
@@ -216,6 +103,9 @@ class Feature(BaseModel):
     """Height of a cylinder, centred on ``point`` (m); unbounded when absent."""
     transformation: Mat4 | None = None
     """Pose of a frame feature relative to its object."""
+    feature: str | None = None
+    """A named feature of the tool bound to this object (``robots[].tools[]``), e.g.
+    ``"tcp"``; it replaces the coordinate keys (extension)."""
 
     @field_validator("normal", "direction")
     @classmethod
@@ -229,7 +119,7 @@ class Feature(BaseModel):
         return {
             info.alias or name
             for name, info in type(self).model_fields.items()
-            if name != "pose_index" and getattr(self, name) is not None
+            if name not in ("pose_index", "feature") and getattr(self, name) is not None
         }
 
 
@@ -330,6 +220,12 @@ class Constraint(BaseModel):
             keys = FEATURE_KEYS[kind]
             given = feature.given_keys()
             expected = _names(feature_key_names(kind))
+            if feature.feature is not None:
+                issues.extend(
+                    ((side, key), f"give either 'feature' or '{key}', not both")
+                    for key in sorted(given)
+                )
+                continue
             for key in sorted(keys.required - given):
                 issues.append(((side, key), f"missing key '{key}' (a {kind} has: {expected})"))
             for key in sorted(given - keys.required - keys.optional):
@@ -338,7 +234,7 @@ class Constraint(BaseModel):
                 )
         issues.extend(self._bounds_issues())
         if issues:
-            _fail(issues)
+            fail(issues)
         return self
 
     def _bounds_issues(self) -> list[tuple[tuple[str | int, ...], str]]:
@@ -405,6 +301,9 @@ class ObjectPose(BaseModel):
     """A mesh file (STL, OBJ, PLY, ...), relative to the task file's folder."""
     transformation: Mat4 = IDENTITY
     """Starting pose of the object in the world frame."""
+    attached_to: int | None = Field(default=None, alias="attachedTo")
+    """Id of a tool-bound object that holds this one (a grasped object); it keeps its start
+    pose relative to the tool (extension)."""
 
 
 class SolverParams(BaseModel):
@@ -463,6 +362,12 @@ class Task(BaseModel):
     """The constraints to satisfy (at least one)."""
     solver_params: SolverParams = Field(default_factory=SolverParams, alias="solver-params")
     """Parameters of the iterative solvers."""
+    robots: list[RobotEntry] = Field(default_factory=list)
+    """Robots of the scene and the tools they carry (extension, README "Robots")."""
+    obstacles: list[Obstacle] = Field(default_factory=list)
+    """Shapes the robots keep away from (extension)."""
+    environment: list[EnvironmentConstraint] = Field(default_factory=list)
+    """Robot and workcell constraints and goals, thesis Table 2.6 (extension)."""
     meta: dict[str, Any] | None = None
     """Free-form data for the user; the only place unknown keys are allowed."""
 
@@ -521,6 +426,97 @@ class Task(BaseModel):
             issues.append(
                 (("fixedPoseId",), f"no object with id {self.fixed_pose_id} (objects: {listed})")
             )
+        issues.extend(self._scene_issues(first_seen))
         if issues:
-            _fail(issues)
+            fail(issues)
         return self
+
+    def bound_objects(self) -> dict[int, tuple[int, int]]:
+        """Object id -> (robot index, tool index) of every tool-bound object."""
+        return {
+            mount.pose_id: (r, t)
+            for r, robot in enumerate(self.robots)
+            for t, mount in enumerate(robot.tools)
+        }
+
+    def _scene_issues(self, first_seen: dict[int, int]) -> list[tuple[tuple[str | int, ...], str]]:
+        """Cross-checks of robots, tools, attached objects, obstacles and environment entries."""
+        issues: list[tuple[tuple[str | int, ...], str]] = []
+        ids = [obj.id for obj in self.objects]
+        listed = _names(str(i) for i in dict.fromkeys(ids))
+        robot_names: dict[str, int] = {}
+        bound: dict[int, tuple[int, int]] = {}
+        for r, robot in enumerate(self.robots):
+            if robot.name in robot_names:
+                issues.append((("robots", r, "name"), f"duplicate robot name '{robot.name}'"))
+            robot_names.setdefault(robot.name, r)
+            for t, mount in enumerate(robot.tools):
+                loc: tuple[str | int, ...] = ("robots", r, "tools", t, "poseId")
+                if mount.pose_id not in ids:
+                    issues.append((loc, f"no object with id {mount.pose_id} (objects: {listed})"))
+                elif mount.pose_id in bound:
+                    issues.append((loc, f"object {mount.pose_id} is bound to two tools"))
+                elif mount.pose_id == self.fixed_pose_id:
+                    issues.append(
+                        (loc, f"object {mount.pose_id} is the fixed object; a tool moves")
+                    )
+                bound.setdefault(mount.pose_id, (r, t))
+        for i, obj in enumerate(self.object_poses):
+            if obj.id in bound and "transformation" in obj.model_fields_set:
+                issues.append(
+                    (
+                        ("objectPoses", i, "transformation"),
+                        f"object {obj.id} is a robot's tool: its pose follows from the robot's "
+                        "start configuration; remove 'transformation'",
+                    )
+                )
+            if obj.attached_to is None:
+                continue
+            loc = ("objectPoses", i, "attachedTo")
+            if obj.attached_to not in bound:
+                tools = _names(str(k) for k in bound) or "none"
+                issues.append(
+                    (loc, f"object {obj.attached_to} is not bound to a tool (tools: {tools})")
+                )
+            elif obj.id in bound or obj.id == self.fixed_pose_id:
+                issues.append((loc, f"object {obj.id} cannot be attached: it is a tool or fixed"))
+        for c, entry in enumerate(self.constraints):
+            for side, feat in (("fixed", entry.fixed), ("constrained", entry.constrained)):
+                if feat.feature is not None and feat.pose_index not in bound:
+                    issues.append(
+                        (
+                            ("constraints", c, side, "feature"),
+                            f"object {feat.pose_index} is not bound to a tool, so it has no "
+                            "named features; give its coordinates",
+                        )
+                    )
+        seen_obstacles: set[str] = set()
+        for o, obstacle in enumerate(self.obstacles):
+            if obstacle.name in seen_obstacles:
+                issues.append((("obstacles", o, "name"), f"duplicate obstacle '{obstacle.name}'"))
+            seen_obstacles.add(obstacle.name)
+        robots = _names(robot_names) or "none"
+        for e, env in enumerate(self.environment):
+            if env.robot is None:
+                if len(self.robots) != 1:
+                    issues.append(
+                        (
+                            ("environment", e, "robot"),
+                            f"missing key 'robot': required unless the task has exactly one "
+                            f"robot (robots: {robots})",
+                        )
+                    )
+            elif env.robot not in robot_names:
+                issues.append(
+                    (("environment", e, "robot"), f"no robot '{env.robot}' (robots: {robots})")
+                )
+            for k, name in enumerate(env.obstacles or ()):
+                if name not in seen_obstacles:
+                    issues.append(
+                        (
+                            ("environment", e, "obstacles", k),
+                            f"no obstacle '{name}' (obstacles: "
+                            f"{_names(sorted(seen_obstacles)) or 'none'})",
+                        )
+                    )
+        return issues

@@ -6,6 +6,7 @@ everything downstream works on the NamedTuples defined here.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -19,6 +20,7 @@ if TYPE_CHECKING:
     from cstr.schemas.task import Constraint as ConstraintModel
     from cstr.schemas.task import Feature as FeatureModel
     from cstr.schemas.task import Task
+    from cstr.solver.robot.scene import Scene
 
 __all__ = ["ObjectSpec", "ConstraintSpec", "Problem", "build_problem"]
 
@@ -75,7 +77,9 @@ class Problem(NamedTuple):
     params: dict[str, Any] | None = None
 
 
-def _feature(kind: str, f: FeatureModel) -> Feature:
+def _feature(kind: str, f: FeatureModel, named: Mapping[int, Mapping[str, Feature]]) -> Feature:
+    if f.feature is not None:  # a tool's named feature, in the tool (= object) frame
+        return named[f.pose_index][f.feature]
     key = DIRECTED_KEY[kind]
     axis = None if key is None else getattr(f, key)
     return feature(
@@ -88,7 +92,9 @@ def _feature(kind: str, f: FeatureModel) -> Feature:
     )
 
 
-def _constraint(index: int, c: ConstraintModel) -> ConstraintSpec:
+def _constraint(
+    index: int, c: ConstraintModel, named: Mapping[int, Mapping[str, Feature]]
+) -> ConstraintSpec:
     pair = split_geometries(c.geometries)
     assert pair is not None  # validated by the schema
     return ConstraintSpec(
@@ -97,8 +103,8 @@ def _constraint(index: int, c: ConstraintModel) -> ConstraintSpec:
         geometries=c.geometries,
         type=c.type,
         flip=c.flip,
-        fixed=_feature(pair[0], c.fixed),
-        constrained=_feature(pair[1], c.constrained),
+        fixed=_feature(pair[0], c.fixed, named),
+        constrained=_feature(pair[1], c.constrained, named),
         fixed_object=c.fixed.pose_index,
         constrained_object=c.constrained.pose_index,
         priority=c.priority,
@@ -109,22 +115,30 @@ def _constraint(index: int, c: ConstraintModel) -> ConstraintSpec:
     )
 
 
-def build_problem(task: Task, task_file: Path | None = None) -> Problem:
+def build_problem(task: Task, task_file: Path | None = None, scene: Scene | None = None) -> Problem:
     """Turn a validated task model into a :class:`Problem`.
 
     Objects implied only by a ``poseIndex`` (no ``objectPoses``) start at the
-    identity. A task with a single object has it fixed.
+    identity. A task with a single object has it fixed. With a ``scene``
+    (:func:`cstr.solver.robot.scene.build_scene`), tool-bound and grasped
+    objects start where the robots' start configurations put them, and named
+    tool features are resolved.
     """
     objects = {
         o.id: ObjectSpec(o.id, o.name, np.asarray(o.transformation, dtype=float), False, o.file)
         for o in task.objects
     }
+    named: Mapping[int, Mapping[str, Feature]] = {}
+    if scene is not None and scene.robots:
+        for obj, T in scene.object_poses(scene.start).items():
+            objects[obj] = objects[obj]._replace(T_world_object=T)
+        named = scene.tool_features
     fixed_id = task.fixed_pose_id if task.fixed_pose_id is not None else next(iter(objects))
     objects[fixed_id] = objects[fixed_id]._replace(fixed=True)
     params = task.solver_params
     return Problem(
         objects=objects,
-        constraints=tuple(_constraint(i, c) for i, c in enumerate(task.constraints)),
+        constraints=tuple(_constraint(i, c, named) for i, c in enumerate(task.constraints)),
         fixed_id=fixed_id,
         solver=task.solver,
         constraint_tol=params.constraint_tol,
