@@ -31,6 +31,9 @@ def test_task_schema_lists_catalogue_pairs_and_file_keys() -> None:
         "objectPoses",
         "constraints",
         "solver-params",
+        "robots",
+        "obstacles",
+        "environment",
         "meta",
     }
     constraint = schema["$defs"]["Constraint"]
