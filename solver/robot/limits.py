@@ -80,7 +80,7 @@ class JointLimits(_Box):
         lo = _vector(model.lowerPositionLimit if lower is None else lower, n, "lower")
         hi = _vector(model.upperPositionLimit if upper is None else upper, n, "upper")
         if np.any(lo > hi):
-            bad = [model.names[j + 1] for j in np.flatnonzero(lo > hi)]
+            bad = [model.names[int(j) + 1] for j in np.flatnonzero(lo > hi)]
             raise InputError("joint lower limit above upper limit for " + ", ".join(bad))
         super().__init__(kinematics, lo, hi)
         self.name = name
@@ -121,7 +121,7 @@ class JointVelocityLimits(_Box):
         default = kinematics.model.velocityLimit
         speed = _vector(default if velocity is None else velocity, n, "velocity")
         if np.any(~(speed > 0)):
-            bad = [kinematics.model.names[j + 1] for j in np.flatnonzero(~(speed > 0))]
+            bad = [kinematics.model.names[int(j) + 1] for j in np.flatnonzero(~(speed > 0))]
             raise InputError("joint speed limits must be positive; not for " + ", ".join(bad))
         self.limits = JointLimits(kinematics) if limits is None else limits
         self.velocity = speed
@@ -137,7 +137,7 @@ class JointVelocityLimits(_Box):
         lo = np.maximum(self.limits.lower, q_prev - step)
         hi = np.minimum(self.limits.upper, q_prev + step)
         if np.any(lo > hi):
-            bad = [self.kinematics.model.names[j + 1] for j in np.flatnonzero(lo > hi)]
+            bad = [self.kinematics.model.names[int(j) + 1] for j in np.flatnonzero(lo > hi)]
             raise InputError(
                 "previous configuration is outside the joint limits by more than one "
                 "control period of motion for " + ", ".join(bad)

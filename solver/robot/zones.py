@@ -153,7 +153,7 @@ class WholeBodyZones(Term):
         if not velocity >= 0:
             raise InputError(f"global speed limit must be >= 0, got {velocity}")
         self.kinematics = kinematics
-        self.frames = np.array([kinematics.frame_id(p.frame) for p in points], dtype=int)
+        self.frames = [kinematics.frame_id(p.frame) for p in points]
         self.offsets = np.array([np.asarray(p.offset, dtype=float).reshape(3) for p in points])
         self.zones = tuple(zones)
         self.velocity = float(velocity)
