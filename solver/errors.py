@@ -150,3 +150,12 @@ class UnknownFrame(UnknownName):
     """A frame (link, joint or tool feature) name that the robot or tool does not have."""
 
     kind = "frame"
+
+
+class UnknownFeature(UnknownFrame):
+    """A feature name that a tool does not have (an :class:`UnknownFrame` of a tool)."""
+
+    kind = "feature"
+
+
+__all__ += ["UnknownFeature"]
