@@ -1,4 +1,4 @@
-"""Collision distances on convex hulls (thesis eq. 2.3, Section 2.5): hulls, closed forms, gradient."""
+"""Collision distances on convex hulls (thesis eq. 2.3, Section 2.5)."""
 
 from __future__ import annotations
 
@@ -288,9 +288,8 @@ def _check_gradient(checker: RobotCollision, model: pin.Model, q: np.ndarray) ->
     for k in range(model.nv):
         dq = np.zeros(model.nv)
         dq[k] = eps
-        numeric[:, k] = (checker.distances(q + dq).distance - checker.distances(q - dq).distance) / (
-            2 * eps
-        )
+        up, down = checker.distances(q + dq), checker.distances(q - dq)
+        numeric[:, k] = (up.distance - down.distance) / (2 * eps)
     keep = d.distance > 1e-3  # unique witness points away from contact
     np.testing.assert_allclose(G[keep], numeric[keep], atol=1e-6)
     return int(keep.sum())
@@ -310,7 +309,8 @@ def test_attached_shape_moves_with_its_frame(ur5):
     model, collision, _ = ur5
     rng = np.random.default_rng(7)
     centre = np.array([0.3, 0.3, 0.6])
-    checker = RobotCollision(model, collision, [Obstacle("ball", "sphere", (0.1,), _pose(t=centre))])
+    ball = Obstacle("ball", "sphere", (0.1,), _pose(t=centre))
+    checker = RobotCollision(model, collision, [ball])
     T_frame_shape = _pose(_random_rotation(rng), (0.0, 0.05, 0.12))
     checker.attach("tool0", coal.Sphere(0.04), T_frame_shape, "grasped")
     assert ("grasped", "ball") in checker.pairs

@@ -89,8 +89,7 @@ def disabled_pairs(srdf: str | Path) -> frozenset[frozenset[str]]:
     except ET.ParseError as exc:
         raise InputError(f"SRDF file {srdf} is not valid XML: {exc}") from exc
     return frozenset(
-        frozenset((e.get("link1", ""), e.get("link2", "")))
-        for e in root.iter("disable_collisions")
+        frozenset((e.get("link1", ""), e.get("link2", ""))) for e in root.iter("disable_collisions")
     )
 
 
