@@ -65,7 +65,9 @@ def solve(
     name = solver or loaded.task.solver
     result: dict[str, Any]
     try:
-        solution = solve_task(loaded.task, loaded.path, solver=solver, seed=seed)
+        solution = solve_task(
+            loaded.task, loaded.path, solver=solver, seed=seed, scene=loaded.scene
+        )
     except NoSolution as err:
         result = failure_to_dict(err, solver=name, task_file=task_file)
     else:

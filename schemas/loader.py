@@ -42,6 +42,8 @@ class LoadedTask(NamedTuple):
     task: Task
     path: Path
     warnings: tuple[ValidationIssue, ...]
+    scene: Any = None
+    """The robots and tools (:class:`cstr.solver.robot.scene.Scene`) when the task has robots."""
 
 
 def format_path(loc: Loc) -> str:
@@ -100,7 +102,12 @@ def load_task(path: str | os.PathLike[str], *, allow_outside_files: bool = False
     data = _parse_json(text, where)
     task = validate_task(data, where)
     warnings = _check_files(task, file, where, allow_outside_files)
-    return LoadedTask(task, file, warnings)
+    scene = None
+    if task.robots:  # names that need the robot and tool files (pinocchio: imported here only)
+        from cstr.solver.robot.scene import build_scene
+
+        scene = build_scene(task, where)
+    return LoadedTask(task, file, warnings, scene)
 
 
 def validate_task(data: Any, file: str = "<task>") -> Task:

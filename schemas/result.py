@@ -28,6 +28,8 @@ __all__ = [
     "ResultObject",
     "TotalNullspace",
     "ResultConstraint",
+    "ResultRobot",
+    "ResultEnvironment",
     "Result",
     "solution_to_dict",
     "failure_to_dict",
@@ -125,6 +127,45 @@ class ResultConstraint(BaseModel):
     """A note from the solver about this constraint."""
 
 
+class ResultRobot(BaseModel):
+    """One robot after solving: its joint configuration (extension)."""
+
+    model_config = _CONFIG
+
+    name: str
+    """The robot's name, as in the task."""
+    model: str
+    """The robot model."""
+    joints: list[str]
+    """Joint names, in configuration order."""
+    configuration: list[float]
+    """The solved joint positions (rad or m)."""
+    start: list[float]
+    """The start configuration (rad or m)."""
+
+
+class ResultEnvironment(BaseModel):
+    """How one environment constraint or goal holds (extension, thesis Table 2.6)."""
+
+    model_config = _CONFIG
+
+    index: int = Field(ge=0)
+    """Position of the entry in the task's ``environment`` list."""
+    name: str
+    """The entry's name (its own, or one the solver gave it)."""
+    type: str
+    """The entry's type (``collision``, ``manipulability``, ...)."""
+    value: float
+    """Its measure: least distance (m), manipulability, share of a speed limit used, or the
+    goal's value."""
+    residual: float
+    """Violation (m for distances, the term's units otherwise); 0 inside bounds and for goals."""
+    satisfied: bool
+    """Whether the residual is within tolerance."""
+    message: str | None = None
+    """A note from the solver about this entry."""
+
+
 class Result(BaseModel):
     """A whole result file (spec/task-format.md, "Result file")."""
 
@@ -146,6 +187,10 @@ class Result(BaseModel):
     """One entry per constraint of the task, in task order."""
     timing: dict[str, float] = Field(default_factory=dict)
     """Durations in ms, e.g. ``solve_ms``."""
+    robots: list[ResultRobot] | None = None
+    """Each robot's solved configuration, for tasks with robots."""
+    environment: list[ResultEnvironment] | None = None
+    """One entry per ``environment`` entry of the task, for tasks with robots."""
 
 
 def _jsonable(value: Any) -> Any:
@@ -221,6 +266,29 @@ def solution_to_dict(solution: Solution, task_file: str | os.PathLike[str]) -> d
         constraints.append(item)
     out["constraints"] = constraints
     out["timing"] = {str(k): float(v) for k, v in solution.timing.items()}
+    if solution.robots:
+        out["robots"] = [
+            {
+                "name": r.name,
+                "model": r.model,
+                "joints": list(r.joints),
+                "configuration": [float(v) for v in r.configuration],
+                "start": [float(v) for v in r.start],
+            }
+            for r in solution.robots
+        ]
+        out["environment"] = [
+            {
+                "index": int(e.index),
+                "name": e.name,
+                "type": e.type,
+                "value": float(e.value),
+                "residual": float(e.residual),
+                "satisfied": bool(e.satisfied),
+                **({"message": e.message} if e.message else {}),
+            }
+            for e in solution.environment
+        ]
     return out
 
 

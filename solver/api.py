@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from cstr.solver.solution import Solution
 
@@ -19,6 +19,7 @@ def solve_task(
     *,
     solver: str | None = None,
     seed: int | None = None,
+    scene: Any = None,
 ) -> Solution:
     """Solve ``task`` with ``solver`` (default: the task's own ``solver`` field).
 
@@ -32,6 +33,8 @@ def solve_task(
     from cstr.solver.problem import build_problem
 
     name = solver or task.solver
+    if task.robots:
+        return _solve_with_robots(task, task_file, name, seed, scene)
     problem = build_problem(task, task_file)
     if name == "exact":
         from cstr.solver.exact import solve
@@ -44,3 +47,23 @@ def solve_task(
     from cstr.solver.errors import UnsupportedSolver
 
     raise UnsupportedSolver(name, ("exact", "quaternions", "axis-angles"))
+
+
+def _solve_with_robots(
+    task: Task, task_file: Path | None, name: str, seed: int | None, scene: Any
+) -> Solution:
+    """A task with robots: the iterative solver in configuration space (Section 3.5.2)."""
+    from cstr.solver.errors import UnsupportedSolver
+    from cstr.solver.problem import build_problem
+    from cstr.solver.robot.configuration import build_configuration_problem, solve
+    from cstr.solver.robot.scene import build_scene
+
+    if name not in ("quaternions", "axis-angles"):
+        raise UnsupportedSolver(name, ("quaternions", "axis-angles"), "for a task with robots")
+    if scene is None:
+        scene = build_scene(task, str(task_file or "<task>"))
+    problem = build_problem(task, task_file, scene)
+    cp = build_configuration_problem(
+        problem, scene, task.environment, task.obstacles, task_file
+    )
+    return solve(cp, solver=name, seed=seed)

@@ -111,11 +111,12 @@ class UnsupportedSolver(NoSolution):
 
     status = "unsupported"
 
-    def __init__(self, name: str, available: tuple[str, ...]) -> None:
+    def __init__(self, name: str, available: tuple[str, ...], context: str = "") -> None:
         self.name = name
         self.available = available
+        where = f" {context}" if context else ""
         super().__init__(
-            f"the '{name}' solver is not available yet; use "
+            f"the '{name}' solver is not available{where} yet; use "
             + ", ".join(f"'{a}'" for a in available)
         )
 

@@ -43,6 +43,7 @@ class Mount(NamedTuple):
     flange: str
     T_flange_tool: np.ndarray
     tool: Tool | None
+    tool_frame_id: int = -1
 
 
 class SceneRobot(NamedTuple):
@@ -186,7 +187,8 @@ def build_scene(task: Task, file: str | Path = "<task>") -> Scene:
                 issues.append(
                     ValidationIssue(f"{where}.parameters", "parameters need a 'tool' to apply to")
                 )
-            m = Mount(r, mount.pose_id, frame_id, flange, T_flange_tool, tool)
+            tool_frame = _add_tool_frame(robot, frame_id, T_flange_tool, f"tool_{mount.pose_id}")
+            m = Mount(r, mount.pose_id, frame_id, flange, T_flange_tool, tool, tool_frame)
             mounts.append(m)
             bound[mount.pose_id] = m
         robots.append(SceneRobot(entry.name, entry.model, robot, start, offset, tuple(mounts)))
@@ -201,6 +203,24 @@ def build_scene(task: Task, file: str | Path = "<task>") -> Scene:
     if issues:
         raise InvalidTask(str(file), issues)
     return scene
+
+
+def _add_tool_frame(robot: Robot, parent: int, T_parent_tool: np.ndarray, name: str) -> int:
+    """Add the tool frame to the robot's model (so FK, Jacobians and terms can name it).
+
+    The robot's ``data`` is made anew to match the model's frames.
+    """
+    import pinocchio as pin
+
+    model = robot.model
+    if model.existFrame(name):
+        return int(model.getFrameId(name))
+    f = model.frames[parent]
+    T = np.asarray(T_parent_tool, dtype=float)
+    placement = f.placement * pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
+    fid = model.addFrame(pin.Frame(name, f.parentJoint, parent, placement, pin.FrameType.OP_FRAME))
+    object.__setattr__(robot, "data", model.createData())  # Robot is a frozen dataclass
+    return int(fid)
 
 
 def _unknown(err: UnknownName) -> str:
@@ -345,7 +365,6 @@ def frame_ref(scene: Scene, robot: int, name: str | None) -> FrameRef:
         else:
             mount = scene.bound[int(name)]
         if mount is not None:
-            label = f"tool {mount.object_id}"
-            return FrameRef(robot, mount.frame_id, mount.T_flange_tool, label)
+            return FrameRef(robot, mount.tool_frame_id, np.eye(4), f"tool {mount.object_id}")
         name = entry.robot.flanges[0]
     return FrameRef(robot, entry.robot.frame_id(name), np.eye(4), name)

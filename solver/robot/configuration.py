@@ -1,0 +1,883 @@
+"""The iterative solver in configuration space (thesis Section 3.5.2, eq. 3.8, Algorithm 2).
+
+The variables are the joint positions ``q`` of every robot of the scene
+(:mod:`cstr.solver.robot.scene`). Every constraint is a set of rows
+``lb <= g(q) <= ub`` with an analytic Jacobian:
+
+- **geometric constraints** between object features are the rows of the
+  operational-space model (:class:`cstr.solver.iterative.model.Model`),
+  evaluated at the object poses that ``q`` gives (tool frames ``FK(q)
+  T_flange_tool``, grasped objects with them, the other objects static) and
+  chained with the robots' Jacobians: ``dg/dq = dg/d(twist) . [J_v(o); J_w]``,
+  ``o`` the object's origin (eqs. 3.6-3.7 with the analytic Jacobian in place
+  of central differences);
+- **environment constraints** (Table 2.6): collision distances ``d >= d_min``
+  (eq. 2.3) from :mod:`cstr.solver.robot.collision`, Cartesian and whole-body
+  velocity limits, least manipulability; joint limits and joint velocity
+  limits are box bounds of ``q`` (eq. 2.4);
+- **goals**: closest joint configuration (eq. 3.8, the default goal),
+  smallest Cartesian motion, manipulability maximisation.
+
+Solving (NLopt SLSQP, COBYLA on request): a direct run minimises the goals
+subject to every constraint; when some constraint still fails, the priority
+levels run in turn (Algorithm 2): level ``i`` minimises the penalty (eq. 3.9)
+of its own rows subject to the higher levels, whose unmet bounds are frozen
+at the values they reached, and a final run minimises the goals within the
+frozen bounds. Several goals are minimised in priority order, each frozen at
+its optimum (plus a small slack) for the next, as the thesis freezes
+unbounded constraints. ``restarts`` adds runs from random configurations.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+
+from cstr.solver.geometry.rotations import matrix_to_rotvec
+from cstr.solver.iterative.model import Model
+from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
+from cstr.solver.iterative.solver import settings_from
+from cstr.solver.problem import Problem
+from cstr.solver.robot.kinematics import Kinematics
+from cstr.solver.robot.scene import Scene, frame_ref
+from cstr.solver.robot.terms import Objective, Term
+from cstr.solver.solution import (
+    ConstraintReport,
+    EnvironmentReport,
+    ObjectSolution,
+    RobotSolution,
+    Solution,
+)
+
+if TYPE_CHECKING:
+    from cstr.schemas.robots import EnvironmentConstraint, Obstacle
+
+__all__ = ["Row", "Goal", "ConfigurationProblem", "build_configuration_problem", "solve"]
+
+_GOAL_SLACK = 1e-6  # relative slack of a goal frozen at its optimum for the next goal
+_DEFAULT_MAX_TIME = 2.0  # s per NLopt run when the task does not set max-time
+_RANK_TOL = 1e-7
+
+
+class Row(NamedTuple):
+    """One constraint as the solver sees it: rows of ``g`` on the scene's joint vector.
+
+    Attributes:
+        name: constraint name.
+        kind: ``geometric`` or ``environment``.
+        index: position in the task's ``constraints`` or ``environment`` list.
+        type: constraint type (``coincident``, ``collision``, ...).
+        priority: 1 is the highest.
+        term: the rows ``lower <= g(q) <= upper``.
+        slope: (size,) row units per metre or radian of violation (for tolerances).
+        unit: ``m``, ``rad`` or the term's own unit, for messages.
+    """
+
+    name: str
+    kind: str
+    index: int
+    type: str
+    priority: int
+    term: Term
+    slope: np.ndarray
+    unit: str = "m"
+
+
+class Goal(NamedTuple):
+    """An objective to minimise, with its priority and where it came from (-1: default)."""
+
+    name: str
+    index: int
+    type: str
+    priority: int
+    objective: Objective
+
+
+class ConfigurationProblem(NamedTuple):
+    """Everything one configuration-space solve needs."""
+
+    scene: Scene
+    problem: Problem
+    rows: tuple[Row, ...]
+    goals: tuple[Goal, ...]
+    lower: np.ndarray  # (n,) box bounds of q: joint limits, margins, velocity limits
+    upper: np.ndarray
+    geometry: GeometricRows | None
+    collisions: tuple[Any, ...]
+
+
+# --- the scene's joint vector and the robots' terms -----------------------------------------
+
+
+class _OnRobot(Term):
+    """A term on one robot's joints, seen on the scene's joint vector."""
+
+    def __init__(self, term: Term, where: slice, n: int) -> None:
+        self.inner, self.where, self.n = term, where, n
+        self.name, self.size = term.name, term.size
+        self.lower, self.upper = term.lower, term.upper
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        return self.inner.value(q[self.where])
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        J = np.zeros((self.size, self.n))
+        J[:, self.where] = self.inner.jacobian(q[self.where])
+        return J
+
+
+class _ObjectiveOnRobot(Objective):
+    """An objective on one robot's joints, seen on the scene's joint vector."""
+
+    def __init__(self, objective: Objective, where: slice, n: int) -> None:
+        self.inner, self.where, self.n = objective, where, n
+        self.name = objective.name
+
+    def value(self, q: np.ndarray) -> float:
+        return float(self.inner.value(q[self.where]))
+
+    def gradient(self, q: np.ndarray) -> np.ndarray:
+        g = np.zeros(self.n)
+        g[self.where] = self.inner.gradient(q[self.where])
+        return g
+
+
+class GeometricRows:
+    """The geometric constraints' rows as functions of ``q`` (cached per configuration).
+
+    The operational-space model's variables for object ``k`` are the motion of
+    its origin and a rotation vector, both from its start pose; at any ``q``
+    they are computed from the poses the scene gives, so the model's rows and
+    twist Jacobian apply unchanged.
+    """
+
+    def __init__(self, problem: Problem, scene: Scene, kinematics: Sequence[Kinematics]) -> None:
+        self.problem, self.scene, self.kin = problem, scene, kinematics
+        self.model = Model(problem, PARAMETRISATIONS["axis-angles"])
+        self.param = self.model.param
+        K = len(self.model.moving)
+        self.R0 = self.model.R0[:K].copy()
+        self.t0 = np.stack([problem.objects[o].T_world_object[:3, 3] for o in self.model.moving])
+        self._key: bytes | None = None
+        self._G = np.zeros(self.model.n_rows)
+        self._J = np.zeros((self.model.n_rows, scene.n))
+        self._x = self.model.x0.copy()
+
+    def _object(self, obj: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """World pose (4, 4) of object ``obj`` and its twist Jacobian (6, n), None if static."""
+        scene = self.scene
+        holder, T_rel = obj, np.eye(4)
+        if obj in scene.attached:
+            holder, T_rel = scene.attached[obj]
+        mount = scene.bound.get(holder)
+        if mount is None:
+            return self.problem.objects[obj].T_world_object, None
+        entry = scene.robots[mount.robot]
+        kin = self.kin[mount.robot]
+        qr = q[entry.slice]
+        T_flange = kin.pose(qr, mount.frame_id)
+        J6 = kin.jacobian(qr, mount.frame_id)
+        T = T_flange @ mount.T_flange_tool @ T_rel
+        lever = T[:3, 3] - T_flange[:3, 3]
+        J = np.zeros((6, scene.n))
+        J[:3, entry.slice] = J6[:3] + np.cross(J6[3:].T, lever).T
+        J[3:, entry.slice] = J6[3:]
+        return T, J
+
+    def update(self, q: np.ndarray) -> None:
+        """Evaluate every row and its Jacobian at ``q`` (once per distinct ``q``)."""
+        key = q.tobytes()
+        if key == self._key:
+            return
+        model = self.model
+        K, bs = len(model.moving), model.block_size
+        x = np.empty(K * bs)
+        jac: list[np.ndarray | None] = []
+        for k, obj in enumerate(model.moving):
+            T, J = self._object(obj, q)
+            x[k * bs : k * bs + 3] = T[:3, 3] - self.t0[k]
+            x[k * bs + 3 : (k + 1) * bs] = self.param.from_rotvec(
+                matrix_to_rotvec(T[:3, :3] @ self.R0[k].T)
+            )
+            jac.append(J)
+        G, _ = model.evaluate(x, jacobian=False)
+        Jt = model.twist_jacobian(x)
+        Jq = np.zeros((model.n_rows, self.scene.n))
+        for k, J in enumerate(jac):
+            if J is not None:
+                Jq += Jt[:, 6 * k : 6 * k + 6] @ J
+        self._G, self._J, self._x, self._key = G, Jq, x, key
+
+    def rows(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """All rows ``g`` (M,) and ``dg/dq`` (M, n) at ``q``."""
+        self.update(q)
+        return self._G, self._J
+
+    def residuals(self, q: np.ndarray) -> np.ndarray:
+        """Each geometric constraint's violation (m or rad) at ``q``."""
+        self.update(q)
+        return self.model.residuals(self._x).values
+
+    def poses(self, q: np.ndarray) -> dict[int, np.ndarray]:
+        """World poses of every object of the problem at ``q``."""
+        out = {o: spec.T_world_object for o, spec in self.problem.objects.items()}
+        out.update(self.scene.object_poses(q))
+        return out
+
+
+class _GeometricTerm(Term):
+    """The rows of one geometric constraint (a view of :class:`GeometricRows`)."""
+
+    def __init__(self, rows: GeometricRows, index: int, name: str) -> None:
+        self.source = rows
+        self.rows_idx = rows.model.rows_of([index])
+        self.name, self.size = name, len(self.rows_idx)
+        self.lower = rows.model.lb[self.rows_idx].copy()
+        self.upper = rows.model.ub[self.rows_idx].copy()
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        return self.source.rows(q)[0][self.rows_idx]
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        return self.source.rows(q)[1][self.rows_idx]
+
+
+class _CollisionTerm(Term):
+    """Distances of a set of pairs, ``d >= d_min`` (eq. 2.3), with their gradient."""
+
+    def __init__(self, collision: Any, minimum: float, name: str, where: slice, n: int) -> None:
+        self.collision, self.where, self.n = collision, where, n
+        self.name = name
+        self.size = len(collision.pairs)
+        self.lower = np.full(self.size, float(minimum))
+        self.upper = np.full(self.size, np.inf)
+        self._key: bytes | None = None
+
+    def _update(self, q: np.ndarray) -> None:
+        key = q.tobytes()
+        if key != self._key:
+            qr = q[self.where]
+            d = self.collision.distances(qr)
+            self._d = d
+            self._J = self.collision.gradient(qr, d)
+            self._key = key
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        self._update(q)
+        return self._d.distance
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        self._update(q)
+        J = np.zeros((self.size, self.n))
+        J[:, self.where] = self._J
+        return J
+
+    def closest(self, q: np.ndarray) -> tuple[float, tuple[str, str] | None]:
+        """The least distance (m) and its pair at ``q``."""
+        self._update(q)
+        if not self.size:
+            return math.inf, None
+        i = int(np.argmin(self._d.distance))
+        return float(self._d.distance[i]), self._d.names[i]
+
+
+# --- building the problem -------------------------------------------------------------------
+
+
+def build_configuration_problem(
+    problem: Problem,
+    scene: Scene,
+    environment: Sequence[EnvironmentConstraint] = (),
+    obstacles: Sequence[Obstacle] = (),
+    task_file: Any = None,
+) -> ConfigurationProblem:
+    """Turn the geometric constraints and the environment entries into rows and goals.
+
+    Args:
+        problem: the task's objects and geometric constraints (start poses from the scene).
+        scene: robots and bound objects.
+        environment: the task's ``environment`` entries.
+        obstacles: the task's ``obstacles``.
+        task_file: the task file (mesh paths of obstacles are relative to its folder).
+    """
+    n = scene.n
+    kin = [Kinematics(r.robot.model) for r in scene.robots]
+    rows: list[Row] = []
+    geometry = None
+    if problem.constraints:
+        geometry = GeometricRows(problem, scene, kin)
+        model = geometry.model
+        units = _units(geometry)
+        for i, spec in enumerate(problem.constraints):
+            term = _GeometricTerm(geometry, i, spec.name)
+            slope = np.maximum(model.tol_ub[term.rows_idx], model.tol_lb[term.rows_idx])
+            rows.append(
+                Row(spec.name, "geometric", i, spec.type, spec.priority, term, slope, units[i])
+            )
+    lower, upper = scene.lower.copy(), scene.upper.copy()
+    goals: list[Goal] = []
+    collisions = []
+    coll_objects = _collision_models(scene, obstacles, task_file)
+    for e, env in enumerate(environment):
+        r = scene.robot_index(env.robot)
+        entry = scene.robots[r]
+        where, k = entry.slice, kin[r]
+        name = env.name or f"{env.type}{e}"
+        q0 = entry.start
+        if env.type == "jointLimits":
+            m = env.margin or 0.0
+            lower[where] = np.maximum(lower[where], entry.robot.lower + m)
+            upper[where] = np.minimum(upper[where], entry.robot.upper - m)
+        elif env.type == "jointVelocity":
+            v = (
+                np.asarray(env.max, dtype=float)
+                if env.max is not None
+                else (entry.robot.velocity * (env.scale or 1.0))
+            )
+            step = v * env.period
+            lower[where] = np.maximum(lower[where], q0 - step)
+            upper[where] = np.minimum(upper[where], q0 + step)
+        elif env.type == "cartesianVelocity":
+            from cstr.solver.robot.velocity import CartesianVelocityLimit
+
+            fid = _tool_frame(scene, r, env.frame, kin)
+            term = CartesianVelocityLimit(
+                k, fid, q0, env.period, linear=env.max, angular=env.max_angular, name=name
+            )
+            rows.append(_env_row(name, e, env, _OnRobot(term, where, n)))
+        elif env.type == "zones":
+            from cstr.solver.robot.zones import (
+                BoxZone,
+                MonitoredPoint,
+                SphereZone,
+                WholeBodyZones,
+                body_origins,
+            )
+
+            points = (
+                [MonitoredPoint(_tool_frame(scene, r, f, kin)) for f in env.frames]
+                if env.frames
+                else body_origins(k)
+            )
+            zones = []
+            for z, zone in enumerate(env.zones or ()):
+                T = np.asarray(zone.transformation, dtype=float)
+                label = zone.name or f"zone{z}"
+                if zone.shape == "sphere":
+                    zones.append(SphereZone(T[:3, 3], zone.radius, zone.max, label))
+                else:
+                    zones.append(BoxZone(T, 0.5 * np.asarray(zone.size), zone.max, label))
+            glob = float(env.max) if env.max is not None else math.inf
+            term = WholeBodyZones(k, points, zones, glob, q0, env.period, name=name)
+            rows.append(_env_row(name, e, env, _OnRobot(term, where, n)))
+        elif env.type in ("collision", "selfCollision"):
+            collision = coll_objects.build(r, env)
+            term = _CollisionTerm(collision, env.min, name, where, n)
+            collisions.append(term)
+            rows.append(_env_row(name, e, env, term))
+        elif env.type == "manipulability":
+            from cstr.solver.robot.manipulability import (
+                ManipulabilityObjective,
+                MinManipulability,
+            )
+
+            fid = _tool_frame(scene, r, env.frame, kin)
+            part = "position" if env.translation_only else "full"
+            if env.min is not None:
+                term = MinManipulability(k, fid, env.min, part=part, name=name)
+                rows.append(_env_row(name, e, env, _OnRobot(term, where, n)))
+            else:
+                obj = ManipulabilityObjective(k, fid, part=part, name=name)
+                goals.append(
+                    Goal(name, e, env.type, env.priority, _ObjectiveOnRobot(obj, where, n))
+                )
+        elif env.type == "closestConfiguration":
+            from cstr.solver.robot.objectives import ClosestConfiguration
+
+            ref = np.asarray(env.reference, dtype=float) if env.reference is not None else q0
+            obj = ClosestConfiguration(ref, env.weights, name=name)
+            goals.append(Goal(name, e, env.type, env.priority, _ObjectiveOnRobot(obj, where, n)))
+        elif env.type == "smallestMotion":
+            from cstr.solver.robot.objectives import SmallestCartesianMotion
+
+            fid = _tool_frame(scene, r, env.frame, kin)
+            w = 0.1 if env.rotation_weight is None else env.rotation_weight
+            obj = SmallestCartesianMotion(k, fid, k.pose(q0, fid), rotation_weight=w * w, name=name)
+            goals.append(Goal(name, e, env.type, env.priority, _ObjectiveOnRobot(obj, where, n)))
+    if not any(g.type == "closestConfiguration" for g in goals):
+        from cstr.solver.robot.objectives import ClosestConfiguration
+
+        # eq. (3.8): the nearest configuration, after every goal the task gives
+        lowest = max([g.priority for g in goals] + [0]) + 1
+        obj = ClosestConfiguration(scene.start)
+        goals.append(Goal("closest_configuration", -1, "closestConfiguration", lowest, obj))
+    lower = np.minimum(lower, upper)
+    return ConfigurationProblem(
+        scene, problem, tuple(rows), tuple(goals), lower, upper, geometry, tuple(collisions)
+    )
+
+
+def _units(geometry: GeometricRows) -> list[str]:
+    """The unit of each geometric constraint's residual (m or rad)."""
+    x0 = geometry.model.x0
+    return list(geometry.model.residuals(x0).units)
+
+
+def _env_row(name: str, index: int, env: EnvironmentConstraint, term: Term) -> Row:
+    unit = {"collision": "m", "selfCollision": "m"}.get(env.type, "")
+    slope = np.ones(term.size)
+    return Row(name, "environment", index, env.type, env.priority, term, slope, unit)
+
+
+def _tool_frame(scene: Scene, robot: int, name: str | None, kin: Sequence[Kinematics]) -> int:
+    """The frame id of an environment entry's frame (tool frames are frames of the model)."""
+    return frame_ref(scene, robot, name).frame_id
+
+
+class _CollisionModels:
+    """Builds the distance queries of ``collision``/``selfCollision`` entries."""
+
+    def __init__(self, scene: Scene, obstacles: Sequence[Any]) -> None:
+        self.scene, self.obstacles = scene, obstacles
+
+    def build(self, robot: int, env: EnvironmentConstraint) -> Any:
+        from cstr.solver.robot.collision import RobotCollision
+
+        entry = self.scene.robots[robot]
+        rb = entry.robot
+        if env.type == "selfCollision":
+            rc = RobotCollision(rb.model, rb.collision_model, (), rb.srdf, self_collision=True)
+            # only link-link pairs: obstacles are another entry's business
+        else:
+            chosen = [o for o in self.obstacles if env.obstacles is None or o.name in env.obstacles]
+            collision_model = rb.collision_model
+            if env.links is not None:
+                collision_model = _links_only(rb, env.links)
+            rc = RobotCollision(rb.model, collision_model, chosen, None, self_collision=False)
+        self._attach_tools(rc, entry)
+        return rc
+
+    def _attach_tools(self, rc: Any, entry: Any) -> None:
+        from cstr.solver.robot.shapes import Obstacle as Shape
+        from cstr.solver.robot.shapes import obstacle_geometry
+
+        for mount in entry.mounts:
+            tool = mount.tool
+            if tool is None:
+                continue
+            for s, (shape, dims, T_tool_shape) in enumerate(getattr(tool, "collision_shapes", ())):
+                geometry = obstacle_geometry(Shape("tool", shape, tuple(dims), np.eye(4)))
+                T = mount.T_flange_tool @ np.asarray(T_tool_shape, dtype=float)
+                rc.attach(mount.frame_id, geometry, T, f"{tool.name}{mount.object_id}_{s}")
+
+
+def _links_only(robot: Any, links: Sequence[str]) -> Any:
+    """A copy of the robot's collision model with the geometries of the named links only."""
+    import pinocchio as pin
+
+    from cstr.solver.errors import UnknownFrame
+
+    gm = pin.GeometryModel()
+    names = {robot.model.frames[g.parentFrame].name for g in robot.collision_model.geometryObjects}
+    for link in links:
+        if link not in names:
+            raise UnknownFrame(link, sorted(names), where="environment links")
+    for g in robot.collision_model.geometryObjects:
+        if robot.model.frames[g.parentFrame].name in links:
+            gm.addGeometryObject(g)
+    return gm
+
+
+def _collision_models(scene: Scene, obstacles: Sequence[Any], task_file: Any) -> _CollisionModels:
+    from cstr.solver.robot.shapes import Obstacle as Shape
+
+    shapes = []
+    for o in obstacles:
+        if o.shape == "box":
+            dims: tuple[float, ...] = tuple(o.size)
+        elif o.shape == "sphere":
+            dims = (o.radius,)
+        elif o.shape in ("cylinder", "capsule"):
+            dims = (o.radius, o.length)
+        else:
+            dims = (o.scale,)
+        mesh = None
+        if o.file is not None:
+            from pathlib import Path
+
+            base = Path(task_file).parent if task_file is not None else Path(".")
+            mesh = (base / o.file).resolve()
+        shapes.append(Shape(o.name, o.shape, dims, np.asarray(o.transformation, float), mesh))
+    return _CollisionModels(scene, shapes)
+
+
+# --- NLopt ----------------------------------------------------------------------------------
+
+
+class _Run(NamedTuple):
+    q: np.ndarray
+    result: str
+    stopped: bool
+
+
+_STOPPED = {5: "MAXEVAL_REACHED", 6: "MAXTIME_REACHED"}
+
+
+def _optimise(
+    cp: ConfigurationProblem,
+    q0: np.ndarray,
+    hard: Sequence[tuple[Row, np.ndarray, np.ndarray]],
+    objective: Callable[[np.ndarray], tuple[float, np.ndarray]],
+    settings: Any,
+    ctol: float,
+) -> _Run:
+    """Minimise ``objective`` subject to the hard rows (with these bounds) and the box of ``q``."""
+    import nlopt
+
+    n = len(q0)
+    algorithm = nlopt.LN_COBYLA if settings.algorithm == "cobyla" else nlopt.LD_SLSQP
+    opt = nlopt.opt(algorithm, n)
+    lo, hi = cp.lower, cp.upper
+    opt.set_lower_bounds(lo.tolist())
+    opt.set_upper_bounds(hi.tolist())
+    eq_rows, in_rows = [], []  # (row, local indices, bound, sign)
+    for row, lb, ub in hard:
+        eq = np.flatnonzero(lb == ub)
+        if len(eq):
+            eq_rows.append((row, eq, lb[eq]))
+        up = np.flatnonzero((ub < np.inf) & (lb != ub))
+        down = np.flatnonzero((lb > -np.inf) & (lb != ub))
+        if len(up):
+            in_rows.append((row, up, ub[up], 1.0))
+        if len(down):
+            in_rows.append((row, down, lb[down], -1.0))
+    best: dict[str, Any] = {"q": q0.copy(), "f": math.inf, "feasible": False}
+
+    def feasible_at(q: np.ndarray) -> bool:
+        for row, idx, b in eq_rows:
+            if np.any(np.abs(row.term.value(q)[idx] - b) > ctol * row.slope[idx]):
+                return False
+        for row, idx, b, s in in_rows:
+            if np.any(s * (row.term.value(q)[idx] - b) > ctol * row.slope[idx]):
+                return False
+        return True
+
+    def f(x: np.ndarray, grad: np.ndarray) -> float:
+        value, g = objective(x)
+        if grad.size:
+            grad[:] = g
+        if value < best["f"] or not best["feasible"]:
+            ok = feasible_at(x)
+            if ok and (value < best["f"] or not best["feasible"]):
+                best.update(q=x.copy(), f=value, feasible=True)
+        return value
+
+    def add(kind: str, row: Row, idx: np.ndarray, b: np.ndarray, s: float) -> None:
+        tol = (0.5 * ctol * row.slope[idx]).tolist()
+
+        def c(result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
+            result[:] = s * (row.term.value(x)[idx] - b)
+            if grad.size:
+                grad[:] = s * row.term.jacobian(x)[idx]
+
+        if kind == "eq":
+            opt.add_equality_mconstraint(c, tol)
+        else:
+            opt.add_inequality_mconstraint(c, tol)
+
+    for row, idx, b in eq_rows:
+        add("eq", row, idx, b, 1.0)
+    for row, idx, b, s in in_rows:
+        add("in", row, idx, b, s)
+    opt.set_min_objective(f)
+    opt.set_ftol_rel(settings.f_tol)
+    opt.set_ftol_abs(settings.f_tol_abs)
+    opt.set_xtol_rel(settings.x_tol)
+    opt.set_xtol_abs(settings.x_tol_abs)
+    opt.set_maxtime(settings.max_time)
+    if settings.max_evals:
+        opt.set_maxeval(settings.max_evals)
+    if settings.algorithm == "cobyla":
+        opt.set_initial_step(0.05)
+    start = np.clip(q0, lo, hi)
+    try:
+        q = opt.optimize(start)
+        code = opt.last_optimize_result()
+    except (RuntimeError, ValueError, nlopt.RoundoffLimited):
+        q, code = best["q"], -4
+    if best["feasible"] and not feasible_at(q):
+        q = best["q"]
+    return _Run(np.asarray(q, dtype=float), _STOPPED.get(code, str(code)), code in _STOPPED)
+
+
+def _penalty(rows: Sequence[tuple[Row, np.ndarray, np.ndarray]]) -> Callable:
+    """Eq. (3.9): the squared excess of each row over its bounds, in m or rad."""
+
+    def objective(q: np.ndarray) -> tuple[float, np.ndarray]:
+        total, grad = 0.0, np.zeros(len(q))
+        for row, lb, ub in rows:
+            g = row.term.value(q)
+            over = np.where(g > ub, g - ub, np.where(g < lb, g - lb, 0.0)) / row.slope
+            if not np.any(over):
+                continue
+            total += float(over @ over)
+            grad += 2.0 * (over / row.slope) @ row.term.jacobian(q)
+        return total, grad
+
+    return objective
+
+
+def _goal_objective(goals: Sequence[Goal]) -> Callable:
+    def objective(q: np.ndarray) -> tuple[float, np.ndarray]:
+        total, grad = 0.0, np.zeros(len(q))
+        for goal in goals:
+            total += goal.objective.value(q)
+            grad = grad + goal.objective.gradient(q)
+        return total, grad
+
+    return objective
+
+
+class _GoalRow(Term):
+    """A goal frozen at the value reached: ``f(q) <= f*`` (Algorithm 2's frozen minimisation)."""
+
+    def __init__(self, goal: Goal, limit: float) -> None:
+        self.goal, self.name, self.size = goal, goal.name, 1
+        self.lower = np.array([-np.inf])
+        self.upper = np.array([limit])
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        return np.array([self.goal.objective.value(q)])
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        return self.goal.objective.gradient(q)[None, :]
+
+
+def _violation(
+    row: Row, q: np.ndarray, lb: np.ndarray | None = None, ub: np.ndarray | None = None
+) -> float:
+    """Largest excess of a row over its bounds, in m or rad (row units / slope)."""
+    g = row.term.value(q)
+    lb = row.term.lower if lb is None else lb
+    ub = row.term.upper if ub is None else ub
+    over = np.maximum(np.maximum(lb - g, g - ub), 0.0) / row.slope
+    return float(over.max(initial=0.0))
+
+
+def _attempt(cp: ConfigurationProblem, q_start: np.ndarray, settings: Any, ctol: float) -> tuple:
+    """One start: direct solve, else Algorithm 2's levels; then the goals in priority order."""
+    rows = cp.rows
+    bounds = {id(r): (r.term.lower.copy(), r.term.upper.copy()) for r in rows}
+    stopped = False
+
+    def hard_of(selected: Sequence[Row]) -> list[tuple[Row, np.ndarray, np.ndarray]]:
+        return [(r, *bounds[id(r)]) for r in selected]
+
+    q = q_start
+    goal_levels = sorted({g.priority for g in cp.goals})
+    first_goals = [g for g in cp.goals if g.priority == goal_levels[0]] if goal_levels else []
+    run = _optimise(cp, q, hard_of(rows), _goal_objective(first_goals), settings, ctol)
+    stopped |= run.stopped
+    if any(_violation(r, run.q) > ctol for r in rows):
+        # Algorithm 2: each level's own rows as penalties under the frozen levels above
+        for level in sorted({r.priority for r in rows}):
+            mine = [r for r in rows if r.priority == level]
+            if any(_violation(r, q, *bounds[id(r)]) > ctol for r in mine):
+                above = [r for r in rows if r.priority < level]
+                run = _optimise(cp, q, hard_of(above), _penalty(hard_of(mine)), settings, ctol)
+                stopped |= run.stopped
+                q = run.q
+            for r in mine:  # freeze what this level reached
+                g = r.term.value(q)
+                lb, ub = bounds[id(r)]
+                bounds[id(r)] = (
+                    np.minimum(lb, g - 0.5 * ctol * r.slope),
+                    np.maximum(ub, g + 0.5 * ctol * r.slope),
+                )
+        run = _optimise(cp, q, hard_of(rows), _goal_objective(first_goals), settings, ctol)
+        stopped |= run.stopped
+        if all(_violation(r, run.q, *bounds[id(r)]) <= ctol for r in rows):
+            q = run.q
+    else:
+        q = run.q
+    # the remaining goals, each frozen at its optimum for the next (lexicographic)
+    frozen: list[Row] = []
+    for level in goal_levels[1:]:
+        done = [g for g in cp.goals if g.priority < level]
+        for g in done:
+            value = g.objective.value(q)
+            limit = value + _GOAL_SLACK * max(1.0, abs(value))
+            term = _GoalRow(g, limit)
+            frozen.append(Row(g.name, "goal", g.index, g.type, g.priority, term, np.ones(1)))
+        mine = [g for g in cp.goals if g.priority == level]
+        hard = hard_of(rows) + [(r, r.term.lower, r.term.upper) for r in frozen]
+        run = _optimise(cp, q, hard, _goal_objective(mine), settings, ctol)
+        stopped |= run.stopped
+        if all(_violation(r, run.q, *bounds[id(r)]) <= ctol for r in rows):
+            q = run.q
+        frozen = []
+    return q, stopped
+
+
+def solve(
+    cp: ConfigurationProblem,
+    *,
+    solver: str = "quaternions",
+    seed: int | None = None,
+) -> Solution:
+    """Solve a configuration-space problem (thesis Section 3.5.2, Algorithm 2).
+
+    Returns:
+        A :class:`Solution` with each robot's configuration, the objects' poses
+        (tool-bound and grasped objects through forward kinematics), every
+        geometric and environment constraint's residual, and the local DoF of
+        the solution set (joints minus the rank of the active equality rows).
+    """
+    start_time = time.perf_counter()
+    params = dict(cp.problem.params or {})
+    settings = settings_from(params)
+    if "max-time" not in params or params.get("max-time") == 0.05:
+        settings = settings._replace(max_time=_DEFAULT_MAX_TIME)
+    ctol = settings.constraint_tol
+    q0 = np.clip(cp.scene.start, cp.lower, cp.upper)
+    q, stopped = _attempt(cp, q0, settings, ctol)
+    restarts = int(params.get("restarts", 0))
+    if restarts:
+        rng = np.random.default_rng(seed)
+        best_score = _score(cp, q, ctol)
+        for _ in range(restarts):
+            q_rand = rng.uniform(cp.lower, cp.upper)
+            other, s2 = _attempt(cp, q_rand, settings, ctol)
+            score = _score(cp, other, ctol)
+            if score < best_score:
+                q, best_score, stopped = other, score, s2
+    solution = _solution(cp, q, solver, stopped, ctol)
+    return solution._replace(timing={"solve_ms": (time.perf_counter() - start_time) * 1e3})
+
+
+def _score(cp: ConfigurationProblem, q: np.ndarray, ctol: float) -> tuple:
+    """Levels' violations (highest first), then the goals: smaller is better."""
+    levels = sorted({r.priority for r in cp.rows})
+    out = []
+    for level in levels:
+        out.append(sum(max(_violation(r, q) - ctol, 0.0) for r in cp.rows if r.priority == level))
+    out.append(sum(g.objective.value(q) for g in cp.goals))
+    return tuple(out)
+
+
+def _solution(
+    cp: ConfigurationProblem, q: np.ndarray, solver: str, stopped: bool, ctol: float
+) -> Solution:
+    scene, problem = cp.scene, cp.problem
+    geometric = cp.geometry.residuals(q) if cp.geometry is not None else np.zeros(0)
+    poses = (
+        cp.geometry.poses(q)
+        if cp.geometry is not None
+        else {
+            **{o: s.T_world_object for o, s in problem.objects.items()},
+            **scene.object_poses(q),
+        }
+    )
+    reports, env_reports = [], []
+    violated: list[tuple[Row, float]] = []
+    for row in cp.rows:
+        if row.kind == "geometric":
+            res = float(geometric[row.index])
+        else:
+            res = _violation(row, q)
+        ok = res <= ctol
+        if not ok:
+            violated.append((row, res))
+        message = None if ok else f"violated by {res:.3g} {row.unit}".rstrip()
+        if row.kind == "geometric":
+            reports.append(ConstraintReport(row.index, row.name, res, ok, False, message))
+        else:
+            env_reports.append(
+                EnvironmentReport(row.index, row.name, row.type, _measure(row, q), res, ok, message)
+            )
+    for goal in cp.goals:
+        if goal.index >= 0:
+            env_reports.append(
+                EnvironmentReport(
+                    goal.index,
+                    goal.name,
+                    goal.type,
+                    float(goal.objective.value(q)),
+                    0.0,
+                    True,
+                    None,
+                )
+            )
+    env_reports.sort(key=lambda r: r.index)
+    top = min([r.priority for r in cp.rows], default=1)
+    top_violated = [(r, v) for r, v in violated if r.priority == top]
+    desc = ", ".join(
+        f"'{r.name}' by {v:.3g} {r.unit}".rstrip()
+        + (f" (priority {r.priority})" if r.priority != 1 else "")
+        for r, v in violated
+    )
+    if not top_violated:
+        status, message = "solved", None
+        if violated:
+            message = (
+                "lower-priority constraints not satisfiable together with higher ones, "
+                "violation minimised: " + desc
+            )
+    elif stopped:
+        status = "not_converged"
+        message = "NLopt stopped at max-time/max-evals with constraints violated: " + desc
+    else:
+        status = "infeasible"
+        message = "no configuration satisfies constraints " + desc
+    objects = tuple(
+        ObjectSolution(o.id, o.name, o.fixed, poses[o.id], None) for o in problem.objects.values()
+    )
+    robots = tuple(
+        RobotSolution(r.name, r.model_name, r.robot.joint_names, q[r.slice].copy(), r.start.copy())
+        for r in scene.robots
+    )
+    dof = _dof(cp, q)
+    return Solution(
+        status, solver, objects, tuple(reports), dof, message, {}, robots, tuple(env_reports)
+    )
+
+
+def _measure(row: Row, q: np.ndarray) -> float:
+    """The value a user reads for an environment row: least distance, least margin, ..."""
+    g = row.term.value(q)
+    if row.type in ("collision", "selfCollision"):
+        return float(g.min(initial=math.inf))
+    if row.type == "manipulability":
+        return float(g[0])
+    # velocity kinds: the largest share of the limit used (1 = at the limit)
+    ub = row.term.upper
+    finite = np.isfinite(ub) & (ub > 0)
+    if not finite.any():
+        return 0.0
+    return float(np.max(g[finite] / ub[finite]))
+
+
+def _dof(cp: ConfigurationProblem, q: np.ndarray) -> int:
+    """Joints minus the rank of the satisfied equality rows' Jacobian at ``q``."""
+    J = []
+    for row in cp.rows:
+        eq = row.term.lower == row.term.upper
+        if eq.any():
+            J.append(row.term.jacobian(q)[eq])
+    if not J:
+        return cp.scene.n
+    s = np.linalg.svd(np.concatenate(J), compute_uv=False)
+    rank = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
+    return cp.scene.n - rank
+
+
+def configuration_reports(solution: Solution) -> Mapping[str, Any]:
+    """Robots' configurations as JSON-ready values (for the result file)."""
+    return {
+        r.name: {"model": r.model, "configuration": r.configuration.tolist()}
+        for r in solution.robots
+    }
