@@ -15,6 +15,15 @@ nearly feasible one if none was feasible); when it raises instead (round-off
 limits, SLSQP's own failures) the best point tracked here is returned. A
 rotation vector that runs past a half turn stops the run; it goes on from the
 same poses with the shorter vectors (at most ``_RECENTRE`` times).
+
+NLopt never stops SLSQP at an infeasible stationary point (its tolerances
+apply only at feasible points): a run that lands on one (e.g. the cup grasp,
+Table 4.5 D, with the gripper facing away from the cup) would search on until
+``max-time``. A run whose least violation has not fallen by ``_STALL_GAIN``
+for ``_STALL_EVALS`` evaluations while it exceeds ``_STALL_FAR`` row tolerances
+(far from feasible; slow convergence near a solution goes on) is stopped (result
+``STALLED``); the caller goes on with the task priorities (Algorithm 2),
+whose penalty runs leave such points.
 """
 
 from __future__ import annotations
@@ -40,6 +49,9 @@ _TOL_SHARE = 0.5  # NLopt's row tolerance, as a share of constraint-tol (in m/ra
 _COBYLA_STEP = 0.1  # initial step of COBYLA (m, or the rotation parameters' units)
 _RECENTRE = 3  # extra runs after moving rotation parameters off the edge of their chart
 _SQRT_FLOOR = 1e-18  # floor under 1 - cos**2, whose square root the penalty's acos needs
+_STALL_EVALS = 30  # evaluations without progress after which an infeasible run is stopped
+_STALL_GAIN = 0.99  # progress: the least violation falls below this share of its last value
+_STALL_FAR = 1e3  # only runs whose least violation exceeds this many row tolerances stall
 
 
 class Settings(NamedTuple):
@@ -167,6 +179,10 @@ class _Problem:
         self.best_jacobian: list[list[float]] | None = None
         self._f = math.inf
         self._eq_viol = 0.0
+        self._stall_ref = math.inf  # least violation when progress was last made
+        self._stall_count = 0
+        self.stalled = False
+        self.stall_evals: float = _STALL_EVALS
         self.K = len(model.moving)
         self.watch_edge = type(model.param).near_edge is not Parametrisation.near_edge
         self.edge_x: np.ndarray | None = None
@@ -245,10 +261,21 @@ class _Problem:
         """Start tracking the best point afresh (the parameters were changed, not the poses)."""
         self.best_x, self.best_f, self.best_viol = None, math.inf, math.inf
         self.best_jacobian = None
+        self._stall_ref, self._stall_count = math.inf, 0
 
     def _note(self, x: np.ndarray, viol: float) -> None:
-        """Keep the best point as NLopt does: feasible with lower f, else less infeasible."""
+        """Keep the best point as NLopt does: feasible with lower f, else less infeasible.
+
+        Also stops the run when it stalls infeasible (see the module docstring).
+        """
         feasible, best_feasible = viol <= 1.0, self.best_viol <= 1.0
+        if viol < _STALL_GAIN * self._stall_ref:
+            self._stall_ref, self._stall_count = viol, 0
+        elif self._stall_ref > _STALL_FAR:
+            self._stall_count += 1
+            if self._stall_count >= self.stall_evals and self.opt is not None:
+                self.stalled = True
+                self.opt.force_stop()
         if (feasible and (not best_feasible or self._f < self.best_f)) or (
             not best_feasible and viol < self.best_viol
         ):
@@ -268,6 +295,7 @@ def optimise(
     x_start: np.ndarray,
     settings: Settings,
     penalty: np.ndarray | None = None,
+    stall: bool = True,
 ) -> Run:
     """Run NLopt once (eq. 3.4).
 
@@ -282,6 +310,7 @@ def optimise(
         settings: back end and stopping criteria.
         penalty: rows whose violation (eq. 3.9, weighted to m/rad) is minimised instead
             of the distance (3.10); None minimises the distance (3.5).
+        stall: whether a run that stalls far from feasible is stopped (module docstring).
 
     Returns:
         The best point found and why NLopt stopped.
@@ -289,6 +318,7 @@ def optimise(
     import nlopt
 
     prob = _Problem(model, selection, penalty, settings)
+    prob.stall_evals = _STALL_EVALS if stall else math.inf
     algorithm = nlopt.LD_SLSQP if settings.algorithm == "slsqp" else nlopt.LN_COBYLA
     opt = nlopt.opt(algorithm, model.size)
     prob.opt = opt
@@ -325,7 +355,7 @@ def optimise(
         except nlopt.RoundoffLimited:
             result = "ROUNDOFF_LIMITED"
         except nlopt.ForcedStop:
-            result = "FORCED_STOP"
+            result = "STALLED" if prob.stalled else "FORCED_STOP"
         except (nlopt.exception, RuntimeError, ValueError):  # SLSQP's own failures, bad rows
             result = "FAILURE"
         evaluations += opt.get_numevals()

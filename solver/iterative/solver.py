@@ -114,11 +114,12 @@ def _attempt(
     everything = range(len(priorities))
     levels = np.unique(priorities)
     stopped = False
+    direct = None
     if len(levels) == 1:
-        run = optimise(model, select_rows(model, everything), x_start, settings)
-        direct = _finish(model, run.x, run.result in STOPPED_EARLY, run)
-        if direct.violation.max(initial=0.0) <= ctol:
-            return direct
+        direct = optimise(model, select_rows(model, everything), x_start, settings)
+        done = _finish(model, direct.x, direct.result in STOPPED_EARLY, direct)
+        if done.violation.max(initial=0.0) <= ctol:
+            return done
         # unsatisfied: whether that is infeasibility is for the levels' runs below to tell
     lb, ub = model.lb.copy(), model.ub.copy()
     x = x_start
@@ -138,13 +139,23 @@ def _attempt(
             ub[rows] = np.maximum(ub[rows], G[rows] + 0.5 * ctol * model.tol_ub[rows])
     # the nearest pose within the frozen bounds, from the start as the direct solve would,
     # else from the levels' solution (which lies within them)
+    # (when the direct solve ran from the start within these very bounds, its run is reused)
     sel = select_rows(model, everything, lb, ub)
     best = _finish(model, x, stopped)
+    same = direct is not None and np.array_equal(lb, model.lb) and np.array_equal(ub, model.ub)
     for start in (x_start, x):
-        run = optimise(model, sel, start, settings)
+        run = direct if same and start is x_start else optimise(model, sel, start, settings)
         stopped |= run.result in STOPPED_EARLY
         if run.feasible and _distance(model, run.x) <= best.distance:
-            return _finish(model, run.x, stopped, run)
+            best = _finish(model, run.x, stopped, run)
+            break
+    if direct is not None and direct.result == "STALLED" and best.violation.max() > ctol:
+        # the levels found no feasible pose either: let the direct solve search on after all
+        run = optimise(model, select_rows(model, everything), x_start, settings, stall=False)
+        again = _finish(model, run.x, run.result in STOPPED_EARLY, run)
+        if again.violation.max(initial=0.0) <= ctol:
+            return again
+        stopped |= again.stopped_early
     return best._replace(stopped_early=stopped)
 
 
