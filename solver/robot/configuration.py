@@ -801,16 +801,12 @@ def _solution(
             )
     for goal in cp.goals:
         if goal.index >= 0:
+            inner = getattr(goal.objective, "inner", goal.objective)
+            where = getattr(goal.objective, "where", slice(None))
+            # manipulability goals report Yoshikawa's measure, not the minimised form
+            value = inner.measure(q[where]) if hasattr(inner, "measure") else inner.value(q[where])
             env_reports.append(
-                EnvironmentReport(
-                    goal.index,
-                    goal.name,
-                    goal.type,
-                    float(goal.objective.value(q)),
-                    0.0,
-                    True,
-                    None,
-                )
+                EnvironmentReport(goal.index, goal.name, goal.type, float(value), 0.0, True, None)
             )
     env_reports.sort(key=lambda r: r.index)
     top = min([r.priority for r in cp.rows], default=1)
