@@ -154,8 +154,7 @@ def _attempt(
         run = optimise(model, select_rows(model, everything), x_start, settings, stall=False)
         again = _finish(model, run.x, run.result in STOPPED_EARLY, run)
         if again.violation.max(initial=0.0) <= ctol:
-            return again
-        stopped |= again.stopped_early
+            return again  # (like the direct solve's, its stopping on time tells nothing)
     return best._replace(stopped_early=stopped)
 
 
