@@ -19,12 +19,16 @@ Returned arrays are read-only views of the cache; copy them before editing.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable, Hashable
+from typing import Any
+
 import numpy as np
 import pinocchio as pin
 
 from cstr.solver.errors import InputError, UnknownFrame
 
-__all__ = ["Kinematics", "point_jacobian", "jacobian_derivative"]
+__all__ = ["Kinematics", "point_jacobian", "jacobian_derivative", "skew_matrices"]
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -32,11 +36,24 @@ def _frozen(array: np.ndarray) -> np.ndarray:
     return array
 
 
+def skew_matrices(vectors: np.ndarray) -> np.ndarray:
+    """Cross-product matrices ``[v]x`` (..., 3, 3) of vectors (..., 3): ``[v]x w = v x w``."""
+    x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
+    out = np.zeros(vectors.shape + (3,))
+    out[..., 0, 1] = -z
+    out[..., 0, 2] = y
+    out[..., 1, 0] = z
+    out[..., 1, 2] = -x
+    out[..., 2, 0] = -y
+    out[..., 2, 1] = x
+    return out
+
+
 def point_jacobian(jacobian: np.ndarray, offset_world: np.ndarray) -> np.ndarray:
     """Linear Jacobian of a point fixed to a frame.
 
     The point sits at ``p_frame + offset_world``; its velocity is
-    ``v_frame + omega x offset_world``.
+    ``v_frame + omega x offset_world = v_frame - [offset_world]x omega``.
 
     Args:
         jacobian: (6, n) world-aligned frame Jacobian ``[J_lin; J_ang]``.
@@ -45,8 +62,7 @@ def point_jacobian(jacobian: np.ndarray, offset_world: np.ndarray) -> np.ndarray
     Returns:
         (3, n) world-frame linear Jacobian of the point.
     """
-    ang = jacobian[3:]
-    return jacobian[:3] + np.cross(ang.T, offset_world).T
+    return jacobian[:3] - skew_matrices(np.asarray(offset_world, dtype=float)) @ jacobian[3:]
 
 
 def jacobian_derivative(jacobian: np.ndarray) -> np.ndarray:
@@ -71,19 +87,28 @@ def jacobian_derivative(jacobian: np.ndarray) -> np.ndarray:
     Returns:
         (6, n, n) array ``H`` with ``H[:, j, i] = dJ[:, j] / dq_i``.
     """
-    lin = jacobian[:3].T  # (n, 3)
-    ang = jacobian[3:].T
-    n = lin.shape[0]
-    # a_i x l_j for every pair, then pick the (min, max) ordering.
-    a_cross_l = np.cross(ang[:, None, :], lin[None, :, :])  # [i, j] = a_i x l_j
-    upper = np.triu(np.ones((n, n), dtype=bool))  # i <= j
-    d_lin = np.where(upper[:, :, None], a_cross_l, a_cross_l.transpose(1, 0, 2))  # [i, j]
-    strict = np.triu(np.ones((n, n), dtype=bool), 1)
-    d_ang = np.cross(ang[:, None, :], ang[None, :, :]) * strict[:, :, None]  # [i, j]
+    n = jacobian.shape[1]
+    i_le_j, i_lt_j = _triangles(n)
+    # One product: rows (3i..3i+2) hold [a_i]x [J_lin | J_ang], i.e. a_i x c_j for every column.
+    crossed = (
+        skew_matrices(jacobian[3:].T).reshape(3 * n, 3)
+        @ jacobian.reshape(2, 3, n).transpose(1, 0, 2).reshape(3, 2 * n)
+    ).reshape(n, 3, 2, n)
+    a_cross_l = crossed[:, :, 0, :].transpose(1, 2, 0)  # [:, j, i] = a_i x l_j
+    a_cross_a = crossed[:, :, 1, :].transpose(1, 2, 0)  # [:, j, i] = a_i x a_j
     out = np.empty((6, n, n))
-    out[:3] = d_lin.transpose(2, 1, 0)
-    out[3:] = d_ang.transpose(2, 1, 0)
+    out[:3] = np.where(i_le_j, a_cross_l, a_cross_l.transpose(0, 2, 1))
+    out[3:] = np.where(i_lt_j, a_cross_a, 0.0)
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _triangles(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Masks indexed ``[j, i]``: ``i <= j`` and ``i < j``."""
+    return (
+        _frozen(np.tril(np.ones((n, n), dtype=bool))),
+        _frozen(np.tril(np.ones((n, n), dtype=bool), -1)),
+    )
 
 
 class Kinematics:
@@ -118,6 +143,7 @@ class Kinematics:
         self._placements: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._jacobians: dict[int, np.ndarray] = {}
         self._derivatives: dict[int, np.ndarray] = {}
+        self._memo: dict[Hashable, Any] = {}
         self.evaluations = 0
 
     def frame_id(self, frame: str | int) -> int:
@@ -160,6 +186,7 @@ class Kinematics:
         self._placements.clear()
         self._jacobians.clear()
         self._derivatives.clear()
+        self._memo.clear()
         self.evaluations += 1
         return self._q
 
@@ -205,3 +232,42 @@ class Kinematics:
             cached = _frozen(jacobian_derivative(self.jacobian(q, frame)))
             self._derivatives[frame] = cached
         return cached
+        return cached
+
+    def placements(self, q: np.ndarray, frames: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations (N, 3, 3) and positions (N, 3) (m) of several frames at ``q``."""
+        return self.memo(q, ("placements", frames), lambda: self._stack_placements(q, frames))
+
+    def jacobians(self, q: np.ndarray, frames: tuple[int, ...]) -> np.ndarray:
+        """World-aligned Jacobians (N, 6, n) of several frames at ``q``."""
+        return self.memo(
+            q,
+            ("jacobians", frames),
+            lambda: _frozen(np.array([self.jacobian(q, f) for f in frames])),
+        )
+
+    def memo(self, q: np.ndarray, key: Hashable, compute: Callable[[], Any]) -> Any:
+        """A value derived from the kinematics at ``q``, computed once per configuration.
+
+        Terms use it to share work between ``value`` and ``jacobian`` at one
+        ``q`` (e.g. a rotation logarithm or a singular value decomposition).
+
+        Args:
+            q: (n,) configuration.
+            key: identifies the quantity; include the owner (e.g. ``(id(term), "svd")``).
+            compute: called without arguments after forward kinematics at ``q``.
+        """
+        self.update(q)
+        try:
+            return self._memo[key]
+        except KeyError:
+            value = self._memo[key] = compute()
+            return value
+
+    def _stack_placements(
+        self, q: np.ndarray, frames: tuple[int, ...]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        pairs = [self.placement(q, f) for f in frames]
+        rotations = _frozen(np.array([r for r, _ in pairs]))
+        positions = _frozen(np.array([p for _, p in pairs]))
+        return rotations, positions

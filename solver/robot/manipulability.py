@@ -61,7 +61,8 @@ def manipulability_gradient(
     u, s, vt = np.linalg.svd(jacobian, full_matrices=False)
     weights = _others_product(s)
     coefficients = (u * weights) @ vt  # sum_k c_k u_k v_k^T, (m, n)
-    return float(np.prod(s)), np.einsum("aj,aji->i", coefficients, derivative)
+    m, n = coefficients.shape
+    return float(np.prod(s)), coefficients.reshape(m * n) @ derivative.reshape(m * n, -1)
 
 
 class _FrameManipulability:
@@ -83,13 +84,27 @@ class _FrameManipulability:
 
     def measure(self, q: np.ndarray) -> float:
         """Yoshikawa's ``w(q)`` of the frame's Jacobian (part)."""
-        return manipulability(self.kinematics.jacobian(q, self.frame)[self._rows])
+        return self._svd(q)[3]
 
     def measure_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         """``(w(q), dw/dq (n,))``."""
-        jac = self.kinematics.jacobian(q, self.frame)[self._rows]
+        return self.kinematics.memo(q, (id(self), "gradient"), lambda: self._gradient(q))
+
+    def _svd(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        def compute() -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+            u, s, vt = np.linalg.svd(
+                self.kinematics.jacobian(q, self.frame)[self._rows], full_matrices=False
+            )
+            return u, s, vt, float(np.prod(s))
+
+        return self.kinematics.memo(q, (id(self), "svd"), compute)
+
+    def _gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        u, s, vt, w = self._svd(q)
         derivative = self.kinematics.jacobian_derivative(q, self.frame)[self._rows]
-        return manipulability_gradient(jac, derivative)
+        coefficients = (u * _others_product(s)) @ vt
+        m, n = coefficients.shape
+        return w, coefficients.reshape(m * n) @ derivative.reshape(m * n, n)
 
 
 class ManipulabilityObjective(_FrameManipulability, Objective):

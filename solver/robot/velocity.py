@@ -82,6 +82,7 @@ class CartesianVelocityLimit(Term):
         self.dt = float(dt)
         self.name = name or f"cartesian_velocity({kinematics.model.frames[self.frame].name})"
         limits = [limit for limit in (linear, angular) if limit is not None]
+        self._rows = [k for k, limit in enumerate((linear, angular)) if limit is not None]
         self.size = len(limits)
         self.lower = np.full(self.size, -np.inf)
         self.upper = (np.asarray(limits, dtype=float) * self.dt) ** 2
@@ -94,26 +95,32 @@ class CartesianVelocityLimit(Term):
         self.rotation_prev = rotation.copy()
         self.position_prev = position.copy()
 
+    def _error(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(p(q) - p_prev, R(q) log(R_prev^T R(q)))``, once per ``q``."""
+
+        def compute() -> tuple[np.ndarray, np.ndarray]:
+            rotation, position = self.kinematics.placement(q, self.frame)
+            r_world = (
+                rotation @ rotation_error(self.rotation_prev, rotation)
+                if self.angular is not None
+                else np.zeros(3)
+            )
+            return position - self.position_prev, r_world
+
+        return self.kinematics.memo(q, (id(self), "error"), compute)
+
     def value(self, q: np.ndarray) -> np.ndarray:
         """Squared linear displacement (m^2) and/or squared rotation angle (rad^2): (size,)."""
-        rotation, position = self.kinematics.placement(q, self.frame)
-        rows = []
-        if self.linear is not None:
-            delta = position - self.position_prev
-            rows.append(delta @ delta)
-        if self.angular is not None:
-            r = rotation_error(self.rotation_prev, rotation)
-            rows.append(r @ r)
-        return np.array(rows)
+        delta, r_world = self._error(q)
+        both = np.array([delta @ delta, r_world @ r_world])
+        return both[self._rows]
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """(size, n) exact gradients of the rows (see the module docstring)."""
-        rotation, position = self.kinematics.placement(q, self.frame)
+        delta, r_world = self._error(q)
         jac = self.kinematics.jacobian(q, self.frame)
-        rows = []
+        if self.size == 2:
+            return 2.0 * np.array([delta @ jac[:3], r_world @ jac[3:]])
         if self.linear is not None:
-            rows.append(2.0 * (position - self.position_prev) @ jac[:3])
-        if self.angular is not None:
-            r = rotation_error(self.rotation_prev, rotation)
-            rows.append(2.0 * (rotation @ r) @ jac[3:])
-        return np.array(rows)
+            return 2.0 * (delta @ jac[:3])[None, :]
+        return 2.0 * (r_world @ jac[3:])[None, :]

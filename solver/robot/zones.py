@@ -28,7 +28,8 @@ import numpy as np
 import pinocchio as pin
 
 from cstr.solver.errors import InputError
-from cstr.solver.robot.kinematics import Kinematics, point_jacobian
+from cstr.solver.geometry.rotations import cross
+from cstr.solver.robot.kinematics import Kinematics
 from cstr.solver.robot.terms import Term
 
 __all__ = ["MonitoredPoint", "SphereZone", "BoxZone", "Zone", "WholeBodyZones", "body_origins"]
@@ -153,8 +154,9 @@ class WholeBodyZones(Term):
         if not velocity >= 0:
             raise InputError(f"global speed limit must be >= 0, got {velocity}")
         self.kinematics = kinematics
-        self.frames = [kinematics.frame_id(p.frame) for p in points]
+        self.frames = tuple(kinematics.frame_id(p.frame) for p in points)
         self.offsets = np.array([np.asarray(p.offset, dtype=float).reshape(3) for p in points])
+        self._has_offsets = bool(np.any(self.offsets))
         self.zones = tuple(zones)
         self.velocity = float(velocity)
         self.dt = float(dt)
@@ -165,11 +167,17 @@ class WholeBodyZones(Term):
 
     def positions(self, q: np.ndarray) -> np.ndarray:
         """World positions (size, 3) of the monitored points at ``q`` (m)."""
-        out = np.empty((self.size, 3))
-        for k, (frame, offset) in enumerate(zip(self.frames, self.offsets, strict=True)):
-            rotation, position = self.kinematics.placement(q, frame)
-            out[k] = position + rotation @ offset
-        return out
+        return self._points(q)[0]
+
+    def _points(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (size, 3) and world offsets from their frames (size, 3), once per ``q``."""
+
+        def compute() -> tuple[np.ndarray, np.ndarray]:
+            rotations, origins = self.kinematics.placements(q, self.frames)
+            offsets_world = np.einsum("kij,kj->ki", rotations, self.offsets)
+            return origins + offsets_world, offsets_world
+
+        return self.kinematics.memo(q, (id(self), "points"), compute)
 
     def set_previous(self, q_prev: np.ndarray) -> None:
         """Start a new period at ``q_prev`` (n,): record the points and their zones."""
@@ -192,10 +200,12 @@ class WholeBodyZones(Term):
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """(size, n): ``2 (p_k(q) - p_k(q_prev))^T J_k`` with ``J_k`` the point's Jacobian."""
-        out = np.empty((self.size, self.kinematics.n))
-        for k, (frame, offset) in enumerate(zip(self.frames, self.offsets, strict=True)):
-            rotation, position = self.kinematics.placement(q, frame)
-            offset_world = rotation @ offset
-            jac = point_jacobian(self.kinematics.jacobian(q, frame), offset_world)
-            out[k] = 2.0 * (position + offset_world - self.positions_prev[k]) @ jac
+        positions, offsets_world = self._points(q)
+        jacobians = self.kinematics.jacobians(q, self.frames)  # (size, 6, n)
+        # J_k = J_lin - [o_k]x J_ang, so d^T J_k = d^T J_lin + (o_k x d)^T J_ang.
+        delta = 2.0 * (positions - self.positions_prev)
+        lever = cross(offsets_world, delta) if self._has_offsets else None
+        out = np.einsum("ki,kin->kn", delta, jacobians[:, :3])
+        if lever is not None:
+            out += np.einsum("ki,kin->kn", lever, jacobians[:, 3:])
         return out
