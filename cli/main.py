@@ -13,6 +13,7 @@ from typing import Any
 import click
 
 from cstr.cli.ik import ik
+from cstr.cli.robots import robots
 from cstr.cli.schema import schema
 from cstr.cli.solve import solve
 from cstr.cli.validate import validate
@@ -75,4 +76,5 @@ def main(debug: bool) -> None:
 main.add_command(solve)
 main.add_command(validate)
 main.add_command(schema)
+main.add_command(robots)
 main.add_command(ik)

@@ -43,7 +43,9 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "REGISTRY_FILE",
     "Robot",
+    "RobotInfo",
     "RobotSpec",
+    "describe_robot",
     "example_robot_data_dir",
     "load_robot",
     "resolve_source",
@@ -172,26 +174,72 @@ class _Parsed(NamedTuple):
 
     model: Any
     collision: Any
-    visual: Any
+
+
+@functools.cache
+def _mesh_loader() -> Any:
+    """One coal mesh cache for the process: a mesh file is read once (the UR5's for both robots)."""
+    import coal
+
+    return coal.CachedMeshLoader()
+
+
+def _package_dirs(spec: RobotSpec) -> list[str]:
+    return [str(example_robot_data_dir())] if "package://" in spec.urdf.read_text() else []
+
+
+def _reduce(spec: RobotSpec, model: Any, geometry: list[Any]) -> tuple[Any, list[Any]]:
+    """Lock the spec's locked joints (``pin.buildReducedModel``), geometry models included."""
+    import pinocchio as pin
+
+    if not spec.lock_joints:
+        return model, geometry
+    q_ref = pin.neutral(model)
+    ids = []
+    for joint, value in zip(spec.lock_joints, spec.lock_values, strict=True):
+        jid = model.getJointId(joint)
+        q_ref[model.idx_qs[jid]] = value
+        ids.append(jid)
+    if not geometry:
+        return pin.buildReducedModel(model, ids, q_ref), []
+    reduced, geometry = pin.buildReducedModel(model, geometry, ids, q_ref)
+    return reduced, list(geometry)
 
 
 @functools.cache
 def _parsed(name: str) -> _Parsed:
-    """Parse a robot's URDF (meshes included) once per process; lock its locked joints."""
+    """Parse a robot's URDF and collision meshes once per process; lock its locked joints."""
     import pinocchio as pin
 
     spec = robot_spec(name)
-    package_dirs = [str(example_robot_data_dir())] if "package://" in spec.urdf.read_text() else []
-    model, collision, visual = pin.buildModelsFromUrdf(str(spec.urdf), package_dirs=package_dirs)
-    if spec.lock_joints:
-        q_ref = pin.neutral(model)
-        ids = []
-        for joint, value in zip(spec.lock_joints, spec.lock_values, strict=True):
-            jid = model.getJointId(joint)
-            q_ref[model.idx_qs[jid]] = value
-            ids.append(jid)
-        model, (collision, visual) = pin.buildReducedModel(model, [collision, visual], ids, q_ref)
-    return _Parsed(model, collision, visual)
+    model = pin.buildModelFromUrdf(str(spec.urdf))
+    collision = pin.buildGeomFromUrdf(
+        model, str(spec.urdf), pin.COLLISION, None, _package_dirs(spec), _mesh_loader()
+    )
+    model, (collision,) = _reduce(spec, model, [collision])
+    return _Parsed(model, collision)
+
+
+@functools.cache
+def _parsed_visual(name: str) -> Any:
+    """The visual geometry model of a robot (its meshes are slow to read: only on demand)."""
+    import pinocchio as pin
+
+    spec = robot_spec(name)
+    model = pin.buildModelFromUrdf(str(spec.urdf))
+    visual = pin.buildGeomFromUrdf(
+        model, str(spec.urdf), pin.VISUAL, None, _package_dirs(spec), _mesh_loader()
+    )
+    return _reduce(spec, model, [visual])[1][0]
+
+
+@functools.cache
+def _kinematic_model(name: str) -> Any:
+    """The reduced kinematic model alone (no meshes read): cheap, for listings."""
+    import pinocchio as pin
+
+    spec = robot_spec(name)
+    return _reduce(spec, pin.buildModelFromUrdf(str(spec.urdf)), [])[0]
 
 
 def _se3(T: np.ndarray) -> pin.SE3:
@@ -200,15 +248,13 @@ def _se3(T: np.ndarray) -> pin.SE3:
     return pin.SE3(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
 
 
-def _with_base(parsed: _Parsed, T_world_base: np.ndarray) -> tuple[Any, Any, Any]:
-    """Independent copies of the parsed models with ``T_world_base`` baked into the root."""
+def _with_base(model: Any, T_world_base: np.ndarray) -> Any:
+    """An independent copy of ``model`` with ``T_world_base`` baked into its root placements."""
     import pinocchio as pin
 
-    model = pin.Model(parsed.model)
-    collision = parsed.collision.copy()
-    visual = parsed.visual.copy()
+    model = pin.Model(model)
     if np.array_equal(T_world_base, np.eye(4)):
-        return model, collision, visual
+        return model
     M = _se3(T_world_base)
     for jid in range(1, model.njoints):
         if model.parents[jid] == 0:
@@ -216,12 +262,20 @@ def _with_base(parsed: _Parsed, T_world_base: np.ndarray) -> tuple[Any, Any, Any
     for fid in range(1, model.nframes):
         if model.frames[fid].parentJoint == 0:
             model.frames[fid].placement = M * model.frames[fid].placement
-    for geometry_model in (collision, visual):
-        for gid in range(geometry_model.ngeoms):
-            obj = geometry_model.geometryObjects[gid]
-            if obj.parentJoint == 0:
-                obj.placement = M * obj.placement
-    return model, collision, visual
+    return model
+
+
+def _geometry_with_base(geometry_model: Any, T_world_base: np.ndarray) -> Any:
+    """A copy of ``geometry_model`` (shapes shared) with the base pose applied to its root."""
+    geometry_model = geometry_model.copy()
+    if np.array_equal(T_world_base, np.eye(4)):
+        return geometry_model
+    M = _se3(T_world_base)
+    for gid in range(geometry_model.ngeoms):
+        obj = geometry_model.geometryObjects[gid]
+        if obj.parentJoint == 0:
+            obj.placement = M * obj.placement
+    return geometry_model
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -261,7 +315,8 @@ class Robot:
             baked into its root placements, see the module docstring).
         data: Workspace for ``model``.
         collision_model: Collision geometry (meshes or primitives per link).
-        visual_model: Visual geometry.
+        visual_model: Visual geometry (read on first access: its meshes take
+            most of a cold load).
         flanges: Tool mounting frame names; the first is the default frame of
             :meth:`fk` and :meth:`jacobian`.
         srdf: SRDF whose ``disable_collisions`` pairs self-collision checks skip
@@ -280,7 +335,6 @@ class Robot:
     model: Any
     data: Any
     collision_model: Any
-    visual_model: Any
     flanges: tuple[str, ...]
     srdf: Path | None
     nq: int
@@ -291,6 +345,10 @@ class Robot:
     velocity: np.ndarray
     home: np.ndarray
     T_world_base: np.ndarray
+
+    @functools.cached_property
+    def visual_model(self) -> Any:  # noqa: D102 - documented in the class docstring
+        return _geometry_with_base(_parsed_visual(self.name), self.T_world_base)
 
     def frame_names(self) -> tuple[str, ...]:
         """Names of every frame of the model (links, joints, fixed joints), in model order."""
@@ -426,7 +484,9 @@ def load_robot(name: str, T_world_base: np.ndarray | None = None) -> Robot:
     """
     spec = robot_spec(name)
     T = _check_pose(T_world_base)
-    model, collision, visual = _with_base(_parsed(name), T)
+    parsed = _parsed(name)
+    model = _with_base(parsed.model, T)
+    collision = _geometry_with_base(parsed.collision, T)
     if model.nq != model.nv:  # pragma: no cover - guarded by the registry tests
         raise InputError(f"robot {name}: nq != nv (continuous or free joints are not supported)")
     joints = [model.joints[j] for j in range(1, model.njoints)]
@@ -441,7 +501,6 @@ def load_robot(name: str, T_world_base: np.ndarray | None = None) -> Robot:
         model=model,
         data=model.createData(),
         collision_model=collision,
-        visual_model=visual,
         flanges=spec.flanges,
         srdf=spec.srdf,
         nq=int(model.nq),
@@ -452,4 +511,53 @@ def load_robot(name: str, T_world_base: np.ndarray | None = None) -> Robot:
         velocity=_readonly(model.velocityLimit),
         home=_readonly(home),
         T_world_base=T,
+    )
+
+
+class RobotInfo(NamedTuple):
+    """What a listing shows of a robot, read without loading its meshes.
+
+    Attributes:
+        spec: The registry entry.
+        joint_names: (n,) joint names in configuration order.
+        joint_kinds: (n,) ``"revolute"`` or ``"prismatic"``.
+        lower: (n,) lower limits (rad or m).
+        upper: (n,) upper limits (rad or m).
+        velocity: (n,) velocity limits (rad/s or m/s).
+        frames: Every frame name of the model.
+    """
+
+    spec: RobotSpec
+    joint_names: tuple[str, ...]
+    joint_kinds: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    frames: tuple[str, ...]
+
+    @property
+    def dof(self) -> int:
+        """Number of joints."""
+        return len(self.joint_names)
+
+
+def describe_robot(name: str) -> RobotInfo:
+    """Joints, limits and frames of robot ``name`` from its URDF's kinematics only.
+
+    The same numbers as :func:`load_robot` gives (the geometry is not read, so
+    this takes milliseconds).
+
+    Raises:
+        UnknownRobot: ``name`` is not a shipped robot.
+    """
+    spec = robot_spec(name)
+    model = _kinematic_model(name)
+    return RobotInfo(
+        spec=spec,
+        joint_names=tuple(model.names[j] for j in range(1, model.njoints)),
+        joint_kinds=tuple(_joint_kind(model.joints[j]) for j in range(1, model.njoints)),
+        lower=_readonly(model.lowerPositionLimit),
+        upper=_readonly(model.upperPositionLimit),
+        velocity=_readonly(model.velocityLimit),
+        frames=tuple(dict.fromkeys(f.name for f in model.frames)),
     )
