@@ -141,6 +141,11 @@ def test_hull_distance_bounds_mesh_distance(ur5):
                 continue
             k = row[go.name]
             assert hull.distance[k] <= mesh_d + 1e-9
+            # the witness on the box lies on its surface, at the reported distance from a
+            local = box.T_world_obstacle[:3, :3].T @ (hull.point_b[k] - box.T_world_obstacle[:3, 3])
+            assert abs(_box_point_distance(local, np.array([0.15, 0.1, 0.125]))) < 1e-9
+            gap = hull.point_a[k] - hull.point_b[k]
+            assert np.linalg.norm(gap) == pytest.approx(abs(hull.distance[k]), abs=1e-9)
             compared += 1
     assert compared > 100
 
@@ -360,6 +365,9 @@ def test_cutoff_and_subsets_agree_with_the_full_query(panda):
         G = checker.gradient(q, near)
         assert np.all(G[~exact] == 0)
         np.testing.assert_allclose(G[exact], checker.gradient(q, full)[exact], atol=1e-12)
+        rows = rng.choice(len(checker.pairs), len(checker.pairs), replace=False)
+        part = checker.distances(q, pairs=rows)
+        np.testing.assert_allclose(part.point_b, full.point_b[rows], atol=1e-12)
         rows = rng.choice(len(checker.pairs), 5, replace=False)
         part = checker.distances(q, pairs=rows)
         np.testing.assert_allclose(part.distance, full.distance[rows], atol=1e-12)

@@ -272,7 +272,8 @@ class RobotCollision:
                 if s > 0:
                     start = model.idx_vs[s]
                     support[j, start : start + model.nvs[s]] = True
-        self._support = support
+        self._sign = support[self._joint_a].astype(float) - support[self._joint_b]
+        self._radius_sum = self._radius[self._first] + self._radius[self._second]
         self._mask = np.zeros((gm.ngeoms, gm.ngeoms), dtype=bool)
 
     @property
@@ -298,26 +299,22 @@ class RobotCollision:
             )
         return q
 
-    def _read(self, rows: np.ndarray, exact: np.ndarray, bound: np.ndarray | None) -> Distances:
-        """Gather coal's results for ``rows`` (exact ones) into a :class:`Distances`."""
-        count = rows.size
-        distance = np.empty(count)
-        point_a = np.full((count, 3), np.nan)
-        point_b = np.full((count, 3), np.nan)
-        normal = np.full((count, 3), np.nan)
+    def _read(self, rows: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """Distance, witness points and normal (b to a) of the pairs ``rows`` (None: all).
+
+        Only the first witness point and the normal are read back; the second is
+        ``point_a - distance * normal``, which is how coal relates them.
+        """
         results = self._results
-        for k in np.flatnonzero(exact):
-            r = results[rows[k]]
-            distance[k] = r.min_distance
-            point_a[k] = r.getNearestPoint1()
-            point_b[k] = r.getNearestPoint2()
-            normal[k] = r.normal
-        if bound is not None:
-            distance[~exact] = bound[~exact]
-        pairs = self._pairs
-        return Distances(
-            tuple(pairs[p] for p in rows), rows, distance, point_a, point_b, -normal, exact
-        )
+        chosen = results if rows is None else [results[k] for k in rows]
+        if not chosen:
+            empty = np.empty((0, 3))
+            return np.empty(0), empty, empty.copy(), empty.copy()
+        distance = np.array([r.min_distance for r in chosen])
+        point_a = np.concatenate([r.getNearestPoint1() for r in chosen]).reshape(-1, 3)
+        normal = np.concatenate([r.normal for r in chosen]).reshape(-1, 3)
+        np.negative(normal, out=normal)
+        return distance, point_a, point_a - distance[:, None] * normal, normal
 
     def _bounds(self, rows: np.ndarray) -> np.ndarray:
         """Bounding-sphere lower bounds of the distances of ``rows`` (placements updated)."""
@@ -326,8 +323,8 @@ class RobotCollision:
         for i in self._robot:
             centre[i] = oMg[i].translation
         a, b = self._first[rows], self._second[rows]
-        gap = np.linalg.norm(centre[a] - centre[b], axis=1)
-        return gap - self._radius[a] - self._radius[b]
+        gap = centre[a] - centre[b]
+        return np.sqrt(np.einsum("ij,ij->i", gap, gap)) - self._radius_sum[rows]
 
     def distances(
         self, q: np.ndarray, cutoff: float | None = None, pairs: np.ndarray | None = None
@@ -336,37 +333,63 @@ class RobotCollision:
 
         Args:
             q: (nq,) joint positions.
-            cutoff: if given, pairs whose bounding spheres are farther apart than
-                ``cutoff`` m are not computed: their row has ``exact`` False, a
-                lower bound of the distance (> cutoff) and nan witness points.
+            cutoff: if given, only pairs closer than ``cutoff`` m get exact
+                results. A pair whose bounding spheres (centred on the shape
+                frames) are farther apart than ``cutoff`` is not computed, and a
+                computed pair farther than ``cutoff`` is not read back: such rows
+                have ``exact`` False, a distance > ``cutoff`` that is a lower bound
+                (the sphere bound, or coal's distance) and nan witness points.
             pairs: indices into :attr:`pairs` to compute (default: all), in order.
 
         Returns:
             One row per requested pair.
 
         Raises:
-            InputError: ``q`` has the wrong length or is not finite.
+            InputError: ``q`` has the wrong length or is not finite, or ``pairs``
+                holds an index out of range.
         """
         q = self._q(q)
         model, data, gm, gd = self._model, self._data, self._gm, self._gd
-        everything = pairs is None
-        rows = np.arange(len(self._pairs)) if everything else np.asarray(pairs, dtype=np.int64)
-        if cutoff is None and everything:
-            if not self._all_active:
-                self._set_active(rows)
-            pin.computeDistances(model, data, gm, gd, q)
-            return self._read(rows, np.ones(rows.size, dtype=bool), None)
+        count = len(self._pairs)
+        if pairs is None:
+            rows = np.arange(count)
+            names = self._pairs
+        else:
+            rows = np.asarray(pairs, dtype=np.int64).reshape(-1)
+            if rows.size and (rows.min() < -count or rows.max() >= count):
+                raise InputError(f"pairs: indices must be below {count}, got {rows.tolist()}")
+            rows = rows % max(count, 1)
+            names = tuple(self._pairs[k] for k in rows)
+        if cutoff is None:
+            if pairs is None:
+                if not self._all_active:
+                    self._set_active(rows)
+                pin.computeDistances(model, data, gm, gd, q)
+            else:
+                pin.forwardKinematics(model, data, q)
+                pin.updateGeometryPlacements(model, data, gm, gd)
+                for k in rows:
+                    pin.computeDistance(gm, gd, int(k))
+            distance, point_a, point_b, normal = self._read(None if pairs is None else rows)
+            return Distances(
+                names, rows, distance, point_a, point_b, normal, np.ones(rows.size, dtype=bool)
+            )
         pin.forwardKinematics(model, data, q)
         pin.updateGeometryPlacements(model, data, gm, gd)
-        if cutoff is None:
-            for k in rows:
-                pin.computeDistance(gm, gd, int(k))
-            return self._read(rows, np.ones(rows.size, dtype=bool), None)
-        bound = self._bounds(rows)
-        exact = bound <= cutoff
-        self._set_active(rows[exact])
+        distance = self._bounds(rows)
+        computed = np.flatnonzero(distance <= cutoff)
+        self._set_active(rows[computed])
         pin.computeDistances(gm, gd)
-        return self._read(rows, exact, bound)
+        results = self._results
+        distance[computed] = [results[k].min_distance for k in rows[computed]]
+        near = computed[distance[computed] <= cutoff]
+        exact = np.zeros(rows.size, dtype=bool)
+        exact[near] = True
+        point_a = np.full((rows.size, 3), np.nan)
+        point_b = point_a.copy()
+        normal = point_a.copy()
+        _, point_a[near], point_b[near], normal[near] = self._read(rows[near])
+        return Distances(names, rows, distance, point_a, point_b, normal, exact)
 
     def _set_active(self, rows: np.ndarray) -> None:
         """Make exactly the pairs ``rows`` active for ``pin.computeDistances``."""
@@ -404,13 +427,20 @@ class RobotCollision:
         """
         q = self._q(q)
         J = pin.computeJointJacobians(self._model, self._data, q)  # world frame, (6, nv)
-        exact = distances.exact[:, None]
-        n = np.where(exact, distances.normal, 0.0)
-        pa = np.where(exact, distances.point_a, 0.0)
-        pb = np.where(exact, distances.point_b, 0.0)
-        lin, ang = J[:3], J[3:]
-        # velocity of the body point p: v + w x p, so n . (v + w x p) = n . v + (p x n) . w
-        rows = distances.pair
-        ga = (n @ lin + np.cross(pa, n) @ ang) * self._support[self._joint_a[rows]]
-        gb = (n @ lin + np.cross(pb, n) @ ang) * self._support[self._joint_b[rows]]
-        return ga - gb
+        exact = distances.exact
+        n, p = distances.normal, distances.point_a
+        if not exact.all():
+            n = np.where(exact[:, None], n, 0.0)
+            p = np.where(exact[:, None], p, 0.0)
+        # A body point p moves at v + w x p (J's linear rows are the velocity of the
+        # body point at the world origin), so n . v_p = n . v + (p x n) . w. The
+        # same joint moves both witness points of a pair with the same
+        # (p_b x n = p_a x n as p_a - p_b is along n) and cancels: keep the sign
+        # of the joints moving only a (+1) or only b (-1).
+        arm = np.empty_like(p)
+        arm[:, 0] = p[:, 1] * n[:, 2] - p[:, 2] * n[:, 1]
+        arm[:, 1] = p[:, 2] * n[:, 0] - p[:, 0] * n[:, 2]
+        arm[:, 2] = p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]
+        row = n @ J[:3] + arm @ J[3:]
+        row *= self._sign[distances.pair]
+        return row
