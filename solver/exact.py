@@ -28,6 +28,7 @@ object's shape.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
@@ -40,7 +41,9 @@ from cstr.solver.combination import Tagged, combine_rotations, combine_translati
 from cstr.solver.constraints import AffineSet, TranslationPart, decompose
 from cstr.solver.errors import InconsistentConstraints, UnorderableObjects
 from cstr.solver.geometry import vec3 as v3
-from cstr.solver.geometry.tolerances import LENGTH_TOL
+from cstr.solver.geometry.tolerances import ANGLE_TOL, LENGTH_TOL
+from cstr.solver.manifolds.bounded import Polytope, ThickCylinder
+from cstr.solver.manifolds.mixed import CylinderBandFamily
 from cstr.solver.manifolds.pose import PoseManifold
 from cstr.solver.manifolds.rotation import FixedRotation, RotationManifold
 from cstr.solver.manifolds.translation import R3, TranslationManifold
@@ -175,6 +178,7 @@ class _Compiled(NamedTuple):
     translation: TranslationManifold | None  # built once when rotation-invariant
     trans_redundant: set[int]
     indices: list[int]
+    family: CylinderBandFamily | None = None  # mixed sets of axis bands: vectorised M_u(R)
 
 
 def _compile(
@@ -236,6 +240,7 @@ def _compile(
         invariant = True
         R_any = rotation.project(np.eye(3))
         translation, trans_redundant = combine_translations(translation_parts(R_any))
+    family = None if invariant else _band_family(terms, anchor)
     return _Compiled(
         rotation,
         rot_redundant,
@@ -250,6 +255,57 @@ def _compile(
         translation,
         trans_redundant,
         [s.index for s in specs],
+        family,
+    )
+
+
+def _band_family(terms: Sequence[Tagged], anchor: np.ndarray) -> CylinderBandFamily | None:
+    """The anchor's sets as a :class:`CylinderBandFamily`, if every part is an axis band.
+
+    Applies when every translation part is a thick cylinder (a distance band
+    from an axis) or a slab, all along one axis, on the fixed side: for rotation
+    ``R`` each is shifted by ``R (r - q)`` (``r`` the anchor, ``q`` the part's
+    point), which is what ``translation_parts`` builds one rotation at a time.
+    """
+    bands: list[tuple[ThickCylinder, np.ndarray]] = []
+    slabs: list[tuple[Polytope, np.ndarray]] = []
+    for tagged in terms:
+        term: _TransTerm = tagged.item
+        shape = term.part.shape
+        if term.reversed or term.part.shape_of is not None:
+            return None
+        v = anchor - term.part.q
+        if isinstance(shape, ThickCylinder):
+            bands.append((shape, v))
+        elif isinstance(shape, Polytope) and len(shape.E) == 0 and len(shape.N) == 1:
+            slabs.append((shape, v))
+        else:
+            return None
+    if not bands:
+        return None
+    axis = bands[0][0].a
+    axial: list[tuple[float, float, np.ndarray]] = []
+    for cyl, v in bands:
+        c = float(cyl.a @ axis)
+        if abs(abs(c) - 1) > ANGLE_TOL:
+            return None
+        base = float(axis @ cyl.p)
+        lo, hi = (cyl.s_min, cyl.s_max) if c > 0 else (-cyl.s_max, -cyl.s_min)
+        if math.isfinite(lo) or math.isfinite(hi):
+            axial.append((base + lo, base + hi, v))
+    for slab, v in slabs:
+        c = float(slab.N[0] @ axis)
+        if abs(abs(c) - 1) > ANGLE_TOL:
+            return None
+        lo, hi = sorted((float(slab.lo[0]) / c, float(slab.hi[0]) / c))
+        axial.append((lo, hi, v))
+    return CylinderBandFamily(
+        axis,
+        np.array([cyl.p for cyl, _ in bands]),
+        np.array([v for _, v in bands]),
+        np.array([cyl.r_min for cyl, _ in bands]),
+        np.array([cyl.r_max for cyl, _ in bands]),
+        axial,
     )
 
 
@@ -282,11 +338,20 @@ def object_manifold(
         T_solved = np.eye(4)
         T_solved[:3, :3], T_solved[:3, 3] = R_ref, u - R_ref @ k.anchor
     else:
-        probe = PoseManifold(k.rotation, k.translation_at, k.anchor, R_ref, False, R3())
+        batch = None if k.family is None else k.family.project
+        probe = PoseManifold(
+            k.rotation, k.translation_at, k.anchor, R_ref, False, R3(), anchors_at=batch
+        )
         T_solved = probe.project(T_init)
         translation, trans_redundant = combine_translations(k.translation_parts(T_solved[:3, :3]))
         manifold = PoseManifold(
-            k.rotation, k.translation_at, k.anchor, T_solved[:3, :3], False, translation
+            k.rotation,
+            k.translation_at,
+            k.anchor,
+            T_solved[:3, :3],
+            False,
+            translation,
+            anchors_at=batch,
         )
     redundant = _fully_redundant(
         k.indices, k.rot_owner, k.rot_redundant, k.term_owner, trans_redundant

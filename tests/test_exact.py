@@ -660,3 +660,59 @@ def test_plane_line_angle_follows_the_flip_rule(flip: bool, expected: float) -> 
     sol = solve(_problem([spec], np.eye(4), random_pose(np.random.default_rng(8))))
     R = sol.objects[1].T_world_object[:3, :3]
     assert abs(_ang([0, 0, 1.0], R @ [1.0, 0, 0]) - expected) < 1e-9
+
+
+def _cup_grasp(rng: np.random.Generator) -> tuple[Problem, np.ndarray]:
+    """The cup grasp of thesis Fig. 4.5 (tasks/cup_grasp.json) with the cup at a random pose."""
+    from pathlib import Path
+
+    from cstr.schemas.loader import load_task
+    from cstr.solver.problem import build_problem
+
+    loaded = load_task(Path(__file__).resolve().parent.parent / "tasks" / "cup_grasp.json")
+    base = build_problem(loaded.task, loaded.path)
+    T_cup, T0 = random_pose(rng, 0.3), random_pose(rng, 0.3)
+    objs = {0: base.objects[0]._replace(T_world_object=T_cup),
+            1: base.objects[1]._replace(T_world_object=T0)}
+    return base._replace(objects=objs), T_cup
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cup_grasp_band_family_matches_the_combined_translation_manifold(seed: int) -> None:
+    """The vectorised anchor sets of the mixed cup grasp equal Table 3.2's combination."""
+    from cstr.solver.exact import _compile, solve_order
+
+    rng = np.random.default_rng(seed)
+    problem, T_cup = _cup_grasp(rng)
+    ((oid, specs),) = solve_order(problem)
+    k = _compile(oid, specs, {0: T_cup})
+    assert k.family is not None and not k.invariant
+    R = k.rotation.sample(12, rng)
+    for u0 in T_cup[:3, 3] + rng.normal(size=(4, 3)) * 0.1:
+        batch = k.family.project(R, u0)
+        one = np.stack([k.translation_at(Ri).project(u0) for Ri in R])
+        np.testing.assert_allclose(batch, one, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_cup_grasp_solution_is_the_nearest_pose_over_the_free_rotation(seed: int) -> None:
+    """Mixed projection: no member rotation (dense scan) gives a smaller weighted distance."""
+    from cstr.solver.exact import _compile, solve_order
+
+    rng = np.random.default_rng(seed)
+    problem, T_cup = _cup_grasp(rng)
+    sol = solve(problem, reuse=False)
+    ((oid, specs),) = solve_order(problem)
+    k = _compile(oid, specs, {0: T_cup})
+    T0 = problem.objects[1].T_world_object
+    r, w = k.anchor, 0.1  # the documented weight (MIXED_ROTATION_WEIGHT, m/rad)
+    u0 = T0[:3, :3] @ r + T0[:3, 3]
+    T = sol.objects[1].T_world_object
+    found = pose_distance(T, T0, w, r)
+    scan = []
+    for R in k.rotation.rotation_at(np.linspace(-np.pi, np.pi, 181)[:, None]):
+        u = k.translation_at(R).project(u0)
+        scan.append(pose_distance(make_pose(R, u - R @ r), T0, w, r))
+    assert found <= min(scan) + 1e-9
+    assert sol.objects[1].nullspace.manifold.name == "Mixed"
+    assert all(c.residual < 1e-9 for c in sol.constraints)

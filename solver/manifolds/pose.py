@@ -37,6 +37,7 @@ import numpy as np
 
 from cstr.solver.geometry.rotations import make_pose
 from cstr.solver.geometry.tolerances import MIXED_ROTATION_WEIGHT
+from cstr.solver.manifolds.mixed import minimise_on_circle
 from cstr.solver.manifolds.rotation import RotationManifold
 from cstr.solver.manifolds.translation import TranslationManifold
 
@@ -76,6 +77,10 @@ class PoseManifold:
         translation: the manifold ``translation_at(R_ref)`` if already built.
         weight: metres per radian in the mixed projection's cost
             (:data:`~cstr.solver.geometry.tolerances.MIXED_ROTATION_WEIGHT`).
+        anchors_at: optional ``(R (B, 3, 3), u0 (3,)) -> (B, 3)``, the nearest anchors of
+            ``translation_at(R)`` for a batch of rotations at once (NaN: empty), e.g.
+            :meth:`~cstr.solver.manifolds.mixed.CylinderBandFamily.project`; it makes the
+            mixed projection over a one-parameter rotation manifold vectorised.
     """
 
     def __init__(
@@ -87,9 +92,11 @@ class PoseManifold:
         rotation_invariant: bool | None = None,
         translation: TranslationManifold | None = None,
         weight: float = MIXED_ROTATION_WEIGHT,
+        anchors_at: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     ) -> None:
         self.rotation = rotation
         self.weight = weight
+        self._anchors_at = anchors_at
         self._translation_at = translation_at
         self.anchor = np.array(anchor, dtype=float)
         self.anchor.setflags(write=False)
@@ -162,7 +169,9 @@ class PoseManifold:
 
         The cost ``weight * angle(R, R0) + dist(u0, M_u(R))`` is evaluated in closed
         form for each member rotation ``R``. One-parameter rotation manifolds are
-        scanned on a grid of 72 angles and refined by bounded scalar minimisation;
+        scanned on a grid of 72 angles and refined: by vectorised zoom rounds
+        (:func:`~cstr.solver.manifolds.mixed.minimise_on_circle`) when ``anchors_at``
+        is given, otherwise by bounded scalar minimisation;
         discrete ones are enumerated; larger ones use Nelder-Mead from the
         projected input and several perturbations (``R = project(exp(d) R*)``).
         """
@@ -171,6 +180,17 @@ class PoseManifold:
         from cstr.solver.geometry.rotations import rotvec_to_matrix
 
         rot = self.rotation
+        if rot.dof == 1 and self._anchors_at is not None:
+            found = minimise_on_circle(
+                lambda phi: rot.rotation_at(phi[:, None]),
+                lambda R: self._anchors_at(R, u0),
+                R0,
+                u0,
+                self.weight,
+            )
+            if found is None:
+                raise _empty()
+            return found
         if rot.dof == 0:
             cands = getattr(rot, "rotations", None)
             cands = rot.project(R0)[None] if cands is None else cands
