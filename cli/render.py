@@ -96,3 +96,27 @@ def render_result(result: Mapping[str, Any]) -> None:
         for item in result["constraints"]:
             if item.get("message"):
                 console.print(f"constraint {item['index']} ({item['name']}): {item['message']}")
+
+    if result.get("robots"):
+        table = Table(title="robots", box=box.SIMPLE_HEAD, pad_edge=False)
+        for column in ("robot", "model", "configuration (rad / m)"):
+            table.add_column(column)
+        for robot in result["robots"]:
+            values = ", ".join(_num(v) for v in robot["configuration"])
+            table.add_row(robot["name"], robot["model"], values)
+        console.print(table)
+
+    if result.get("environment"):
+        table = Table(title="environment", box=box.SIMPLE_HEAD, pad_edge=False)
+        for column in ("#", "name", "type", "value", "residual", "satisfied"):
+            table.add_column(column)
+        for item in result["environment"]:
+            table.add_row(
+                str(item["index"]),
+                item["name"],
+                item["type"],
+                f"{item['value']:.4g}",
+                f"{item['residual']:.3g}",
+                "yes" if item["satisfied"] else "NO",
+            )
+        console.print(table)
