@@ -141,6 +141,12 @@ def test_cached_arrays_are_read_only_and_input_is_checked(robot):
     assert tool in error.value.available
 
 
+def test_models_with_multi_dof_joints_are_refused():
+    path = _robots_dir() / "ur_description/urdf/ur5_robot.urdf"
+    with pytest.raises(InputError, match="one-DoF"):
+        Kinematics(pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer()))
+
+
 # --- joint limits and joint velocity limits -----------------------------------------------
 
 

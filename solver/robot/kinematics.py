@@ -5,8 +5,10 @@ placement and Jacobian of a few frames at the same ``q`` in every iteration of
 the configuration-space solver (Section 3.5.2). :class:`Kinematics` runs
 pinocchio's forward kinematics once per distinct ``q`` (the cache key is
 ``q``'s bytes) and keeps, per frame, the placement, the world-aligned Jacobian
-and that Jacobian's derivative, each computed on first request. Give every
-term built for one robot the same :class:`Kinematics` object.
+and that Jacobian's derivative, each computed on first request; terms may
+keep their own derived quantities there too (:meth:`Kinematics.memo`), all
+dropped when ``q`` changes. Give every term built for one robot the same
+:class:`Kinematics` object.
 
 Conventions: ``n = model.nv``; every joint has one degree of freedom (revolute
 or prismatic, ``nq == nv``). Frame Jacobians are pinocchio's
@@ -254,7 +256,8 @@ class Kinematics:
 
         Args:
             q: (n,) configuration.
-            key: identifies the quantity; include the owner (e.g. ``(id(term), "svd")``).
+            key: identifies the quantity; include the owner (e.g. ``(term, "svd")``;
+                the cache holds the key until the next configuration).
             compute: called without arguments after forward kinematics at ``q``.
         """
         self.update(q)

@@ -59,10 +59,16 @@ def manipulability_gradient(
         ``(w, dw/dq)`` with ``dw/dq`` of shape (n,).
     """
     u, s, vt = np.linalg.svd(jacobian, full_matrices=False)
-    weights = _others_product(s)
-    coefficients = (u * weights) @ vt  # sum_k c_k u_k v_k^T, (m, n)
+    return float(np.prod(s)), _gradient_from_svd(u, s, vt, derivative)
+
+
+def _gradient_from_svd(
+    u: np.ndarray, s: np.ndarray, vt: np.ndarray, derivative: np.ndarray
+) -> np.ndarray:
+    """``dw/dq_i = sum_ab C_ab H_ab,i`` with ``C = sum_k (prod_{l != k} s_l) u_k v_k^T``."""
+    coefficients = (u * _others_product(s)) @ vt  # (m, n)
     m, n = coefficients.shape
-    return float(np.prod(s)), coefficients.reshape(m * n) @ derivative.reshape(m * n, -1)
+    return coefficients.reshape(m * n) @ derivative.reshape(m * n, n)
 
 
 class _FrameManipulability:
@@ -88,7 +94,7 @@ class _FrameManipulability:
 
     def measure_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         """``(w(q), dw/dq (n,))``."""
-        return self.kinematics.memo(q, (id(self), "gradient"), lambda: self._gradient(q))
+        return self.kinematics.memo(q, (self, "gradient"), lambda: self._gradient(q))
 
     def _svd(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         def compute() -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -97,21 +103,20 @@ class _FrameManipulability:
             )
             return u, s, vt, float(np.prod(s))
 
-        return self.kinematics.memo(q, (id(self), "svd"), compute)
+        return self.kinematics.memo(q, (self, "svd"), compute)
 
     def _gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         u, s, vt, w = self._svd(q)
         derivative = self.kinematics.jacobian_derivative(q, self.frame)[self._rows]
-        coefficients = (u * _others_product(s)) @ vt
-        m, n = coefficients.shape
-        return w, coefficients.reshape(m * n) @ derivative.reshape(m * n, n)
+        return w, _gradient_from_svd(u, s, vt, derivative)
 
 
 class ManipulabilityObjective(_FrameManipulability, Objective):
     """Maximise manipulability of a frame, as a cost to minimise.
 
     ``form`` chooses the cost: ``"inverse"`` ``1/(1 + w)`` (Table 2.6),
-    ``"negative"`` ``-w``, or ``"log"`` ``-log w`` (``inf`` where ``w = 0``).
+    ``"negative"`` ``-w``, or ``"log"`` ``-log w`` (value ``inf`` and gradient
+    NaN where ``w = 0``: start a solver using it away from singularities).
 
     Args:
         kinematics: the robot's shared kinematics state.

@@ -107,7 +107,7 @@ class CartesianVelocityLimit(Term):
             )
             return position - self.position_prev, r_world
 
-        return self.kinematics.memo(q, (id(self), "error"), compute)
+        return self.kinematics.memo(q, (self, "error"), compute)
 
     def value(self, q: np.ndarray) -> np.ndarray:
         """Squared linear displacement (m^2) and/or squared rotation angle (rad^2): (size,)."""

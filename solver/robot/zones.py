@@ -177,12 +177,12 @@ class WholeBodyZones(Term):
             offsets_world = np.einsum("kij,kj->ki", rotations, self.offsets)
             return origins + offsets_world, offsets_world
 
-        return self.kinematics.memo(q, (id(self), "points"), compute)
+        return self.kinematics.memo(q, (self, "points"), compute)
 
     def set_previous(self, q_prev: np.ndarray) -> None:
         """Start a new period at ``q_prev`` (n,): record the points and their zones."""
         self.q_prev = np.array(q_prev, dtype=float)
-        self.positions_prev = self.positions(self.q_prev)
+        self.positions_prev = self.positions(self.q_prev).copy()
         limits = np.full(self.size, self.velocity)
         index = np.full(self.size, -1)
         for z, zone in enumerate(self.zones):
