@@ -370,3 +370,49 @@ def test_smallest_motion_position_part_is_half_squared_distance(robot):
     reference[:3, 3] += [0.3, 0.0, -0.4]
     objective = SmallestCartesianMotion(kin, tool, reference)
     assert objective.value(q) == pytest.approx(0.5 * 0.25)
+
+
+# --- in an NLopt SLSQP step ---------------------------------------------------------------
+
+
+def test_terms_drive_one_slsqp_control_step():
+    """One control period on the Panda: raise manipulability within every speed limit."""
+    nlopt = pytest.importorskip("nlopt")
+    model, tool = MODELS["panda"]
+    kin = Kinematics(model)
+    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.7])
+    dt = 0.2
+    joints = JointVelocityLimits(kin, q0, dt)
+    constraints = [
+        CartesianVelocityLimit(kin, tool, q0, dt, linear=0.25, angular=1.0),
+        WholeBodyZones(kin, body_origins(kin), [SphereZone([0.3, 0, 0.5], 0.3, 0.1)], 0.5, q0, dt),
+    ]
+    objective = ManipulabilityObjective(kin, tool, form="log")
+    opt = nlopt.opt(nlopt.LD_SLSQP, kin.n)
+    lower, upper = joints.bounds()
+    opt.set_lower_bounds(lower)
+    opt.set_upper_bounds(upper)
+
+    def cost(x, grad):
+        if grad.size:
+            grad[:] = objective.gradient(x)
+        return objective.value(x)
+
+    opt.set_min_objective(cost)
+    for term in constraints:
+
+        def rows(result, x, grad, term=term):
+            if grad.size:
+                grad[:] = term.jacobian(x)
+            result[:] = term.value(x) - term.upper
+
+        opt.add_inequality_mconstraint(rows, np.full(term.size, 1e-12))
+    opt.set_xtol_rel(1e-8)
+    opt.set_maxeval(200)
+    q = opt.optimize(q0)
+    assert objective.measure(q) > objective.measure(q0) * 1.01
+    assert joints.satisfied(q)
+    for term in constraints:
+        assert term.satisfied(q, tolerance=1e-10)
+    # Zones at q_prev: the points in the sphere got its limit, the others the global one.
+    assert set(constraints[1].limits.tolist()) == {0.1, 0.5}
