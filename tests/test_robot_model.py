@@ -18,6 +18,7 @@ from cstr.solver.errors import InputError, UnknownFrame, UnknownRobot
 from cstr.solver.geometry.rotations import matrix_to_rotvec, random_rotations
 from cstr.solver.robot.model import (
     Robot,
+    describe_robot,
     example_robot_data_dir,
     load_robot,
     robot_names,
@@ -149,6 +150,21 @@ def test_robot_loads_with_its_dof_limits_and_geometry(robots: dict[str, Robot], 
         assert robot.lower[i] == pytest.approx(lower)
         assert robot.upper[i] == pytest.approx(upper)
         assert robot.velocity[i] == pytest.approx(velocity)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_listing_without_meshes_agrees_with_the_loaded_robot(
+    robots: dict[str, Robot], name: str
+) -> None:
+    info, robot = describe_robot(name), robots[name]
+    assert info.dof == robot.nq and info.joint_names == robot.joint_names
+    assert info.joint_kinds == robot.joint_kinds and info.frames == robot.frame_names()
+    for a, b in (
+        (info.lower, robot.lower),
+        (info.upper, robot.upper),
+        (info.velocity, robot.velocity),
+    ):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_ur5_joints_are_revolute_with_limits(robots: dict[str, Robot]) -> None:
