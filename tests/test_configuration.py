@@ -247,6 +247,11 @@ def _broken(change) -> dict[str, Any]:
             "unknown frame",
         ),
         (
+            lambda d: d["robots"][0]["tools"][0].update(parameters={"finger_lenght": 0.1}),
+            "robots[0].tools[0].parameters",
+            "finger_lenght",
+        ),
+        (
             lambda d: d["constraints"][0]["constrained"].update(feature="nozzle"),
             "constraints[0].constrained.feature",
             "no feature 'nozzle'",
@@ -285,3 +290,42 @@ def test_bad_robot_input_exits_2_naming_the_field(
     assert code == 2, output
     assert path in output and words in output
     assert "Traceback" not in output
+
+
+ROBOT_TASKS = Path(__file__).resolve().parent.parent / "tasks" / "robots"
+
+
+def _readme_dof() -> dict[str, int]:
+    import re
+
+    rows = {}
+    for line in (ROBOT_TASKS / "README.md").read_text().splitlines():
+        m = re.match(r"\|\s*`([\w.]+\.json)`\s*\|.*\|\s*(\d+)\s*\|\s*$", line)
+        if m:
+            rows[m.group(1)] = int(m.group(2))
+    return rows
+
+
+def test_every_robot_task_has_a_readme_line() -> None:
+    assert {p.name for p in ROBOT_TASKS.glob("*.json")} == set(_readme_dof())
+
+
+@pytest.mark.parametrize("name", sorted(_readme_dof()))
+def test_bundled_robot_task_solves(name: str) -> None:
+    from cstr.schemas.loader import load_task
+
+    loaded = load_task(ROBOT_TASKS / name)
+    solution = solve_task(loaded.task, loaded.path, scene=loaded.scene)
+    assert solution.status == "solved"
+    assert solution.dof == _readme_dof()[name] == loaded.task.meta["expectedDof"]
+    assert all(c.satisfied for c in solution.constraints)
+    assert all(e.satisfied for e in solution.environment)
+    for robot, entry in zip(solution.robots, loaded.scene.robots, strict=True):
+        assert entry.robot.within_limits(robot.configuration, 1e-9)
+    # every tool-bound object sits where independent FK puts it
+    for obj, mount in loaded.scene.bound.items():
+        entry = loaded.scene.robots[mount.robot]
+        q = solution.robots[mount.robot].configuration
+        T = load_robot(entry.model_name, entry.robot.T_world_base).fk(q, mount.flange)
+        pose = next(o.T_world_object for o in solution.objects if o.id == obj)
+        np.testing.assert_allclose(pose, T @ mount.T_flange_tool, atol=1e-9)

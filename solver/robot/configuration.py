@@ -525,9 +525,39 @@ class _Run(NamedTuple):
 
 
 _STOPPED = {5: "MAXEVAL_REACHED", 6: "MAXTIME_REACHED"}
+_FAILED = {"-1", "-4"}  # NLopt's FAILURE and ROUNDOFF_LIMITED (SLSQP's own failures)
+_RETRIES = 3
+_RETRY_STEP = 0.05  # rad or m: spread of the perturbed starts after a failed run
+_RETRY_SEED = 20261213
 
 
 def _optimise(
+    cp: ConfigurationProblem,
+    q0: np.ndarray,
+    hard: Sequence[tuple[Row, np.ndarray, np.ndarray]],
+    objective: Callable[[np.ndarray], tuple[float, np.ndarray]],
+    settings: Any,
+    ctol: float,
+) -> _Run:
+    """:func:`_optimise_once`, retried from nearby starts when SLSQP fails at once.
+
+    A start where a row's gradient vanishes (a perpendicularity row at parallel
+    directions, a distance at a singular configuration) makes SLSQP's step
+    undefined; a small seeded perturbation of the start moves off that point.
+    """
+    run = _optimise_once(cp, q0, hard, objective, settings, ctol)
+    rng = np.random.default_rng(_RETRY_SEED)
+    for _ in range(_RETRIES):
+        if run.result not in _FAILED or all(
+            _violation(r, run.q, lb, ub) <= ctol for r, lb, ub in hard
+        ):
+            break
+        q1 = np.clip(q0 + rng.normal(scale=_RETRY_STEP, size=len(q0)), cp.lower, cp.upper)
+        run = _optimise_once(cp, q1, hard, objective, settings, ctol)
+    return run
+
+
+def _optimise_once(
     cp: ConfigurationProblem,
     q0: np.ndarray,
     hard: Sequence[tuple[Row, np.ndarray, np.ndarray]],
@@ -607,7 +637,7 @@ def _optimise(
     try:
         q = opt.optimize(start)
         code = opt.last_optimize_result()
-    except (RuntimeError, ValueError, nlopt.RoundoffLimited):
+    except (nlopt.exception, RuntimeError, ValueError, nlopt.RoundoffLimited):
         q, code = best["q"], -4
     if best["feasible"] and not feasible_at(q):
         q = best["q"]

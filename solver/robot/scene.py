@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from cstr.solver.errors import InvalidTask, UnknownName, ValidationIssue
+from cstr.solver.errors import InputError, InvalidTask, UnknownName, ValidationIssue
 from cstr.solver.geometry.features import Feature
 
 if TYPE_CHECKING:
@@ -178,7 +178,7 @@ def build_scene(task: Task, file: str | Path = "<task>") -> Scene:
                         ValidationIssue(f"{where}.parameters", str(i)) for i in err.issues
                     )
                     continue
-                except ValueError as err:
+                except (InputError, ValueError) as err:
                     issues.append(ValidationIssue(f"{where}.parameters", str(err)))
                     continue
                 T_flange_tool = np.asarray(tool.T_flange_tool, dtype=float)
