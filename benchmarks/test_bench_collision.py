@@ -74,3 +74,23 @@ def test_distances_and_gradient(benchmark, name: str) -> None:
         return checker.gradient(q, checker.distances(q))
 
     benchmark(run)
+
+
+@pytest.mark.parametrize("cutoff", [None, 0.2], ids=["exact", "cutoff=0.2"])
+def test_cluttered_scene(benchmark, cutoff: float | None) -> None:
+    """UR5 among 20 boxes and spheres scattered in a 3 m cube (160 pairs): where the cutoff pays."""
+    robot = load_robot("ur5")
+    rng = np.random.default_rng(1)
+    obstacles = []
+    for k in range(20):
+        T = np.eye(4)
+        T[:3, 3] = rng.uniform(-1.5, 1.5, 3)
+        if k % 2:
+            obstacles.append(Obstacle(f"box{k}", "box", tuple(rng.uniform(0.05, 0.3, 3)), T))
+        else:
+            obstacles.append(Obstacle(f"ball{k}", "sphere", (rng.uniform(0.05, 0.2),), T))
+    checker = RobotCollision(robot.model, robot.collision_model, obstacles)
+    qs = itertools.cycle([rng.uniform(robot.lower, robot.upper) for _ in range(64)])
+    benchmark.group = "UR5 in a cluttered scene (20 obstacles)"
+    benchmark.extra_info["pairs"] = len(checker.pairs)
+    benchmark(lambda: checker.distances(next(qs), cutoff=cutoff))

@@ -184,6 +184,18 @@ def test_overlapping_spheres_give_minus_the_depth():
     assert d.normal[0] == pytest.approx([0.0, 1.0, 0.0], abs=1e-9)
     assert d.point_a[0] - d.point_b[0] == pytest.approx(d.distance[0] * d.normal[0], abs=1e-9)
     assert checker.min_distance(q) == pytest.approx(-0.1, abs=1e-9)
+    # translating the probe along the normal reduces the depth at unit rate
+    assert checker.gradient(q, d)[0] == pytest.approx([0.0, 1.0, 0.0], abs=1e-9)
+
+
+def test_sphere_inside_a_box_face_region():
+    model, geometries = _probe_model(coal.Sphere(0.05))
+    checker = RobotCollision(model, geometries, [Obstacle("b", "box", (0.4, 0.4, 0.4), _pose())])
+    q = np.array([0.03, -0.02, 0.17])  # centre 0.03 below the +z face, overlap 0.08
+    d = checker.distances(q)
+    assert d.distance[0] == pytest.approx(-0.08, abs=1e-9)
+    assert d.normal[0] == pytest.approx([0.0, 0.0, 1.0], abs=1e-9)
+    assert checker.gradient(q, d)[0] == pytest.approx([0.0, 0.0, 1.0], abs=1e-9)
 
 
 def _box_point_distance(point: np.ndarray, half: np.ndarray) -> float:

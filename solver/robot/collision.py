@@ -16,10 +16,18 @@ shapes overlap. Witness points are in the world frame, with
 The distance gradient with respect to the joint positions is
 dd/dq = n . J_a(p_a) - n . J_b(p_b), with J_x(p) the world-aligned linear
 Jacobian of the body carrying x at the witness point p (obstacles are fixed).
+
+Speed: a full query is one ``pin.computeDistances`` call (forward kinematics,
+placements, every pair in C++) and a read-back of one witness point and the
+normal per pair. With ``cutoff``, pairs whose bounding spheres are farther apart
+are skipped and only pairs within the cutoff are read back; that pays off when
+most pairs are far (cluttered scenes), not for a robot next to one box
+(benchmarks/test_bench_collision.py).
 """
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,8 +50,8 @@ from cstr.solver.robot.shapes import (
 __all__ = ["Distances", "RobotCollision", "disabled_pairs", "GJK_TOLERANCE"]
 
 GJK_TOLERANCE = 1e-10
-"""Convergence tolerance of coal's GJK and EPA (coal's default 1e-6 leaves m-level noise
-of that size in the distances, which spoils finite-difference checks of the gradient)."""
+"""Convergence tolerance of coal's GJK and EPA, m. Coal's default (1e-6) leaves noise of
+about 1e-6 m in the distances, as large as the changes a finite-difference step makes."""
 
 
 class Distances(NamedTuple):
@@ -53,11 +61,12 @@ class Distances(NamedTuple):
         names: (a, b) names of the P pairs (geometry names; obstacles by their name).
         pair: (P,) indices of the rows in :attr:`RobotCollision.pairs`.
         distance: (P,) signed distance in m (negative when overlapping). Where
-            ``exact`` is False it is only a lower bound (bounding spheres).
+            ``exact`` is False (queries with a cutoff) it is a lower bound of the
+            distance that exceeds the cutoff.
         point_a: (P, 3) witness point on a, world frame, m (nan where not exact).
         point_b: (P, 3) witness point on b, world frame, m (nan where not exact).
         normal: (P, 3) unit normal from b to a (nan where not exact).
-        exact: (P,) True where coal computed the distance and witness points.
+        exact: (P,) True where the distance is coal's and the witness points are given.
     """
 
     names: tuple[tuple[str, str], ...]
@@ -252,7 +261,9 @@ class RobotCollision:
         for request in self._gd.distanceRequests:
             request.gjk_tolerance = GJK_TOLERANCE
             request.epa_tolerance = GJK_TOLERANCE
+        # handles into the geometry data's storage, updated in place by each query
         self._results = [self._gd.distanceResults[k] for k in range(len(pairs))]
+        self._placements = [(i, self._gd.oMg[i]) for i in robot]
         names = [go.name for go in gm.geometryObjects]
         self._pairs = tuple((names[i], names[j]) for i, j in pairs)
         self._first = np.array([i for i, _ in pairs], dtype=np.int64)
@@ -293,7 +304,7 @@ class RobotCollision:
 
     def _q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
-        if q.shape != (self._model.nq,) or not np.all(np.isfinite(q)):
+        if q.shape != (self._model.nq,) or not math.isfinite(q.sum()):
             raise InputError(
                 f"configuration: expected {self._model.nq} finite joint values, got shape {q.shape}"
             )
@@ -318,10 +329,9 @@ class RobotCollision:
 
     def _bounds(self, rows: np.ndarray) -> np.ndarray:
         """Bounding-sphere lower bounds of the distances of ``rows`` (placements updated)."""
-        centre = self._centre.copy()
-        oMg = self._gd.oMg
-        for i in self._robot:
-            centre[i] = oMg[i].translation
+        centre = self._centre
+        for i, placement in self._placements:
+            centre[i] = placement.translation
         a, b = self._first[rows], self._second[rows]
         gap = centre[a] - centre[b]
         return np.sqrt(np.einsum("ij,ij->i", gap, gap)) - self._radius_sum[rows]
@@ -381,14 +391,16 @@ class RobotCollision:
         self._set_active(rows[computed])
         pin.computeDistances(gm, gd)
         results = self._results
-        distance[computed] = [results[k].min_distance for k in rows[computed]]
-        near = computed[distance[computed] <= cutoff]
+        coal_distance = np.array([results[k].min_distance for k in rows[computed]])
+        distance[computed] = coal_distance
+        near = computed[coal_distance <= cutoff]
         exact = np.zeros(rows.size, dtype=bool)
-        exact[near] = True
         point_a = np.full((rows.size, 3), np.nan)
-        point_b = point_a.copy()
-        normal = point_a.copy()
-        _, point_a[near], point_b[near], normal[near] = self._read(rows[near])
+        point_b = np.full((rows.size, 3), np.nan)
+        normal = np.full((rows.size, 3), np.nan)
+        if near.size:
+            exact[near] = True
+            _, point_a[near], point_b[near], normal[near] = self._read(rows[near])
         return Distances(names, rows, distance, point_a, point_b, normal, exact)
 
     def _set_active(self, rows: np.ndarray) -> None:
