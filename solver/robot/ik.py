@@ -73,12 +73,11 @@ _LM_MU_START = 0.1
 _LM_MU_MIN = 1e-5
 _LM_MU_DOWN = 0.3  # mu factor after an accepted step
 _LM_MU_UP = 10.0  # mu factor after a rejected step
-_LM_PROJECT = True  # recompute a step that left the limits without the joints it pushed out
 _LM_MU_MAX = 1e4  # rejected steps until mu exceeds this: stalled
 _LM_BIAS = 1e-9  # keeps J J^T + lambda I positive definite for rank-deficient rows
 # SLSQP parameters
 _SLSQP_MAX_EVALUATIONS = 60  # per attempt
-_SLSQP_EVERY = 5  # every fifth attempt is an SLSQP one (LM is faster per solution)
+_SLSQP_EVERY = 10  # every tenth attempt is an SLSQP one (LM is faster per solution)
 _LWA = pin.LOCAL_WORLD_ALIGNED
 _TWO_PI = 2.0 * math.pi
 
@@ -340,67 +339,75 @@ class _Run:
 
     def lm(self, q: np.ndarray) -> np.ndarray | None:
         """One Levenberg-Marquardt attempt from ``q``; the solution or None."""
+        model, data, fid, residual = self.model, self.data, self.fid, self.residual
+        frame_jacobian, oMf = pin.computeFrameJacobian, data.oMf
         lo, hi, weights = self.lower, self.upper, self.weights
-        minimum, maximum, perf_counter = np.minimum, np.maximum, time.perf_counter
-        tol_any2, tol_all2 = self.tol_any2, self.tol_all2
+        minimum, maximum, dot, perf_counter = np.minimum, np.maximum, np.dot, time.perf_counter
+        tol_any2, tol_all2, deadline = self.tol_any2, self.tol_all2, self.deadline
         q = q.copy()
-        e, Je, E = self._evaluate(q)
+        e, Je = residual(oMf[fid], frame_jacobian(model, data, q, fid, _LWA))
+        E = e.dot(e)
         m, n = Je.shape
         small = m <= n  # solve in the smaller of the row and column spaces
         A = np.empty((m, m) if small else (n, n))
         A_diagonal = A.ravel()[:: A.shape[0] + 1]  # a view on A's diagonal
         llt = eigenpy.LLT(A.shape[0])
         mu = _LM_MU_START
-        history = [E]
+        window = [math.inf] * _LM_STALL_WINDOW  # |e|^2 of the last accepted steps
+        accepted = 0
+        solved = False
         for _ in range(_LM_MAX_ITERATIONS):
             if E <= tol_any2 or (E <= tol_all2 and self._solved(e)):
-                return q
-            if perf_counter() >= self.deadline:
-                return None
+                solved = True
+                break
+            if perf_counter() >= deadline:
+                break
             lam = mu * E + _LM_BIAS
             if small:
-                np.dot(Je, Je.T, out=A)
+                dot(Je, Je.T, out=A)
                 A_diagonal += lam
                 dq = Je.T @ llt.compute(A).solve(e)
             else:
-                np.dot(Je.T, Je, out=A)
+                dot(Je.T, Je, out=A)
                 A_diagonal += lam
                 dq = llt.compute(A).solve(Je.T @ e)
             q_new = q - dq
             before = q_new.dot(weights)
             minimum(q_new, hi, out=q_new)
             maximum(q_new, lo, out=q_new)
-            if q_new.dot(weights) != before and _LM_PROJECT:
+            if q_new.dot(weights) != before:
                 # the step left the limits: freeze the joints it pushed out, step again
                 blocked = (q - dq < lo) | (q - dq > hi)
                 Jf = Je.copy()
                 Jf[:, blocked] = 0.0
                 if small:
-                    np.dot(Jf, Jf.T, out=A)
+                    dot(Jf, Jf.T, out=A)
                     A_diagonal += lam
                     dq = Jf.T @ llt.compute(A).solve(e)
                 else:
-                    np.dot(Jf.T, Jf, out=A)
+                    dot(Jf.T, Jf, out=A)
                     A_diagonal += lam
                     dq = llt.compute(A).solve(Jf.T @ e)
                 q_new = q - dq
                 minimum(q_new, hi, out=q_new)
                 maximum(q_new, lo, out=q_new)
-            e_new, Je_new, E_new = self._evaluate(q_new)
+            e_new, Je_new = residual(oMf[fid], frame_jacobian(model, data, q_new, fid, _LWA))
+            E_new = e_new.dot(e_new)
             if E_new < E:
+                if E_new > _LM_STALL_RATIO * window[accepted % _LM_STALL_WINDOW]:
+                    q, e, E = q_new, e_new, E_new
+                    break  # too little progress over the window: a restart is cheaper
+                window[accepted % _LM_STALL_WINDOW] = E
+                accepted += 1
                 q, e, Je, E = q_new, e_new, Je_new, E_new
                 mu = max(mu * _LM_MU_DOWN, _LM_MU_MIN)
-                history.append(E)
-                if (
-                    len(history) > _LM_STALL_WINDOW
-                    and E > _LM_STALL_RATIO * history[-1 - _LM_STALL_WINDOW]
-                ):
-                    break
             else:
                 mu *= _LM_MU_UP
                 if mu > _LM_MU_MAX:
                     break
-        return q if self._solved(e) else None
+        if E < self.best_E:
+            self.best_E, self.best_q = E, q
+        return q if solved or self._solved(e) else None
 
     def slsqp(self, q: np.ndarray) -> np.ndarray | None:
         """One SLSQP attempt on ``min |e|^2 / 2`` in the bounds from ``q``; the solution or None."""

@@ -26,6 +26,7 @@ The reported errors are the position distance (m) and the rotation angle
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Literal
 
@@ -48,6 +49,17 @@ _ROTATIONS = ("full", "axis", "none")
 #: ``residual(oMf, J) -> (e, J_e)``: ``oMf`` the frame's placement (pin.SE3),
 #: ``J`` its (6, n) world-aligned Jacobian; ``e`` is (m,), ``J_e`` is (m, n).
 Residual = Callable[[pin.SE3, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def _sq(v: np.ndarray) -> float:
+    return float(v @ v)
+
+
+def _is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
+    """Whether the (3, 3) ``R`` is orthonormal with determinant +1 (within ``tol``)."""
+    if float(np.abs(R.T @ R - np.eye(3)).max()) > tol:
+        return False
+    return float(np.linalg.det(R)) > 0.0
 
 
 def _unit(vector: np.ndarray, name: str) -> np.ndarray:
@@ -93,9 +105,7 @@ class PoseTarget:
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise InputError(f"target pose must be a finite (4, 4) matrix, got shape {T.shape}")
         R = T[:3, :3]
-        if rotation == "full" and (
-            not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0
-        ):
+        if rotation == "full" and not _is_rotation(R):
             raise InputError("target pose rotation is not a rotation matrix")
         if rotation not in _ROTATIONS:
             raise InputError(f"unknown rotation '{rotation}'; available: " + ", ".join(_ROTATIONS))
@@ -143,28 +153,14 @@ class PoseTarget:
             direction (``"axis"``), else 0.
         """
         T = np.asarray(T_world_frame, dtype=float)
-        position_error = (
-            float(np.linalg.norm(T[:3, 3] - self.T_world_target[:3, 3])) if self.position else 0.0
-        )
+        d = T[:3, 3] - self.T_world_target[:3, 3]
+        position_error = math.sqrt(d @ d) if self.position else 0.0
         if self.rotation == "full":
-            R_err = T[:3, :3] @ self.T_world_target[:3, :3].T
-            cos = np.clip((np.trace(R_err) - 1.0) / 2.0, -1.0, 1.0)
-            sin = (
-                np.linalg.norm(
-                    [
-                        R_err[2, 1] - R_err[1, 2],
-                        R_err[0, 2] - R_err[2, 0],
-                        R_err[1, 0] - R_err[0, 1],
-                    ]
-                )
-                / 2.0
-            )
-            rotation_error = float(np.arctan2(sin, cos))
+            phi = pin.log3(T[:3, :3] @ self.T_world_target[:3, :3].T)
+            rotation_error = math.sqrt(phi @ phi)
         elif self.rotation == "axis":
             a = T[:3, :3] @ self.axis_frame
-            rotation_error = float(
-                np.arctan2(np.linalg.norm(np.cross(a, self.direction)), a @ self.direction)
-            )
+            rotation_error = 2.0 * math.asin(min(1.0, 0.5 * math.sqrt(_sq(a - self.direction))))
         else:
             rotation_error = 0.0
         return position_error, rotation_error
