@@ -229,6 +229,55 @@ class GeometricRows:
         return out
 
 
+class _AllGeometricRows(Term):
+    """Every row of the geometric model (including combined-rotation rows), for NLopt."""
+
+    def __init__(self, rows: GeometricRows) -> None:
+        self.source = rows
+        self.name, self.size = "geometry", rows.model.n_rows
+        self.lower, self.upper = rows.model.lb.copy(), rows.model.ub.copy()
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        return self.source.rows(q)[0]
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        return self.source.rows(q)[1]
+
+
+def _independent(
+    geometry: GeometricRows, hard: Sequence[tuple[Row, np.ndarray, np.ndarray]]
+) -> list[tuple[Row, np.ndarray, np.ndarray]]:
+    """Replace the geometric rows of ``hard`` by an independent selection of them.
+
+    SLSQP fails on linearly dependent equality rows (two constraints that both
+    align one axis); :func:`cstr.solver.iterative.reduction.select_rows` keeps
+    an independent set, as the operational-space solver does. Rows it leaves
+    out get open bounds here.
+    """
+    from cstr.solver.iterative.reduction import select_rows
+
+    model = geometry.model
+    geometric = [(r, lb, ub) for r, lb, ub in hard if r.kind == "geometric"]
+    if not geometric:
+        return list(hard)
+    lb_all, ub_all = model.lb.copy(), model.ub.copy()
+    for row, lb, ub in geometric:
+        lb_all[row.term.rows_idx] = lb
+        ub_all[row.term.rows_idx] = ub
+    sel = select_rows(model, [r.index for r, _, _ in geometric], lb_all, ub_all)
+    lb_sel = np.full(model.n_rows, -np.inf)
+    ub_sel = np.full(model.n_rows, np.inf)
+    lb_sel[sel.eq] = ub_sel[sel.eq] = sel.lb[sel.eq]
+    ub_sel[sel.upper] = sel.ub[sel.upper]
+    lb_sel[sel.lower] = sel.lb[sel.lower]
+    term = _AllGeometricRows(geometry)
+    slope = np.maximum(model.tol_lb, model.tol_ub)
+    merged = Row("geometry", "geometric", -1, "geometry", 1, term, slope)
+    return [(r, lb, ub) for r, lb, ub in hard if r.kind != "geometric"] + [
+        (merged, lb_sel, ub_sel)
+    ]
+
+
 class _GeometricTerm(Term):
     """The rows of one geometric constraint (a view of :class:`GeometricRows`)."""
 
@@ -545,11 +594,14 @@ def _optimise(
     directions, a distance at a singular configuration) makes SLSQP's step
     undefined; a small seeded perturbation of the start moves off that point.
     """
+    checked = hard
+    if cp.geometry is not None:
+        hard = _independent(cp.geometry, hard)
     run = _optimise_once(cp, q0, hard, objective, settings, ctol)
     rng = np.random.default_rng(_RETRY_SEED)
     for _ in range(_RETRIES):
         if run.result not in _FAILED or all(
-            _violation(r, run.q, lb, ub) <= ctol for r, lb, ub in hard
+            _violation(r, run.q, lb, ub) <= ctol for r, lb, ub in checked
         ):
             break
         q1 = np.clip(q0 + rng.normal(scale=_RETRY_STEP, size=len(q0)), cp.lower, cp.upper)
