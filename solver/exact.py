@@ -179,6 +179,7 @@ class _Compiled(NamedTuple):
     trans_redundant: set[int]
     indices: list[int]
     family: CylinderBandFamily | None = None  # mixed sets of axis bands: vectorised M_u(R)
+    anchor_floats: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the anchor as floats
 
 
 def _compile(
@@ -256,6 +257,7 @@ def _compile(
         trans_redundant,
         [s.index for s in specs],
         family,
+        v3.vec(anchor),
     )
 
 
@@ -334,9 +336,25 @@ def object_manifold(
     if k.invariant:
         translation, trans_redundant = k.translation, k.trans_redundant
         manifold = PoseManifold(k.rotation, k.translation_at, k.anchor, R_ref, True, translation)
-        u = translation.project(T_init[:3, :3] @ k.anchor + T_init[:3, 3])
-        T_solved = np.eye(4)
-        T_solved[:3, :3], T_solved[:3, 3] = R_ref, u - R_ref @ k.anchor
+        # one pose: the anchor in floats (project_point), T_solved built once
+        (r0, r1, r2, t0), (r3, r4, r5, t1), (r6, r7, r8, t2), _ = T_init.tolist()
+        ax, ay, az = k.anchor_floats
+        u = translation.project_point(
+            (
+                r0 * ax + r1 * ay + r2 * az + t0,
+                r3 * ax + r4 * ay + r5 * az + t1,
+                r6 * ax + r7 * ay + r8 * az + t2,
+            )
+        )
+        row0, row1, row2 = R_ref.tolist()
+        T_solved = np.array(
+            [
+                row0 + [u[0] - (row0[0] * ax + row0[1] * ay + row0[2] * az)],
+                row1 + [u[1] - (row1[0] * ax + row1[1] * ay + row1[2] * az)],
+                row2 + [u[2] - (row2[0] * ax + row2[1] * ay + row2[2] * az)],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
     else:
         batch = None if k.family is None else k.family.project
         probe = PoseManifold(
@@ -404,7 +422,9 @@ def _residuals(
     the parts already separated for this object instead of separating again.
     """
     R, t = T[:3, :3], T[:3, 3]
-    R_list = R.tolist()
+    rows = T.tolist()
+    R_list = [rows[0][:3], rows[1][:3], rows[2][:3]]
+    t_list = (rows[0][3], rows[1][3], rows[2][3])
     out: dict[int, float] = {}
     for part, idx in zip(rot_parts, rot_owner, strict=True):
         w, b, lo, hi = part.item
@@ -417,7 +437,7 @@ def _residuals(
         if term.reversed:
             err = float(shape.mapped(R, t).distance(q))
         else:
-            err = float(shape.distance(R @ q + t))
+            err = shape.distance_point(v3.add(v3.matvec(R_list, v3.vec(q)), t_list))
         out[idx] = max(out.get(idx, 0.0), err)
     return out
 

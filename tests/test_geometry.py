@@ -150,3 +150,24 @@ def test_feature_transforms_compose(seed: int) -> None:
     assert abs(np.linalg.norm(a.axis) - 1) < 1e-12
     fr = feature("frame", transformation=T1)
     np.testing.assert_allclose(fr.transformed(T2).pose, T2 @ T1, atol=1e-12)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seeds)
+def test_float_twins_match_the_numpy_rotations(seed: int) -> None:
+    """vec3's float helpers give the same numbers as the numpy functions they mirror."""
+    from cstr.solver.geometry import vec3 as v3
+
+    rng = np.random.default_rng(seed)
+    a, b = normalize(rng.normal(size=(2, 3)))
+    A, B = random_rotations(2, rng)
+    phi = float(rng.uniform(-np.pi, np.pi))
+    np.testing.assert_allclose(v3.matmul(A.tolist(), B.tolist()), A @ B, atol=1e-14)
+    np.testing.assert_allclose(v3.axis_angle(v3.vec(a), phi), axis_angle_matrix(a, phi), atol=1e-14)
+    np.testing.assert_allclose(v3.any_perpendicular(v3.vec(a)), any_perpendicular(a), atol=1e-15)
+    np.testing.assert_allclose(
+        v3.minimal_rotation(v3.vec(a), v3.vec(b)), minimal_rotation(a, b), atol=1e-13
+    )
+    np.testing.assert_allclose(
+        v3.minimal_rotation(v3.vec(a), v3.vec(-a)), minimal_rotation(a, -a), atol=1e-13
+    )

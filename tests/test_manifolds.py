@@ -14,7 +14,13 @@ from cstr.solver.geometry.rotations import (
     rotation_angle,
 )
 from cstr.solver.manifolds.bounded import Annulus, Ellipse, Polytope, Shell, ThickCylinder
-from cstr.solver.manifolds.rotation import SO3, FixedRotation, OneAngle, OneParallel
+from cstr.solver.manifolds.rotation import (
+    SO3,
+    FixedRotation,
+    OneAngle,
+    OneAngleMinMax,
+    OneParallel,
+)
 from cstr.solver.manifolds.translation import (
     R3,
     Circle,
@@ -83,6 +89,7 @@ def _rotation_manifolds(rng: np.random.Generator):
         FixedRotation(random_rotations(1, rng)[0]),
         OneAngle(w, b, float(rng.uniform(0.05, np.pi - 0.05))),
         OneAngle(w, b, np.pi / 2),
+        OneAngleMinMax(w, b, 0.4, 1.9),
     ]
 
 
@@ -187,3 +194,30 @@ def test_one_angle_members_keep_the_angle() -> None:
     R = FixedRotation(np.eye(3)).R
     lone = OneAngle(np.array([0, 0, 1.0]), np.array([0, 0, 1.0]), 0.4)
     assert lone.distance(R) < 0.4 + 1e-9 and lone.contains(lone.project(R))
+
+
+@settings(max_examples=10, deadline=None)
+@given(seeds)
+def test_scalar_point_projection_matches_the_batched_one(seed: int) -> None:
+    """``project_point``/``distance_point`` (float tuples) agree with the (N, 3) versions."""
+    rng = np.random.default_rng(seed)
+    for m in _translation_manifolds(rng):
+        u = rng.normal(size=(12, 3)) * 1.5
+        if hasattr(m, "p"):
+            u[0] = m.p  # the degenerate input: a centre, or a point on an axis
+        proj, dist = m.project(u), m.distance(u)
+        for i, row in enumerate(u):
+            q = m.project_point(tuple(row.tolist()))
+            assert isinstance(q, tuple) and len(q) == 3, m
+            np.testing.assert_allclose(q, proj[i], atol=1e-12, err_msg=repr(m))
+            assert abs(m.distance_point(tuple(row.tolist())) - dist[i]) <= 1e-12, m
+
+
+def test_shifted_manifold_is_the_translate() -> None:
+    rng = np.random.default_rng(6)
+    v = rng.normal(size=3)
+    for m in _translation_manifolds(rng):
+        pts = m.sample(30, rng, extent=2.0)
+        moved = m.shifted(v)
+        assert type(moved) is type(m) and moved.dof == m.dof, m
+        assert np.all(moved.contains(pts + v, 1e-9)), m

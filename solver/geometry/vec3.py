@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from cstr.solver.geometry.tolerances import DEGENERATE_NORM
+
 __all__ = [
     "Vec",
     "vec",
@@ -24,8 +26,14 @@ __all__ = [
     "sub",
     "angle",
     "matvec",
+    "matmul",
+    "any_perpendicular",
+    "axis_angle",
+    "minimal_rotation",
     "two_vector_pair_rotation",
 ]
+
+Mat = list[list[float]]
 
 Vec = tuple[float, float, float]
 
@@ -85,6 +93,56 @@ def matvec(R: list[list[float]], a: Vec) -> Vec:
         r1[0] * a[0] + r1[1] * a[1] + r1[2] * a[2],
         r2[0] * a[0] + r2[1] * a[1] + r2[2] * a[2],
     )
+
+
+def matmul(A: Mat, B: Mat) -> Mat:
+    """``A B`` for 3 x 3 nested lists."""
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    return [
+        [
+            a0 * b00 + a1 * b10 + a2 * b20,
+            a0 * b01 + a1 * b11 + a2 * b21,
+            a0 * b02 + a1 * b12 + a2 * b22,
+        ]
+        for a0, a1, a2 in A
+    ]
+
+
+def any_perpendicular(v: Vec) -> Vec:
+    """A unit vector perpendicular to unit ``v`` (the rule of ``rotations.any_perpendicular``)."""
+    x, y, z = v
+    ax, ay, az = abs(x), abs(y), abs(z)
+    if ax <= ay and ax <= az:  # cross with e_x
+        c = (0.0, z, -y)
+    elif ay <= az:  # cross with e_y
+        c = (-z, 0.0, x)
+    else:  # cross with e_z
+        c = (y, -x, 0.0)
+    return unit(c)
+
+
+def axis_angle(u: Vec, phi: float) -> Mat:
+    """R_AA(u, phi) of thesis eq. (A.1) for a unit axis, as nested lists."""
+    ux, uy, uz = u
+    c, s = math.cos(phi), math.sin(phi)
+    a = 1.0 - c
+    return [
+        [a * ux * ux + c, a * ux * uy - uz * s, a * ux * uz + uy * s],
+        [a * ux * uy + uz * s, a * uy * uy + c, a * uy * uz - ux * s],
+        [a * ux * uz - uy * s, a * uy * uz + ux * s, a * uz * uz + c],
+    ]
+
+
+def minimal_rotation(v_from: Vec, v_to: Vec) -> Mat:
+    """The smallest rotation taking unit ``v_from`` onto unit ``v_to`` (nested lists).
+
+    For opposite vectors the axis is :func:`any_perpendicular` of ``v_from``,
+    as in ``rotations.minimal_rotation``.
+    """
+    k = cross(v_from, v_to)
+    s = norm(k)
+    axis = scale(1.0 / s, k) if s > DEGENERATE_NORM else any_perpendicular(v_from)
+    return axis_angle(axis, math.atan2(s, dot(v_from, v_to)))
 
 
 def two_vector_pair_rotation(a: Vec, b: Vec, d: Vec, e: Vec) -> np.ndarray:

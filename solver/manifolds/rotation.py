@@ -19,11 +19,13 @@ that angle.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from functools import cached_property
 
 import numpy as np
 
+from cstr.solver.geometry import vec3 as v3
 from cstr.solver.geometry.rotations import (
     any_perpendicular,
     axis_angle_matrix,
@@ -58,12 +60,15 @@ def _list(v: np.ndarray) -> list:
     return np.asarray(v, dtype=float).tolist()
 
 
-def _turn_to_angle(R: np.ndarray, w: np.ndarray, b: np.ndarray, target) -> np.ndarray:
-    """Left-multiply ``R`` by the smallest turn bringing ``angle(w, R b)`` to ``target(angle)``.
+def _turn_to_angle(R: np.ndarray, w: np.ndarray, b: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Left-multiply ``R`` by the smallest turn bringing ``angle(w, R b)`` into ``[lo, hi]``.
 
     The turn is about ``w x R b`` (any axis normal to ``w`` when they are parallel):
     Table 2.5's ``R_AA(w_R, alpha_R - theta) R_i`` for OneAngle, rDiff for the band.
+    One (3, 3) rotation takes the float path :func:`_turn_to_angle_one`.
     """
+    if R.ndim == 2:
+        return _turn_to_angle_one(R, v3.vec(w), v3.vec(b), lo, hi)
     a = R @ b
     k = cross(w, a)
     s = np.linalg.norm(k, axis=-1)
@@ -73,7 +78,21 @@ def _turn_to_angle(R: np.ndarray, w: np.ndarray, b: np.ndarray, target) -> np.nd
         k / np.where(s > 0, s, 1.0)[..., None],
         any_perpendicular(np.broadcast_to(w, a.shape)),
     )
-    return axis_angle_matrix(k, target(alpha) - alpha) @ R
+    return axis_angle_matrix(k, np.clip(alpha, lo, hi) - alpha) @ R
+
+
+def _turn_to_angle_one(R: np.ndarray, w: v3.Vec, b: v3.Vec, lo: float, hi: float) -> np.ndarray:
+    """Scalar twin of :func:`_turn_to_angle` for one rotation (floats, one array at the end)."""
+    R_list = R.tolist()
+    a = v3.matvec(R_list, b)
+    k = v3.cross(w, a)
+    s = v3.norm(k)
+    alpha = math.atan2(s, v3.dot(a, w))
+    k = v3.scale(1.0 / s, k) if s > DEGENERATE_NORM else v3.any_perpendicular(w)
+    turn = min(max(alpha, lo), hi) - alpha
+    if turn == 0.0:
+        return np.array(R_list)
+    return np.array(v3.matmul(v3.axis_angle(k, turn), R_list))
 
 
 class RotationManifold(ABC):
@@ -166,6 +185,10 @@ class OneParallel(RotationManifold):
     def project(self, R: np.ndarray) -> np.ndarray:
         """``R_AA(w_R, alpha_R) R``: turn ``R b`` onto ``w`` by the smallest rotation."""
         R = np.asarray(R, dtype=float)
+        if R.ndim == 2:  # one rotation: floats
+            R_list = R.tolist()
+            a = v3.matvec(R_list, v3.vec(self.b))
+            return np.array(v3.matmul(v3.minimal_rotation(a, v3.vec(self.w)), R_list))
         return minimal_rotation(R @ self.b, self.w) @ R
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
@@ -194,6 +217,8 @@ class FixedRotation(RotationManifold):
     def project(self, R: np.ndarray) -> np.ndarray:
         """The member itself for every input."""
         R = np.asarray(R, dtype=float)
+        if R.ndim == 2:
+            return np.array(self.R)
         return np.broadcast_to(self.R, R.shape).copy()
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
@@ -234,7 +259,8 @@ class OneAngle(RotationManifold):
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """Turn ``R b`` in the plane of ``(w, R b)`` until its angle to ``w`` is ``theta``."""
-        return _turn_to_angle(np.asarray(R, dtype=float), self.w, self.b, lambda a: self.theta)
+        R = np.asarray(R, dtype=float)
+        return _turn_to_angle(R, self.w, self.b, self.theta, self.theta)
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
         """``R_AA(w, phi1) R_c R_AA(b, phi2)`` with ``R_c b`` on the cone of half-angle theta."""
@@ -271,12 +297,8 @@ class OneAngleMinMax(RotationManifold):
 
     def project(self, R: np.ndarray) -> np.ndarray:
         """Turn ``R b`` towards or away from ``w`` just enough to enter the band."""
-        return _turn_to_angle(
-            np.asarray(R, dtype=float),
-            self.w,
-            self.b,
-            lambda a: np.clip(a, self.theta_min, self.theta_max),
-        )
+        R = np.asarray(R, dtype=float)
+        return _turn_to_angle(R, self.w, self.b, self.theta_min, self.theta_max)
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
         """``(phi1, band fraction in [0, 1], phi2)`` -> a member rotation."""

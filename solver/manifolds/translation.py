@@ -18,6 +18,7 @@ degenerate input.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from functools import cached_property
 
@@ -25,6 +26,7 @@ import numpy as np
 
 from cstr.solver.geometry.rotations import normalize, perpendicular_basis
 from cstr.solver.geometry.tolerances import DEGENERATE_NORM
+from cstr.solver.geometry.vec3 import Vec
 from cstr.solver.solution import ManifoldInfo
 
 __all__ = [
@@ -48,11 +50,38 @@ def _vec(v: np.ndarray) -> np.ndarray:
 
 
 def _list(v: np.ndarray) -> list[float]:
-    return [float(x) for x in v]
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+
+
+def _floats(v: np.ndarray | Vec) -> Vec:
+    """A (3,) array or sequence as a float tuple."""
+    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
+    return (float(x), float(y), float(z))
+
+
+def _unit(v: Vec) -> Vec:
+    """``v / |v|``; the zero vector below ``DEGENERATE_NORM`` (as :func:`normalize`)."""
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if n <= DEGENERATE_NORM:
+        return (0.0, 0.0, 0.0)
+    return (v[0] / n, v[1] / n, v[2] / n)
+
+
+def _radial_unit(r: Vec, fallback: np.ndarray) -> Vec:
+    """Unit vector along ``r``, or ``fallback`` (3,) where ``r`` is shorter than DEGENERATE_NORM."""
+    n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+    if n > DEGENERATE_NORM:
+        return (r[0] / n, r[1] / n, r[2] / n)
+    return _floats(fallback)
 
 
 def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.sum(u * v, axis=-1)
+
+
+_EYE = np.eye(3)
+_EYE.setflags(write=False)
+_EX = _EYE[0]  # the member returned for the centre of a sphere
 
 
 class TranslationManifold(ABC):
@@ -75,7 +104,7 @@ class TranslationManifold(ABC):
 
     def shifted(self, v: np.ndarray) -> TranslationManifold:
         """The manifold translated by ``v`` (3,)."""
-        return self.mapped(np.eye(3), np.asarray(v, dtype=float))
+        return self.mapped(_EYE, np.asarray(v, dtype=float))
 
     @abstractmethod
     def params(self) -> dict[str, object]:
@@ -107,6 +136,20 @@ class TranslationManifold(ABC):
         """Distances to the manifold: (N, 3) -> (N,)."""
         u = np.asarray(u, dtype=float)
         return np.linalg.norm(u - self.project(u), axis=-1)
+
+    def project_point(self, u: Vec) -> Vec:
+        """Scalar twin of :meth:`project` for one point as a float tuple (no numpy overhead).
+
+        The common manifolds write it out in floats; the default goes through
+        :meth:`project`. Tested against the batched projection.
+        """
+        return _floats(self.project(np.array(u, dtype=float)))
+
+    def distance_point(self, u: Vec) -> float:
+        """Scalar twin of :meth:`distance` for one point given as a float tuple."""
+        q = self.project_point(u)
+        dx, dy, dz = u[0] - q[0], u[1] - q[1], u[2] - q[2]
+        return math.sqrt(dx * dx + dy * dy + dz * dz)
 
     def contains(self, u: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         """Mask of points within ``tol`` of the manifold: (N, 3) -> (N,) bool."""
@@ -145,6 +188,10 @@ class R3(TranslationManifold):
         """Every point is already on R^3."""
         return np.array(u, dtype=float)
 
+    def project_point(self, u: Vec) -> Vec:
+        """The point itself."""
+        return u
+
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """``origin + s``."""
         return self.origin + np.asarray(s, dtype=float)
@@ -165,7 +212,8 @@ class Point(TranslationManifold):
     dof = 0
 
     def __init__(self, p: np.ndarray) -> None:
-        self.p = _vec(p)
+        self._p = _floats(p)
+        self.p = _vec(self._p)
 
     def tangent(self, u: np.ndarray) -> np.ndarray:
         """No direction."""
@@ -175,6 +223,15 @@ class Point(TranslationManifold):
         """``p`` for every input."""
         u = np.asarray(u, dtype=float)
         return np.broadcast_to(self.p, u.shape).copy()
+
+    def project_point(self, u: Vec) -> Vec:
+        """``p``."""
+        return self._p
+
+    def shifted(self, v: np.ndarray) -> Point:
+        """The point moved by ``v``."""
+        p, w = self._p, _floats(v)
+        return Point((p[0] + w[0], p[1] + w[1], p[2] + w[2]))
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """``p`` for every (empty) parameter row."""
@@ -197,10 +254,13 @@ class Line(TranslationManifold):
     dof = 1
 
     def __init__(self, p: np.ndarray, a: np.ndarray) -> None:
-        a = normalize(np.asarray(a, dtype=float))
-        p = np.asarray(p, dtype=float)
+        a = _unit(_floats(a))
+        p = _floats(p)
+        s = p[0] * a[0] + p[1] * a[1] + p[2] * a[2]
+        self._a = a
+        self._p = (p[0] - s * a[0], p[1] - s * a[1], p[2] - s * a[2])  # closest to the origin
         self.a = _vec(a)
-        self.p = _vec(p - np.dot(p, a) * a)  # the point closest to the origin
+        self.p = _vec(self._p)
 
     def tangent(self, u: np.ndarray) -> np.ndarray:
         """The line's direction."""
@@ -210,6 +270,17 @@ class Line(TranslationManifold):
         """``p + ((u - p) . a) a`` (Table 2.4)."""
         u = np.asarray(u, dtype=float)
         return self.p + _dot(u - self.p, self.a)[..., None] * self.a
+
+    def project_point(self, u: Vec) -> Vec:
+        """``p + ((u - p) . a) a`` in floats."""
+        p, a = self._p, self._a
+        s = (u[0] - p[0]) * a[0] + (u[1] - p[1]) * a[1] + (u[2] - p[2]) * a[2]
+        return (p[0] + s * a[0], p[1] + s * a[1], p[2] + s * a[2])
+
+    def shifted(self, v: np.ndarray) -> Line:
+        """The line moved by ``v``."""
+        p, w = self._p, _floats(v)
+        return Line((p[0] + w[0], p[1] + w[1], p[2] + w[2]), self._a)
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """``p + s a``."""
@@ -231,10 +302,12 @@ class Plane(TranslationManifold):
     dof = 2
 
     def __init__(self, p: np.ndarray, n: np.ndarray) -> None:
-        n = normalize(np.asarray(n, dtype=float))
-        p = np.asarray(p, dtype=float)
+        n = _unit(_floats(n))
+        p = _floats(p)
+        d = p[0] * n[0] + p[1] * n[1] + p[2] * n[2]
+        self._n, self._d = n, d
         self.n = _vec(n)
-        self.p = _vec(np.dot(p, n) * n)  # the point closest to the origin
+        self.p = _vec((d * n[0], d * n[1], d * n[2]))  # the point closest to the origin
 
     @property
     def axis(self) -> np.ndarray:
@@ -249,6 +322,23 @@ class Plane(TranslationManifold):
         """``u + ((p - u) . n) n`` (Table 2.4)."""
         u = np.asarray(u, dtype=float)
         return u + _dot(self.p - u, self.n)[..., None] * self.n
+
+    def project_point(self, u: Vec) -> Vec:
+        """``u + ((p - u) . n) n`` in floats."""
+        n = self._n
+        g = self._d - (u[0] * n[0] + u[1] * n[1] + u[2] * n[2])
+        return (u[0] + g * n[0], u[1] + g * n[1], u[2] + g * n[2])
+
+    def distance_point(self, u: Vec) -> float:
+        """``|(u - p) . n|``."""
+        n = self._n
+        return abs(u[0] * n[0] + u[1] * n[1] + u[2] * n[2] - self._d)
+
+    def shifted(self, v: np.ndarray) -> Plane:
+        """The plane moved by ``v``."""
+        n, w = self._n, _floats(v)
+        d = self._d + w[0] * n[0] + w[1] * n[1] + w[2] * n[2]
+        return Plane((d * n[0], d * n[1], d * n[2]), n)
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """``p + s1 n_perp1 + s2 n_perp2``."""
@@ -270,8 +360,9 @@ class Circle(TranslationManifold):
     dof = 1
 
     def __init__(self, p: np.ndarray, n: np.ndarray, r: float) -> None:
-        self.p = _vec(p)
-        self.n = _vec(normalize(np.asarray(n, dtype=float)))
+        self._p, self._n = _floats(p), _unit(_floats(n))
+        self.p = _vec(self._p)
+        self.n = _vec(self._n)
         self.r = float(r)
 
     @property
@@ -291,6 +382,19 @@ class Circle(TranslationManifold):
         radial = d - _dot(d, self.n)[..., None] * self.n
         radial = self._unit_radial(radial)
         return self.p + self.r * radial
+
+    def project_point(self, u: Vec) -> Vec:
+        """Scalar twin of :meth:`project`."""
+        p, n, r = self._p, self._n, self.r
+        d = (u[0] - p[0], u[1] - p[1], u[2] - p[2])
+        s = d[0] * n[0] + d[1] * n[1] + d[2] * n[2]
+        e = _radial_unit((d[0] - s * n[0], d[1] - s * n[1], d[2] - s * n[2]), self.basis[0])
+        return (p[0] + r * e[0], p[1] + r * e[1], p[2] + r * e[2])
+
+    def shifted(self, v: np.ndarray) -> Circle:
+        """The circle moved by ``v``."""
+        p, w = self._p, _floats(v)
+        return Circle((p[0] + w[0], p[1] + w[1], p[2] + w[2]), self._n, self.r)
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """``p + r (cos s n_perp1 + sin s n_perp2)``."""
@@ -318,8 +422,20 @@ class Sphere(TranslationManifold):
     dof = 2
 
     def __init__(self, p: np.ndarray, r: float) -> None:
-        self.p = _vec(p)
+        self._p = _floats(p)
+        self.p = _vec(self._p)
         self.r = float(r)
+
+    def project_point(self, u: Vec) -> Vec:
+        """Scalar twin of :meth:`project`."""
+        p, r = self._p, self.r
+        e = _radial_unit((u[0] - p[0], u[1] - p[1], u[2] - p[2]), _EX)
+        return (p[0] + r * e[0], p[1] + r * e[1], p[2] + r * e[2])
+
+    def shifted(self, v: np.ndarray) -> Sphere:
+        """The sphere moved by ``v``."""
+        p, w = self._p, _floats(v)
+        return Sphere((p[0] + w[0], p[1] + w[1], p[2] + w[2]), self.r)
 
     def tangent(self, u: np.ndarray) -> np.ndarray:
         """Two directions tangent to the sphere at the projection of ``u``."""
@@ -364,8 +480,9 @@ class Cylinder(TranslationManifold):
     dof = 2
 
     def __init__(self, p: np.ndarray, a: np.ndarray, r: float, h: float | None = None) -> None:
-        self.p = _vec(p)
-        self.a = _vec(normalize(np.asarray(a, dtype=float)))
+        self._p, self._a = _floats(p), _unit(_floats(a))
+        self.p = _vec(self._p)
+        self.a = _vec(self._a)
         self.r = float(r)
         self.h = None if h is None else float(h)
 
@@ -389,6 +506,25 @@ class Cylinder(TranslationManifold):
             s = np.clip(s, -self.h / 2, self.h / 2)
         radial = self._unit_radial(radial)
         return self.p + s[..., None] * self.a + self.r * radial
+
+    def project_point(self, u: Vec) -> Vec:
+        """Scalar twin of :meth:`project`."""
+        p, a, r = self._p, self._a, self.r
+        d = (u[0] - p[0], u[1] - p[1], u[2] - p[2])
+        s = d[0] * a[0] + d[1] * a[1] + d[2] * a[2]
+        e = _radial_unit((d[0] - s * a[0], d[1] - s * a[1], d[2] - s * a[2]), self.basis[0])
+        if self.h is not None:
+            s = min(max(s, -self.h / 2), self.h / 2)
+        return (
+            p[0] + s * a[0] + r * e[0],
+            p[1] + s * a[1] + r * e[1],
+            p[2] + s * a[2] + r * e[2],
+        )
+
+    def shifted(self, v: np.ndarray) -> Cylinder:
+        """The cylinder moved by ``v``."""
+        p, w = self._p, _floats(v)
+        return Cylinder((p[0] + w[0], p[1] + w[1], p[2] + w[2]), self._a, self.r, self.h)
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """``p + s a + r (cos alpha a_perp1 + sin alpha a_perp2)`` with ``s = (s, alpha)``."""
