@@ -329,3 +329,94 @@ def test_bundled_robot_task_solves(name: str) -> None:
         T = load_robot(entry.model_name, entry.robot.T_world_base).fk(q, mount.flange)
         pose = next(o.T_world_object for o in solution.objects if o.id == obj)
         np.testing.assert_allclose(pose, T @ mount.T_flange_tool, atol=1e-9)
+
+
+def test_cartesian_speed_limit_bounds_the_tool_motion() -> None:
+    """A tool speed limit over one period: the tool moves at most v dt, towards the plane."""
+    period, speed = 0.1, 0.5
+    data = _task(
+        environment=[{"type": "cartesianVelocity", "period": period, "max": speed, "priority": 1}]
+    )
+    # the plane is farther than v dt: priority 2 for the plane, so the speed limit wins
+    for c in data["constraints"]:
+        c["priority"] = 2
+    solution = _solve(data)
+    q = solution.robots[0].configuration
+    start = _tool_pose(np.array(START))
+    moved = np.linalg.norm(_tool_pose(q)[:3, 3] - start[:3, 3])
+    assert moved <= speed * period + 1e-6
+    assert moved > 0.5 * speed * period  # it did move towards the plane
+    assert solution.environment[0].satisfied
+    assert not solution.constraints[0].satisfied  # the plane is out of reach this period
+
+
+def test_zone_speed_limit_applies_inside_the_zone() -> None:
+    """Every link origin starts inside a slow zone: none moves more than its limit allows."""
+    period, slow = 0.1, 0.2
+    zone = {"shape": "sphere", "radius": 3.0, "max": slow, "name": "cell"}
+    data = _task(environment=[{"type": "zones", "period": period, "zones": [zone], "max": 5.0}])
+    for c in data["constraints"]:
+        c["priority"] = 2
+    solution = _solve(data)
+    q = solution.robots[0].configuration
+    robot = load_robot("ur5")
+    import pinocchio as pin
+
+    bodies = [
+        f.name for f in robot.model.frames if f.type == pin.FrameType.BODY and f.parentJoint > 0
+    ]
+    q0 = np.array(START)
+    for name in bodies:
+        step = np.linalg.norm(robot.fk(q, name)[:3, 3] - robot.fk(q0, name)[:3, 3])
+        assert step <= slow * period + 1e-6, name
+    assert solution.environment[0].satisfied
+
+
+def test_grasped_mesh_keeps_clear_of_an_obstacle(tmp_path: Path) -> None:
+    """A grasped box mesh collides as its hull: it stays d_min from a ball near its goal."""
+    import trimesh
+
+    trimesh.creation.box(extents=(0.06, 0.06, 0.1)).export(tmp_path / "box.stl")
+    free = _task()
+    T_box = _tool_pose(np.array(START))
+    T_box[:3, 3] = _tcp(T_box)
+    free["objectPoses"].append(
+        {
+            "id": 2,
+            "name": "box",
+            "attachedTo": 1,
+            "file": "box.stl",
+            "transformation": T_box.tolist(),
+        }
+    )
+    (tmp_path / "free.json").write_text(json.dumps(free))
+    from cstr.schemas.loader import load_task
+
+    loaded = load_task(tmp_path / "free.json")
+    q_free = solve_task(loaded.task, loaded.path, scene=loaded.scene).robots[0].configuration
+    T_tool_box = np.linalg.inv(_tool_pose(np.array(START))) @ T_box
+    box_free = _tool_pose(q_free) @ T_tool_box
+    ball = np.eye(4)
+    ball[:3, 3] = box_free[:3, 3] + np.array([0.0, 0.0, -0.1])  # just below the held box
+    radius, d_min = 0.04, 0.02
+    blocked = copy.deepcopy(free)
+    blocked["obstacles"] = [
+        {"name": "ball", "shape": "sphere", "radius": radius, "transformation": ball.tolist()}
+    ]
+    blocked["environment"] = [{"type": "collision", "min": d_min}]
+    (tmp_path / "blocked.json").write_text(json.dumps(blocked))
+    loaded = load_task(tmp_path / "blocked.json")
+    solution = solve_task(loaded.task, loaded.path, scene=loaded.scene)
+    assert solution.status == "solved"
+    mesh = trimesh.load(tmp_path / "box.stl")
+
+    def gap(T: np.ndarray) -> float:
+        moved = mesh.copy()
+        moved.apply_transform(T)
+        closest, distance, _ = trimesh.proximity.closest_point(moved, ball[None, :3, 3])
+        inside = moved.contains(ball[None, :3, 3])[0]
+        return (-1.0 if inside else 1.0) * float(distance[0]) - radius
+
+    assert gap(box_free) < d_min  # without the constraint the box comes too close
+    q = solution.robots[0].configuration
+    assert gap(_tool_pose(q) @ T_tool_box) >= d_min - 1e-6

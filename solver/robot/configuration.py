@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -273,9 +274,7 @@ def _independent(
     term = _AllGeometricRows(geometry)
     slope = np.maximum(model.tol_lb, model.tol_ub)
     merged = Row("geometry", "geometric", -1, "geometry", 1, term, slope)
-    return [(r, lb, ub) for r, lb, ub in hard if r.kind != "geometric"] + [
-        (merged, lb_sel, ub_sel)
-    ]
+    return [(r, lb, ub) for r, lb, ub in hard if r.kind != "geometric"] + [(merged, lb_sel, ub_sel)]
 
 
 class _GeometricTerm(Term):
@@ -370,7 +369,7 @@ def build_configuration_problem(
     lower, upper = scene.lower.copy(), scene.upper.copy()
     goals: list[Goal] = []
     collisions = []
-    coll_objects = _collision_models(scene, obstacles, task_file)
+    coll_objects = _collision_models(scene, problem, obstacles, task_file)
     for e, env in enumerate(environment):
         r = scene.robot_index(env.robot)
         entry = scene.robots[r]
@@ -477,8 +476,21 @@ def _units(geometry: GeometricRows) -> list[str]:
 
 
 def _env_row(name: str, index: int, env: EnvironmentConstraint, term: Term) -> Row:
-    unit = {"collision": "m", "selfCollision": "m"}.get(env.type, "")
+    """An environment row with its slope against the violation in m or rad.
+
+    Distances are in metres already. Speed rows are squared displacements over
+    the period (:mod:`cstr.solver.robot.velocity`), ``|dp|^2 <= (v dt)^2``,
+    whose slope against ``|dp|`` at the bound is ``2 v dt``.
+    """
     slope = np.ones(term.size)
+    unit = ""
+    if env.type in ("collision", "selfCollision"):
+        unit = "m"
+    elif env.type in ("cartesianVelocity", "zones"):
+        ub = term.upper
+        finite = np.isfinite(ub) & (ub > 0)
+        slope[finite] = 2.0 * np.sqrt(ub[finite])
+        unit = "m" if env.type == "zones" or env.max_angular is None else "m or rad"
     return Row(name, "environment", index, env.type, env.priority, term, slope, unit)
 
 
@@ -490,8 +502,11 @@ def _tool_frame(scene: Scene, robot: int, name: str | None, kin: Sequence[Kinema
 class _CollisionModels:
     """Builds the distance queries of ``collision``/``selfCollision`` entries."""
 
-    def __init__(self, scene: Scene, obstacles: Sequence[Any]) -> None:
+    def __init__(
+        self, scene: Scene, obstacles: Sequence[Any], grasped: Sequence[tuple] = ()
+    ) -> None:
         self.scene, self.obstacles = scene, obstacles
+        self.grasped = grasped  # (holding object id, T_tool_object, mesh path, name)
 
     def build(self, robot: int, env: EnvironmentConstraint) -> Any:
         from cstr.solver.robot.collision import RobotCollision
@@ -522,6 +537,21 @@ class _CollisionModels:
                 geometry = obstacle_geometry(Shape("tool", shape, tuple(dims), np.eye(4)))
                 T = mount.T_flange_tool @ np.asarray(T_tool_shape, dtype=float)
                 rc.attach(mount.frame_id, geometry, T, f"{tool.name}{mount.object_id}_{s}")
+        self._attach_grasped(rc, entry)
+
+    def _attach_grasped(self, rc: Any, entry: Any) -> None:
+        """Grasped objects with a mesh collide as their convex hull, carried by the tool."""
+        from cstr.solver.robot.shapes import convex_from_hull, mesh_hull
+
+        mounts = {m.object_id: m for m in entry.mounts}
+        for holder, T_tool_obj, path, name in self.grasped:
+            mount = mounts.get(holder)
+            if mount is None:
+                continue
+            geometry = convex_from_hull(mesh_hull(path))
+            T = mount.T_flange_tool @ T_tool_obj
+            # on the flange's body like the tool: never paired with the tool's shapes
+            rc.attach(mount.frame_id, geometry, T, name)
 
 
 def _links_only(robot: Any, links: Sequence[str]) -> Any:
@@ -541,7 +571,9 @@ def _links_only(robot: Any, links: Sequence[str]) -> Any:
     return gm
 
 
-def _collision_models(scene: Scene, obstacles: Sequence[Any], task_file: Any) -> _CollisionModels:
+def _collision_models(
+    scene: Scene, problem: Problem, obstacles: Sequence[Any], task_file: Any
+) -> _CollisionModels:
     from cstr.solver.robot.shapes import Obstacle as Shape
 
     shapes = []
@@ -556,12 +588,19 @@ def _collision_models(scene: Scene, obstacles: Sequence[Any], task_file: Any) ->
             dims = (o.scale,)
         mesh = None
         if o.file is not None:
-            from pathlib import Path
-
             base = Path(task_file).parent if task_file is not None else Path(".")
             mesh = (base / o.file).resolve()
         shapes.append(Shape(o.name, o.shape, dims, np.asarray(o.transformation, float), mesh))
-    return _CollisionModels(scene, shapes)
+    grasped = []
+    for obj, (holder, T_tool_obj) in scene.attached.items():
+        spec = problem.objects.get(obj)
+        if spec is None or spec.file is None:
+            continue
+        base = Path(task_file).parent if task_file is not None else Path(".")
+        path = (base / spec.file).resolve()
+        if path.is_file():
+            grasped.append((holder, T_tool_obj, path, spec.label))
+    return _CollisionModels(scene, shapes, grasped)
 
 
 # --- NLopt ----------------------------------------------------------------------------------
@@ -931,12 +970,12 @@ def _measure(row: Row, q: np.ndarray) -> float:
         return float(g.min(initial=math.inf))
     if row.type == "manipulability":
         return float(g[0])
-    # velocity kinds: the largest share of the limit used (1 = at the limit)
+    # speed kinds (squared displacements): the largest share of the limit used (1 = at it)
     ub = row.term.upper
     finite = np.isfinite(ub) & (ub > 0)
     if not finite.any():
         return 0.0
-    return float(np.max(g[finite] / ub[finite]))
+    return float(np.sqrt(np.max(np.maximum(g[finite], 0.0) / ub[finite])))
 
 
 def _dof(cp: ConfigurationProblem, q: np.ndarray) -> int:
