@@ -187,11 +187,19 @@ class _Problem:
         self.watch_edge = type(model.param).near_edge is not Parametrisation.near_edge
         self.edge_x: np.ndarray | None = None
         self.opt = None
+        self.derivatives = settings.algorithm == "slsqp"  # whether NLopt asks for gradients
 
     def full(self, x: np.ndarray, jacobian: bool) -> tuple:
-        """``(f, grad f, G, J)`` at ``x`` as lists, evaluated once per point."""
+        """``(f, grad f, G, J)`` at ``x`` as lists, evaluated once per point.
+
+        With SLSQP the Jacobian is computed at every point, asked for or not: NLopt's SLSQP
+        evaluates each accepted step twice, first without gradients (line search) and then
+        with them at the same ``x``; the Jacobian costs about a third of an evaluation, a
+        second evaluation all of it.
+        """
         key = x.tobytes()
         if key != self._key or (jacobian and not self._has_jacobian):
+            jacobian = jacobian or self.derivatives
             self._full = self.model.evaluate_lists(x, jacobian, self.active)
             self._key, self._has_jacobian = key, jacobian
         return self._full
