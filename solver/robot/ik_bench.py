@@ -70,47 +70,40 @@ def _verified(
     return bool(position <= _TOLERANCE and rotation <= _TOLERANCE)
 
 
-def _tracik(name: str, robot: Any, poses: np.ndarray, seeds: np.ndarray, budget: float) -> dict:
-    """TRAC-IK on the same poses and seeds, or a ``skipped`` reason."""
+def _tracik(name: str, robot: Any, budget: float) -> tuple[Any, Any] | str:
+    """A TRAC-IK solve function ``(T_world, seed) -> q or None`` for the robot, or why not."""
     try:
         import pytracik
     except ImportError:
-        return {"skipped": "pytracik is not installed (pip install pytracik, the 'bench' extra)"}
+        return "pytracik is not installed (pip install pytracik, the 'bench' extra)"
     if name not in TRACIK_CHAINS:
-        return {"skipped": f"no TRAC-IK chain defined for robot {name}"}
+        return f"no TRAC-IK chain defined for robot {name}"
     base, tip = TRACIK_CHAINS[name]
     urdf = robot_spec(name).urdf.read_text()
     solver = pytracik.TRAC_IK(
         base, tip, urdf, float(budget), _TOLERANCE / math.sqrt(3.0), pytracik.SolveType.Speed
     )
     if pytracik.get_num_joints(solver) != robot.nq:
-        return {"skipped": f"TRAC-IK chain {base} -> {tip} does not have {robot.nq} joints"}
+        return f"TRAC-IK chain {base} -> {tip} does not have {robot.nq} joints"
     # the same limits as cstr (pytracik reads the Panda URDF's limits as zeros)
     pytracik.set_joint_limits(solver, list(robot.lower), list(robot.upper))
     model, data = robot.model, robot.model.createData()
     pin.framesForwardKinematics(model, data, robot.home)
     T_world_base = data.oMf[model.getFrameId(base)].homogeneous.copy()
     T_base_world = np.linalg.inv(T_world_base)
-    fid = model.getFrameId(tip)
-    # the chain's joint order must be cstr's: check the FK at one seed
-    T_check = T_world_base @ np.asarray(pytracik.fk(solver, seeds[0]))
-    pin.framesForwardKinematics(model, data, seeds[0])
-    if not np.allclose(T_check, data.oMf[fid].homogeneous, atol=1e-6):
-        return {"skipped": "TRAC-IK's chain FK differs from cstr's model"}
-    lower = np.asarray(robot.lower)
-    upper = np.asarray(robot.upper)
-    success = np.zeros(len(poses), dtype=bool)
-    times = np.zeros(len(poses))
-    for k, (T, seed) in enumerate(zip(poses, seeds, strict=True)):
+    # the chain's joint order must be cstr's: check the FK at the home configuration
+    T_check = T_world_base @ np.asarray(pytracik.fk(solver, np.asarray(robot.home)))
+    if not np.allclose(T_check, data.oMf[model.getFrameId(tip)].homogeneous, atol=1e-6):
+        return "TRAC-IK's chain FK differs from cstr's model"
+
+    def solve(T: np.ndarray, seed: np.ndarray) -> np.ndarray | None:
         T_base = T_base_world @ T
         quat = pin.Quaternion(T_base[:3, :3])
         p = T_base[:3, 3]
-        t0 = time.perf_counter()
         r = pytracik.ik(solver, seed, p[0], p[1], p[2], quat.x, quat.y, quat.z, quat.w)
-        times[k] = time.perf_counter() - t0
-        if r[0] >= 0:
-            success[k] = _verified(model, data, fid, np.asarray(r[1:]), T, lower, upper)
-    return {**_summary(success, times), "epsilon": _TOLERANCE / math.sqrt(3.0)}
+        return np.asarray(r[1:]) if r[0] >= 0 else None
+
+    return solve, pytracik
 
 
 def run_ik_benchmark(
@@ -121,6 +114,9 @@ def run_ik_benchmark(
     tracik: bool = True,
 ) -> dict[str, Any]:
     """IK success rate and times of cstr and TRAC-IK on random reachable poses.
+
+    The two solvers alternate pose by pose, so both see the same load of the
+    machine.
 
     Args:
         robot_names: Robots to run (names of :func:`~cstr.solver.robot.model.load_robot`).
@@ -133,8 +129,8 @@ def run_ik_benchmark(
         ``{"samples", "seed", "budget", "robots": {name: {"frame", "dof",
         "cstr": {...}, "tracik": {...}}}}``; each solver entry holds
         ``success_rate`` (0..1), ``median_ms``, ``p95_ms`` and ``mean_ms``
-        (cstr's also ``mean_attempts`` and ``slsqp_share`` of its solutions),
-        or ``skipped`` with the reason.
+        (cstr's also ``mean_attempts`` and ``slsqp_share`` of its solutions,
+        TRAC-IK's its ``epsilon``), or ``skipped`` with the reason.
     """
     report: dict[str, Any] = {
         "samples": int(samples),
@@ -147,6 +143,7 @@ def run_ik_benchmark(
         frame = robot.flanges[0]
         model, data = robot.model, robot.model.createData()
         fid = model.getFrameId(frame)
+        lower, upper = np.asarray(robot.lower), np.asarray(robot.upper)
         rng = np.random.default_rng(seed)
         targets = robot.random_configuration(rng, samples)
         seeds = robot.random_configuration(rng, samples)
@@ -154,26 +151,39 @@ def run_ik_benchmark(
         for k, q in enumerate(targets):
             pin.framesForwardKinematics(model, data, q)
             poses[k] = data.oMf[fid].homogeneous
-        solver = IKSolver(model, frame, robot.lower, robot.upper)
+        solver = IKSolver(model, frame, lower, upper)
+        other = _tracik(name, robot, budget) if tracik else "not requested"
+        tracik_solve = other[0] if isinstance(other, tuple) else None
         restarts = np.random.default_rng(seed + 1)
-        success = np.zeros(samples, dtype=bool)
-        times = np.zeros(samples)
+        success = np.zeros((2, samples), dtype=bool)
+        times = np.zeros((2, samples))
         attempts = np.zeros(samples)
         slsqp = np.zeros(samples, dtype=bool)
         for k in range(samples):
+            T = poses[k]
             t0 = time.perf_counter()
-            result = solver.solve(poses[k], seeds[k], budget=budget, rng=restarts)
-            times[k] = time.perf_counter() - t0
+            result = solver.solve(T, seeds[k], budget=budget, rng=restarts)
+            times[0, k] = time.perf_counter() - t0
             attempts[k] = result.attempts
             slsqp[k] = result.solver == "slsqp"
-            success[k] = result.success and _verified(
-                model, data, fid, result.q, poses[k], robot.lower, robot.upper
+            success[0, k] = result.success and _verified(
+                model, data, fid, result.q, T, lower, upper
             )
-        ours = _summary(success, times)
+            if tracik_solve is not None:
+                t0 = time.perf_counter()
+                q = tracik_solve(T, seeds[k])
+                times[1, k] = time.perf_counter() - t0
+                success[1, k] = q is not None and _verified(model, data, fid, q, T, lower, upper)
+        ours = _summary(success[0], times[0])
         ours["mean_attempts"] = float(attempts.mean())
-        ours["slsqp_share"] = float(slsqp[success].mean()) if success.any() else 0.0
-        entry = {"frame": frame, "dof": robot.nq, "cstr": ours}
-        if tracik:
-            entry["tracik"] = _tracik(name, robot, poses, seeds, budget)
+        ours["slsqp_share"] = float(slsqp[success[0]].mean()) if success[0].any() else 0.0
+        entry: dict[str, Any] = {"frame": frame, "dof": robot.nq, "cstr": ours}
+        if tracik_solve is not None:
+            entry["tracik"] = {
+                **_summary(success[1], times[1]),
+                "epsilon": _TOLERANCE / math.sqrt(3.0),
+            }
+        elif tracik:
+            entry["tracik"] = {"skipped": other}
         report["robots"][name] = entry
     return report

@@ -59,7 +59,10 @@ def _is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
     """Whether the (3, 3) ``R`` is orthonormal with determinant +1 (within ``tol``)."""
     if float(np.abs(R.T @ R - np.eye(3)).max()) > tol:
         return False
-    return float(np.linalg.det(R)) > 0.0
+    # the triple product, not np.linalg.det: LAPACK's LU in OpenBLAS wakes its worker
+    # threads, which then spin and steal the CPU from the solve (and from other threads)
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0
 
 
 def _unit(vector: np.ndarray, name: str) -> np.ndarray:
