@@ -28,7 +28,8 @@ import numpy as np
 
 from cstr.solver.geometry.rotations import normalize
 from cstr.solver.geometry.tolerances import DEGENERATE_NORM
-from cstr.solver.manifolds.translation import TranslationManifold, _list, _vec
+from cstr.solver.geometry.vec3 import Vec
+from cstr.solver.manifolds.translation import TranslationManifold, _floats, _list, _vec
 
 __all__ = [
     "Polytope",
@@ -41,6 +42,23 @@ __all__ = [
 ]
 
 _INSIDE = 1e-12  # slack on bounds when deciding that a candidate is feasible
+
+
+def _rows(a: np.ndarray) -> np.ndarray:
+    """A read-only (k, 3) float array (no copy when it is one already)."""
+    if not (
+        isinstance(a, np.ndarray) and a.dtype == float and a.ndim == 2 and not a.flags.writeable
+    ):
+        a = np.array(a, dtype=float).reshape(-1, 3)
+        a.setflags(write=False)
+    return a
+
+
+def _flat(a: np.ndarray) -> np.ndarray:
+    """A read-only (m,) float array."""
+    out = np.array(a, dtype=float).reshape(-1)
+    out.setflags(write=False)
+    return out
 
 
 def finite_or_none(x: float) -> float | None:
@@ -67,14 +85,28 @@ class Polytope(TranslationManifold):
         lo: np.ndarray,
         hi: np.ndarray,
     ) -> None:
-        self.E = _vec(np.asarray(eq_normals, dtype=float).reshape(-1, 3))
-        p = np.asarray(point, dtype=float)
-        self.p = _vec(self.E.T @ (self.E @ p) if len(self.E) else np.zeros(3))
-        self.N = _vec(np.asarray(slab_normals, dtype=float).reshape(-1, 3))
-        self.lo = _vec(np.asarray(lo, dtype=float).reshape(-1))
-        self.hi = _vec(np.asarray(hi, dtype=float).reshape(-1))
-        self.dof = 3 - len(self.E)
-        self.name = self._name()
+        E = _rows(eq_normals)
+        self.E = E
+        self._E = [tuple(e) for e in E.tolist()]
+        p = _floats(point)
+        x = [0.0, 0.0, 0.0]
+        for e in self._E:  # E^T E p: the affine set's point closest to the origin
+            d = e[0] * p[0] + e[1] * p[1] + e[2] * p[2]
+            x = [x[0] + d * e[0], x[1] + d * e[1], x[2] + d * e[2]]
+        self._p = (x[0], x[1], x[2])
+        self.p = _vec(self._p)
+        N = _rows(slab_normals)
+        self.N = N
+        self._N = [tuple(n) for n in N.tolist()]
+        self.lo = _flat(lo)
+        self.hi = _flat(hi)
+        self._lo, self._hi = self.lo.tolist(), self.hi.tolist()
+        self.dof = 3 - len(E)
+
+    @cached_property
+    def name(self) -> str:  # type: ignore[override]
+        """LineSegment, Strip, Parallelogram, Polygon, Slab, (Infinite)Parallelepiped, Box."""
+        return self._name()
 
     def _name(self) -> str:
         k, m = len(self.E), len(self.N)
@@ -87,7 +119,12 @@ class Polytope(TranslationManifold):
         if m == 2:
             return "InfiniteParallelepiped"
         if m == 3:
-            orth = float(np.abs(self.N @ self.N.T - np.eye(3)).max()) <= 1e-9
+            N = self._N
+            orth = all(
+                abs(sum(a * b for a, b in zip(N[i], N[j], strict=True)) - (i == j)) <= 1e-9
+                for i in range(3)
+                for j in range(3)
+            )
             return "Box" if orth else "Parallelepiped"
         return "Polytope"
 
@@ -108,10 +145,16 @@ class Polytope(TranslationManifold):
     @cached_property
     def _orthogonal(self) -> bool:
         """Slab normals orthonormal and within the affine set's directions."""
-        N = self.N
-        if np.abs(N @ N.T - np.eye(len(N))).max() > 1e-12:
-            return False
-        return not len(self.E) or float(np.abs(N @ self.E.T).max()) <= 1e-12
+        N, E = self._N, self._E
+        for i, n in enumerate(N):
+            for j, m in enumerate(N):
+                target = 1.0 if i == j else 0.0
+                if abs(n[0] * m[0] + n[1] * m[1] + n[2] * m[2] - target) > 1e-12:
+                    return False
+            for e in E:
+                if abs(n[0] * e[0] + n[1] * e[1] + n[2] * e[2]) > 1e-12:
+                    return False
+        return True
 
     @cached_property
     def _candidates(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -176,6 +219,29 @@ class Polytope(TranslationManifold):
             out[todo] = chosen
         return out.reshape(u.shape)
 
+    def project_point(self, u: Vec) -> Vec:
+        """Scalar twin of :meth:`project`: floats when the slabs are orthogonal (clamping)."""
+        if not self._orthogonal:
+            return _floats(self.project(np.array(u, dtype=float)))
+        x, y, z = u
+        p = self._p
+        for e in self._E:  # onto the affine set
+            g = (x - p[0]) * e[0] + (y - p[1]) * e[1] + (z - p[2]) * e[2]
+            x, y, z = x - g * e[0], y - g * e[1], z - g * e[2]
+        for n, lo, hi in zip(self._N, self._lo, self._hi, strict=True):
+            v = x * n[0] + y * n[1] + z * n[2]
+            g = (lo if v < lo else hi if v > hi else v) - v
+            x, y, z = x + g * n[0], y + g * n[1], z + g * n[2]
+        return (x, y, z)
+
+    def shifted(self, v: np.ndarray) -> Polytope:
+        """The polytope moved by ``v`` (bounds shifted along each normal)."""
+        w = _floats(v)
+        p = self._p
+        shift = np.array([n[0] * w[0] + n[1] * w[1] + n[2] * w[2] for n in self._N])
+        moved = (p[0] + w[0], p[1] + w[1], p[2] + w[2])
+        return Polytope(self.E, moved, self.N, self.lo + shift, self.hi + shift)
+
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """A point of the affine set from free coordinates ``s`` (N, dof), projected inside."""
         s = np.asarray(s, dtype=float)
@@ -233,16 +299,14 @@ class Polytope(TranslationManifold):
 
     def _box_params(self) -> dict[str, object]:
         m = len(self.N)
-        if (
-            m == 3
-            and self._orthogonal
-            and np.all(np.isfinite(self.lo))
-            and np.all(np.isfinite(self.hi))
-        ):
+        lo_f, hi_f = self._lo, self._hi
+        if m == 3 and self._orthogonal and all(map(math.isfinite, lo_f + hi_f)):
+            mid = [(a + b) / 2 for a, b in zip(lo_f, hi_f, strict=True)]
+            N = self._N
             return {
-                "point": _list(self.N.T @ ((self.lo + self.hi) / 2)),
-                "axes": [_list(n) for n in self.N],
-                "lengths": [float(x) for x in self.hi - self.lo],
+                "point": [sum(mid[i] * N[i][j] for i in range(3)) for j in range(3)],
+                "axes": [list(n) for n in N],
+                "lengths": [b - a for a, b in zip(lo_f, hi_f, strict=True)],
             }
         N = self.N if m == 3 else np.vstack([self.N, normalize(np.cross(self.N[0], self.N[1]))])
         lo = np.append(self.lo, [0.0] * (3 - m))
