@@ -5,6 +5,13 @@
 rows, subject to the selected hard rows (:mod:`cstr.solver.iterative.reduction`),
 with the stopping criteria of thesis Section 3.5.4 (:class:`Settings`).
 
+NLopt is handed half the squared distance, ``||delta x||**2 / 2``: its Hessian at
+the start is then the identity (translations, rotation vectors and the doubled
+quaternions alike), which is the quasi-Newton matrix SLSQP starts from, and
+SLSQP needs about a third fewer evaluations than on ``||delta x||**2`` (Table
+4.5 A-C, E, F). ``stopval`` and ``f-tol-abs`` are halved with it, so they keep
+their meaning on ``||delta x||``.
+
 NLopt needs each row's feasibility tolerance in the row's own units: it is
 ``constraint-tol`` times the row's slope against its violation in metres or
 radians (:meth:`cstr.solver.iterative.blocks.Block.scale`), halved, so that a
@@ -49,6 +56,7 @@ _TOL_SHARE = 0.5  # NLopt's row tolerance, as a share of constraint-tol (in m/ra
 _COBYLA_STEP = 0.1  # initial step of COBYLA (m, or the rotation parameters' units)
 _RECENTRE = 3  # extra runs after moving rotation parameters off the edge of their chart
 _SQRT_FLOOR = 1e-18  # floor under 1 - cos**2, whose square root the penalty's acos needs
+_DISTANCE_SCALE = 0.5  # NLopt minimises this times ||delta x||**2 (Hessian I at the start)
 _STALL_EVALS = 20  # evaluations without progress after which an infeasible run is stopped
 _STALL_GAIN = 0.99  # progress: the least violation falls below this share of its last value
 _STALL_FAR = 1e3  # only runs whose least violation exceeds this many row tolerances stall
@@ -58,9 +66,8 @@ class Settings(NamedTuple):
     """Stopping criteria and back end (``solver-params``, thesis Section 3.5.4).
 
     ``stopval`` is on the distance ``||delta x||`` (eq. 3.5, metres with radians
-    weighted in): NLopt receives its square. ``f_tol``/``f_tol_abs`` are the
-    relative/absolute tolerances on the objective NLopt minimises
-    (``||delta x||**2``, or the penalty sum of eq. 3.9 in a priority level).
+    weighted in). ``f_tol``/``f_tol_abs`` are the relative/absolute tolerances on
+    ``||delta x||**2``, or on the penalty sum of eq. 3.9 in a priority level.
     ``max_time`` (s) and ``max_evals`` limit each NLopt run.
     """
 
@@ -209,9 +216,14 @@ class _Problem:
             self.edge_x = x.copy()
             self.opt.force_stop()
         f, fgrad, G, J = self.full(x, grad.size > 0)
-        if self.penalty is None:
+        if self.penalty is None:  # NLopt minimises _DISTANCE_SCALE ||delta x||**2
+            self._f = f
             if grad.size:
                 grad[:] = fgrad
+                grad *= _DISTANCE_SCALE
+            if not self.eq and not self.ineq:
+                self._note(x, 0.0)
+            return _DISTANCE_SCALE * f
         else:  # eq. (3.9), each row's excess in m or rad
             f = 0.0
             total = [0.0] * len(x) if grad.size else None
@@ -340,11 +352,11 @@ def optimise(
     if prob.ineq:
         opt.add_inequality_mconstraint(prob.inequalities, prob.ineq_tol)
     opt.set_ftol_rel(settings.f_tol)
-    opt.set_ftol_abs(settings.f_tol_abs)
+    opt.set_ftol_abs(settings.f_tol_abs * (_DISTANCE_SCALE if penalty is None else 1.0))
     opt.set_xtol_rel(settings.x_tol)
     opt.set_xtol_abs(settings.x_tol_abs)
     if penalty is None:
-        opt.set_stopval(settings.stopval * settings.stopval)
+        opt.set_stopval(_DISTANCE_SCALE * settings.stopval * settings.stopval)
     else:  # a level's violation is as small as it needs to be
         opt.set_stopval((0.01 * _TOL_SHARE * settings.constraint_tol) ** 2)
     opt.set_maxtime(settings.max_time)
