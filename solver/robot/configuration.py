@@ -96,6 +96,7 @@ class Goal(NamedTuple):
     type: str
     priority: int
     objective: Objective
+    follows_start: bool = False  # its reference is the period's start (see advanced())
 
 
 class ConfigurationProblem(NamedTuple):
@@ -109,6 +110,33 @@ class ConfigurationProblem(NamedTuple):
     upper: np.ndarray
     geometry: GeometricRows | None
     collisions: tuple[Any, ...]
+    limits: tuple[np.ndarray, np.ndarray] | None = None  # joint limits with margins (n,)
+    steps: np.ndarray | None = None  # (n,) largest joint step per period (inf: none)
+    start: np.ndarray | None = None  # (n,) the configuration the period starts from
+
+    def advanced(
+        self, q_prev: np.ndarray, obstacles: Mapping[str, np.ndarray] | None = None
+    ) -> ConfigurationProblem:
+        """The same problem for the next control period, starting from ``q_prev``.
+
+        Velocity limits move to ``q_prev`` (joint steps, Cartesian and zone
+        speeds), the goals that refer to the start refer to ``q_prev``, and the
+        obstacles named in ``obstacles`` move to their new world poses (4, 4).
+        The terms are updated in place; the returned problem has the new bounds.
+        """
+        q_prev = np.asarray(q_prev, dtype=float)
+        for row in self.rows:
+            inner = getattr(row.term, "inner", None)
+            if inner is not None and hasattr(inner, "set_previous"):
+                inner.set_previous(q_prev[row.term.where])
+        for goal in self.goals:
+            if goal.follows_start:
+                _retarget(goal.objective, q_prev)
+        for term in self.collisions:
+            for name, T in (obstacles or {}).items():
+                term.collision.move_obstacle(name, T)
+        lower, upper = _box(self.limits, self.steps, q_prev)
+        return self._replace(lower=lower, upper=upper, start=q_prev.copy())
 
 
 # --- the scene's joint vector and the robots' terms -----------------------------------------
@@ -367,6 +395,7 @@ def build_configuration_problem(
                 Row(spec.name, "geometric", i, spec.type, spec.priority, term, slope, units[i])
             )
     lower, upper = scene.lower.copy(), scene.upper.copy()
+    steps = np.full(n, np.inf)
     goals: list[Goal] = []
     collisions = []
     coll_objects = _collision_models(scene, problem, obstacles, task_file)
@@ -386,9 +415,7 @@ def build_configuration_problem(
                 if env.max is not None
                 else (entry.robot.velocity * (env.scale or 1.0))
             )
-            step = v * env.period
-            lower[where] = np.maximum(lower[where], q0 - step)
-            upper[where] = np.minimum(upper[where], q0 + step)
+            steps[where] = np.minimum(steps[where], v * env.period)
         elif env.type == "cartesianVelocity":
             from cstr.solver.robot.velocity import CartesianVelocityLimit
 
@@ -448,25 +475,67 @@ def build_configuration_problem(
 
             ref = np.asarray(env.reference, dtype=float) if env.reference is not None else q0
             obj = ClosestConfiguration(ref, env.weights, name=name)
-            goals.append(Goal(name, e, env.type, env.priority, _ObjectiveOnRobot(obj, where, n)))
+            wrapped = _ObjectiveOnRobot(obj, where, n)
+            follows = env.reference is None
+            goals.append(Goal(name, e, env.type, env.priority, wrapped, follows))
         elif env.type == "smallestMotion":
             from cstr.solver.robot.objectives import SmallestCartesianMotion
 
             fid = _tool_frame(scene, r, env.frame, kin)
             w = 0.1 if env.rotation_weight is None else env.rotation_weight
             obj = SmallestCartesianMotion(k, fid, k.pose(q0, fid), rotation_weight=w * w, name=name)
-            goals.append(Goal(name, e, env.type, env.priority, _ObjectiveOnRobot(obj, where, n)))
+            wrapped = _ObjectiveOnRobot(obj, where, n)
+            goals.append(Goal(name, e, env.type, env.priority, wrapped, True))
     if not any(g.type == "closestConfiguration" for g in goals):
         from cstr.solver.robot.objectives import ClosestConfiguration
 
         # eq. (3.8): the nearest configuration, after every goal the task gives
         lowest = max([g.priority for g in goals] + [0]) + 1
         obj = ClosestConfiguration(scene.start)
-        goals.append(Goal("closest_configuration", -1, "closestConfiguration", lowest, obj))
-    lower = np.minimum(lower, upper)
+        goals.append(Goal("closest_configuration", -1, "closestConfiguration", lowest, obj, True))
+    limits = (lower.copy(), upper.copy())
+    box_lo, box_hi = _box(limits, steps, scene.start)
     return ConfigurationProblem(
-        scene, problem, tuple(rows), tuple(goals), lower, upper, geometry, tuple(collisions)
+        scene,
+        problem,
+        tuple(rows),
+        tuple(goals),
+        box_lo,
+        box_hi,
+        geometry,
+        tuple(collisions),
+        limits,
+        steps,
+        scene.start.copy(),
     )
+
+
+def _retarget(objective: Objective, q_prev: np.ndarray) -> None:
+    """Point a start-referenced goal at ``q_prev`` (scene joint vector)."""
+    where = getattr(objective, "where", slice(None))
+    inner = getattr(objective, "inner", objective)
+    q = np.asarray(q_prev, dtype=float)[where]
+    if hasattr(inner, "q_ref"):  # closest configuration
+        inner.q_ref = q.copy()
+    elif hasattr(inner, "position_ref"):  # smallest Cartesian motion
+        R, p = inner.kinematics.placement(q, inner.frame)
+        inner.rotation_ref, inner.position_ref = R.copy(), p.copy()
+
+
+def _box(
+    limits: tuple[np.ndarray, np.ndarray] | None, steps: np.ndarray | None, q_prev: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Box bounds of ``q``: joint limits intersected with the steps around ``q_prev`` (eq. 2.4).
+
+    A start outside the box (it moved past a limit) keeps the box non-empty by
+    including the start's nearest point of the limits.
+    """
+    assert limits is not None  # built by build_configuration_problem
+    lo, hi = limits
+    if steps is not None:
+        lo = np.maximum(lo, np.minimum(q_prev - steps, hi))
+        hi = np.minimum(hi, np.maximum(q_prev + steps, lo))
+    return lo, np.maximum(lo, hi)
 
 
 def _units(geometry: GeometricRows) -> list[str]:
@@ -864,7 +933,7 @@ def solve(
     if "max-time" not in params or params.get("max-time") == 0.05:
         settings = settings._replace(max_time=_DEFAULT_MAX_TIME)
     ctol = settings.constraint_tol
-    q0 = np.clip(cp.scene.start, cp.lower, cp.upper)
+    q0 = np.clip(cp.scene.start if cp.start is None else cp.start, cp.lower, cp.upper)
     q, stopped = _attempt(cp, q0, settings, ctol)
     restarts = int(params.get("restarts", 0))
     if restarts:
