@@ -341,6 +341,11 @@ class SolverParams(BaseModel):
     restarts: int = Field(default=0, ge=0)
     """Extra runs from random perturbations of the initial poses (seeded by ``--seed``);
     the best feasible solution is kept."""
+    samples: int = Field(default=100, ge=0)
+    """Hybrid solver: poses drawn on an object's nullspace manifold (direct sampling,
+    Algorithm 4) when the projection of the current pose is out of the robot's reach."""
+    ik_budget: float = Field(default=0.005, gt=0, alias="ik-budget")
+    """Hybrid solver: time budget (s) of each inverse-kinematics solve."""
 
 
 class Task(BaseModel):

@@ -918,8 +918,13 @@ def solve(
     *,
     solver: str = "quaternions",
     seed: int | None = None,
+    initial: np.ndarray | None = None,
 ) -> Solution:
     """Solve a configuration-space problem (thesis Section 3.5.2, Algorithm 2).
+
+    ``initial`` is where the optimisation starts (default: the start
+    configuration ``cp.start``); the goals and velocity limits still refer to
+    ``cp.start`` (the hybrid solver passes its seed here).
 
     Returns:
         A :class:`Solution` with each robot's configuration, the objects' poses
@@ -933,7 +938,9 @@ def solve(
     if "max-time" not in params or params.get("max-time") == 0.05:
         settings = settings._replace(max_time=_DEFAULT_MAX_TIME)
     ctol = settings.constraint_tol
-    q0 = np.clip(cp.scene.start if cp.start is None else cp.start, cp.lower, cp.upper)
+    if initial is None:
+        initial = cp.scene.start if cp.start is None else cp.start
+    q0 = np.clip(initial, cp.lower, cp.upper)
     q, stopped = _attempt(cp, q0, settings, ctol)
     restarts = int(params.get("restarts", 0))
     if restarts:
