@@ -21,7 +21,7 @@ The first attempt starts from the seed; when an attempt stalls (too little
 decrease over a few iterations, or its iteration cap) the next one starts
 from a configuration drawn uniformly within the limits. Every tenth attempt
 is an SLSQP one, the others LM's: on random reachable poses of the UR5,
-Panda and iiwa14 an LM attempt costs about a third of an SLSQP attempt for
+Panda and iiwa14 an LM attempt costs about half an SLSQP attempt for
 the same chance of success. A solution has
 position error <= ``position_tolerance`` (m) and rotation error <=
 ``rotation_tolerance`` (rad) and lies within the limits.
