@@ -275,13 +275,23 @@ def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | No
     """``6`` per moving object minus the rank of the equality rows of satisfied constraints.
 
     The rank is taken on ``dg/dx``: it equals that against the objects' twists, since
-    every parametrisation's angular Jacobian has full row rank.
+    every parametrisation's angular Jacobian has full row rank. When every constraint
+    holds, the rows the run left out are ones :mod:`~cstr.solver.iterative.reduction`
+    found dependent on the rows it kept (the combined rotation goals standing for the
+    alignments they replace, which then span the same relative rotations), so the rank
+    is that of the run's own equality rows; otherwise the missing rows are evaluated.
     """
     free = 6 * sum(1 for o in model.problem.objects.values() if not o.fixed)
+    equal = model.lb == model.ub
+    if jacobian is not None and satisfied.all():
+        J = np.array(jacobian)[equal]
+        J = J[np.any(J, axis=1)]
+        if not len(J):
+            return free
+        s = np.linalg.svd(J, compute_uv=False)
+        return free - int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
     rows = np.flatnonzero(
-        (model.lb == model.ub)
-        & (model.row_constraint >= 0)
-        & satisfied[np.maximum(model.row_constraint, 0)]
+        equal & (model.row_constraint >= 0) & satisfied[np.maximum(model.row_constraint, 0)]
     )
     if not len(rows):
         return free
