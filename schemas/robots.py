@@ -29,7 +29,9 @@ __all__ = [
     "ToolMount",
     "RobotEntry",
     "Obstacle",
+    "PoseKey",
     "Zone",
+    "timeline_issues",
     "EnvironmentConstraint",
 ]
 
@@ -75,6 +77,35 @@ class RobotEntry(BaseModel):
 
 
 ShapeName = Literal["box", "sphere", "cylinder", "capsule", "mesh"]
+
+
+class PoseKey(BaseModel):
+    """One key of a pose timeline: a world pose at a time (``cstr control``)."""
+
+    model_config = _MODEL_CONFIG
+
+    t: float = Field(ge=0)
+    """Time of the key (s from the start of the run)."""
+    transformation: Mat4
+    """The pose in the world frame at time ``t``."""
+
+
+def timeline_issues(
+    keys: list[PoseKey] | None, key: str
+) -> list[tuple[tuple[str | int, ...], str]]:
+    """Times of a timeline must increase strictly (``key`` is its name in the file)."""
+    keys = keys or []
+    issues: list[tuple[tuple[str | int, ...], str]] = []
+    for k in range(1, len(keys)):
+        if not keys[k].t > keys[k - 1].t:
+            issues.append(
+                (
+                    (key, k, "t"),
+                    f"times must increase: {keys[k].t:g} s after {keys[k - 1].t:g} s "
+                    f"({key}[{k - 1}].t)",
+                )
+            )
+    return issues
 
 
 def _shape_issues(
@@ -128,11 +159,17 @@ class Obstacle(BaseModel):
     scale: float = Field(default=1.0, gt=0)
     """Scale of the mesh file's coordinates to metres."""
     transformation: Mat4 = IDENTITY
-    """Pose of the shape in the world frame."""
+    """Pose of the shape in the world frame (``cstr solve``; ``cstr control`` uses the timeline
+    when there is one)."""
+    timeline: list[PoseKey] | None = Field(default=None, min_length=1)
+    """A moving obstacle (``cstr control``): world poses at increasing times, interpolated
+    linearly (translation) and by slerp (rotation); before the first key the first pose, after
+    the last the last."""
 
     @model_validator(mode="after")
     def _keys(self) -> Obstacle:
         issues = _shape_issues(self.shape, self.size, self.radius, self.length, self.file)
+        issues += timeline_issues(self.timeline, "timeline")
         if issues:
             fail(issues)
         return self

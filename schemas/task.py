@@ -39,7 +39,13 @@ from cstr.schemas.fields import (
     fail,
 )
 from cstr.schemas.names import SOLVER_NAMES
-from cstr.schemas.robots import EnvironmentConstraint, Obstacle, RobotEntry
+from cstr.schemas.robots import (
+    EnvironmentConstraint,
+    Obstacle,
+    PoseKey,
+    RobotEntry,
+    timeline_issues,
+)
 from cstr.solver.catalogue import (
     CONSTRAINT_TYPES,
     FEATURE_KEYS,
@@ -61,6 +67,8 @@ __all__ = [
     "Constraint",
     "ObjectPose",
     "SolverParams",
+    "Reference",
+    "Control",
     "Task",
     "feature_key_names",
 ]
@@ -348,6 +356,48 @@ class SolverParams(BaseModel):
     """Hybrid solver: time budget (s) of each inverse-kinematics solve."""
 
 
+class Reference(BaseModel):
+    """A trajectory for a robot frame to follow at low priority (``cstr control``)."""
+
+    model_config = _MODEL_CONFIG
+
+    robot: str | None = None
+    """Name of the robot (``robots[].name``); may be left out when there is one robot."""
+    frame: str = "tool"
+    """The frame that follows: ``tool`` (the robot's first tool), a tool's ``poseId`` as text,
+    or a frame of the robot model."""
+    waypoints: list[PoseKey] = Field(min_length=1)
+    """World poses of the frame at increasing times, interpolated like an obstacle timeline."""
+    priority: int | None = Field(default=None, ge=1)
+    """Priority of the goal (default: below every goal of the task)."""
+    rotation_weight: float = Field(default=0.1, ge=0, alias="rotationWeight")
+    """Metres per radian of the orientation error (0: follow the position only)."""
+
+    @model_validator(mode="after")
+    def _times(self) -> Reference:
+        issues = timeline_issues(self.waypoints, "waypoints")
+        if issues:
+            fail(issues)
+        return self
+
+
+class Control(BaseModel):
+    """Settings of the real-time controller ``cstr control`` (thesis Chapter 4, Section 4.7.2)."""
+
+    model_config = _MODEL_CONFIG
+
+    rate: float = Field(default=100.0, gt=0)
+    """Control rate (Hz); one solve per period ``1 / rate``."""
+    duration: float | None = Field(default=None, gt=0)
+    """Length of the run (s); default: the last key of the obstacle timelines and the
+    reference, else 1 s."""
+    solver: Literal["quaternions", "axis-angles", "hybrid"] | None = None
+    """Solver of each tick (default: the task's ``solver`` when it is one of these, else
+    ``quaternions``)."""
+    reference: Reference | None = None
+    """A trajectory for a robot frame to follow, as a low-priority goal."""
+
+
 class Task(BaseModel):
     """A whole task file: solver, objects, constraints and solver parameters.
 
@@ -373,6 +423,8 @@ class Task(BaseModel):
     """Shapes the robots keep away from (extension)."""
     environment: list[EnvironmentConstraint] = Field(default_factory=list)
     """Robot and workcell constraints and goals, thesis Table 2.6 (extension)."""
+    control: Control | None = None
+    """Settings of ``cstr control``: rate, duration, solver, reference trajectory (extension)."""
     meta: dict[str, Any] | None = None
     """Free-form data for the user; the only place unknown keys are allowed."""
 
@@ -524,4 +576,19 @@ class Task(BaseModel):
                             f"{_names(sorted(seen_obstacles)) or 'none'})",
                         )
                     )
+        reference = self.control.reference if self.control is not None else None
+        if self.control is not None and not self.robots:
+            issues.append((("control",), "a 'control' section needs robots (key 'robots')"))
+        elif reference is not None:
+            loc = ("control", "reference", "robot")
+            if reference.robot is None and len(self.robots) != 1:
+                issues.append(
+                    (
+                        loc,
+                        "missing key 'robot': required unless the task has exactly one "
+                        f"robot (robots: {robots})",
+                    )
+                )
+            elif reference.robot is not None and reference.robot not in robot_names:
+                issues.append((loc, f"no robot '{reference.robot}' (robots: {robots})"))
         return issues

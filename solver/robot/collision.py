@@ -193,6 +193,35 @@ class RobotCollision:
         if hasattr(self, "_gd"):
             self._build()
 
+    def move_obstacle(self, name: str, T_world_obstacle: np.ndarray) -> bool:
+        """Move obstacle ``name`` to a new world pose (a moving obstacle, thesis Section 4.7.2).
+
+        The geometry model's placement of the obstacle is replaced; the next
+        query places it there (pairs and cached handles stay as they are).
+
+        Args:
+            name: the obstacle's name.
+            T_world_obstacle: (4, 4) its new pose in the world frame.
+
+        Returns:
+            True if this object holds an obstacle ``name`` (it moved), False if
+            not (a self-collision query, or a collision entry covering other
+            obstacles), so one set of poses can be sent to every query.
+
+        Raises:
+            InputError: the pose is not a rigid (4, 4) transformation.
+        """
+        gm = self._gm
+        if not gm.existGeometryName(name):
+            return False
+        index = int(gm.getGeometryId(name))
+        if self._moving[index]:
+            return False  # a robot geometry of that name, not an obstacle
+        placement = _se3(T_world_obstacle, f"obstacle '{name}'")
+        gm.geometryObjects[index].placement = placement
+        self._centre[index] = placement.translation
+        return True
+
     def attach(
         self,
         frame_id: int | str,
