@@ -26,7 +26,10 @@ def solve_task(
     ``exact`` is thesis Algorithm 1 (:mod:`cstr.solver.exact`); ``quaternions``
     and ``axis-angles`` are the iterative solver with that rotation
     parametrisation (:mod:`cstr.solver.iterative`), whose restarts draw from
-    ``seed``. Returns a :class:`Solution` whose status says whether it was solved.
+    ``seed``; ``hybrid`` seeds the iterative solver with exact manifolds (Section 3.6).
+    A task with robots is solved in their configuration space
+    (:mod:`cstr.solver.robot.configuration`, :mod:`cstr.solver.robot.hybrid`).
+    Returns a :class:`Solution` whose status says whether it was solved.
     Raises :class:`cstr.solver.errors.NoSolution` subclasses for
     inconsistent or unsupported constraint sets.
     """
@@ -44,9 +47,7 @@ def solve_task(
         from cstr.solver.iterative import solve as solve_iterative
 
         return solve_iterative(problem, solver=name, seed=seed)
-    from cstr.solver.errors import UnsupportedSolver
-
-    raise UnsupportedSolver(name, ("exact", "quaternions", "axis-angles"))
+    return _solve_hybrid_objects(problem, seed)
 
 
 def _solve_with_robots(
@@ -58,12 +59,36 @@ def _solve_with_robots(
     from cstr.solver.robot.configuration import build_configuration_problem, solve
     from cstr.solver.robot.scene import build_scene
 
-    if name not in ("quaternions", "axis-angles"):
-        raise UnsupportedSolver(name, ("quaternions", "axis-angles"), "for a task with robots")
+    if name not in ("quaternions", "axis-angles", "hybrid"):
+        raise UnsupportedSolver(
+            name, ("quaternions", "axis-angles", "hybrid"), "for a task with robots"
+        )
     if scene is None:
         scene = build_scene(task, str(task_file or "<task>"))
     problem = build_problem(task, task_file, scene)
-    cp = build_configuration_problem(
-        problem, scene, task.environment, task.obstacles, task_file
-    )
+    cp = build_configuration_problem(problem, scene, task.environment, task.obstacles, task_file)
+    if name == "hybrid":
+        from cstr.solver.robot.hybrid import solve as solve_hybrid
+
+        return solve_hybrid(cp, seed_value=seed)
     return solve(cp, solver=name, seed=seed)
+
+
+def _solve_hybrid_objects(problem: Any, seed: int | None) -> Solution:
+    """``hybrid`` without robots: the exact solver, else the iterative one (Section 3.6).
+
+    The exact solver places every object when it can order them and has
+    manifolds for their constraints; a loop between objects or a constraint set
+    without a manifold goes to the iterative solver, which accepts any set.
+    """
+    from cstr.solver.errors import UnorderableObjects, UnsupportedCombination
+    from cstr.solver.exact import solve as solve_exact
+    from cstr.solver.iterative import solve as solve_iterative
+
+    try:
+        return solve_exact(problem)._replace(solver="hybrid")
+    except (UnorderableObjects, UnsupportedCombination) as err:
+        solution = solve_iterative(problem, solver="quaternions", seed=seed)
+        note = f"exact stage skipped: {err}"
+        message = f"{solution.message}; {note}" if solution.message else note
+        return solution._replace(solver="hybrid", message=message)

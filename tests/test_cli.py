@@ -422,8 +422,3 @@ def test_result_json_keeps_matrix_rows_on_one_line() -> None:
         writers.format_json({"residual": float("nan")})
 
 
-def test_hybrid_solver_is_reported_unavailable_with_the_alternatives(tmp_path: Path) -> None:
-    result = run("solve", write_task(tmp_path, planes_task()), "--solver", "hybrid")
-    assert result.exit_code == 1
-    assert "'hybrid' solver is not available yet" in result.output
-    assert "'quaternions'" in result.output and "Traceback" not in result.output

@@ -1,0 +1,212 @@
+"""The hybrid solver: exact nullspace manifolds seed the configuration-space solver (Section 3.6).
+
+Algorithm 3 (constraint processing) is the exact solver's separation and
+combination of each moving object's geometric constraints into one pose
+manifold (:func:`cstr.solver.exact.object_manifold`). Algorithm 4 (the seed):
+
+1. project the object's current pose onto its manifold (the nearest pose
+   that satisfies its geometric constraints, the exact solver's metric);
+2. inverse kinematics of the robot flange for that pose
+   (:mod:`cstr.solver.robot.ik`, seeded with the current configuration);
+3. if the pose is out of reach, draw poses on the manifold (its parametric
+   form, ``PoseManifold.sample``) and try inverse kinematics for each, up to
+   ``solver-params.samples`` draws; the first reachable one gives the seed.
+
+The configuration-space solver (:mod:`cstr.solver.robot.configuration`)
+then starts from that seed with every constraint: the geometric rows (the
+independent row selection plays the role of Algorithm 3's composite
+constraint), the environment constraints, the goals and the priorities. Its
+goals still refer to the start configuration (eq. 3.8).
+
+Objects are seeded in the exact solver's order (:func:`cstr.solver.exact.solve_order`).
+Only objects a robot moves (tool-bound or grasped ones) are seeded; joints a
+previous object's inverse kinematics set (a dual arm's torso) stay locked for
+the next. Constraint graphs the exact solver cannot order (loops) and
+constraint sets it has no manifold for are left to the iterative stage from
+the start configuration, with the reason in the solution's message.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from cstr.solver.errors import NoSolution
+from cstr.solver.robot.configuration import ConfigurationProblem
+from cstr.solver.robot.configuration import solve as solve_configuration
+from cstr.solver.solution import Solution
+
+__all__ = ["Seed", "seed", "solve"]
+
+_SAMPLE_EXTENT = 1.0  # m: direct samples of unbounded manifolds lie within this of the anchor
+_JOINT_USED = 1e-12  # a Jacobian column above this moves the frame
+
+
+class Seed(NamedTuple):
+    """Outcome of Algorithm 4.
+
+    Attributes:
+        q: (n,) the seed configuration (the start where no object could be seeded).
+        reached: object ids whose manifold pose the robot reaches at ``q``.
+        unreached: object id -> why it has no seed (out of reach after the samples,
+            no manifold).
+        samples: direct samples drawn in all.
+        ik_calls: inverse-kinematics solves run.
+    """
+
+    q: np.ndarray
+    reached: tuple[int, ...]
+    unreached: Mapping[int, str]
+    samples: int
+    ik_calls: int
+
+
+def _driver(cp: ConfigurationProblem, obj: int) -> tuple[Any, np.ndarray] | None:
+    """The mount that moves object ``obj`` and ``T_tool_object``; None for a static object."""
+    scene = cp.scene
+    if obj in scene.bound:
+        return scene.bound[obj], np.eye(4)
+    if obj in scene.attached:
+        holder, T_rel = scene.attached[obj]
+        return scene.bound[holder], T_rel
+    return None
+
+
+class _IK:
+    """Inverse kinematics of each mount's flange, one solver per (robot, frame)."""
+
+    def __init__(self, cp: ConfigurationProblem, budget: float, rng: np.random.Generator) -> None:
+        self.cp, self.budget, self.rng = cp, budget, rng
+        self._solvers: dict[tuple[int, int], Any] = {}
+        self.calls = 0
+
+    def __call__(
+        self, mount: Any, T_flange: np.ndarray, q: np.ndarray, locked: np.ndarray
+    ) -> tuple[np.ndarray, bool]:
+        from cstr.solver.robot.ik import IKSolver
+
+        entry = self.cp.scene.robots[mount.robot]
+        where = entry.slice
+        lo, hi = self.cp.lower[where].copy(), self.cp.upper[where].copy()
+        q_r = q[where]
+        lock = locked[where]
+        lo[lock] = hi[lock] = q_r[lock]
+        key = (mount.robot, mount.frame_id)
+        solver = self._solvers.get(key)
+        if solver is None or not (
+            np.array_equal(solver.lower, lo) and np.array_equal(solver.upper, hi)
+        ):
+            solver = IKSolver(entry.robot.model, mount.frame_id, lo, hi)
+            self._solvers[key] = solver
+        self.calls += 1
+        result = solver.solve(T_flange, np.clip(q_r, lo, hi), budget=self.budget, rng=self.rng)
+        out = q.copy()
+        if result.success:
+            out[where] = result.q
+        return out, bool(result.success)
+
+
+def seed(
+    cp: ConfigurationProblem,
+    q_start: np.ndarray,
+    *,
+    samples: int = 100,
+    budget: float = 0.005,
+    rng: np.random.Generator | None = None,
+) -> Seed:
+    """Algorithm 4: a configuration whose robot-moved objects lie on their manifolds.
+
+    Args:
+        cp: the configuration-space problem (its geometric constraints and scene).
+        q_start: (n,) the current configuration.
+        samples: direct samples per object when the projection is out of reach.
+        budget: time budget (s) of each inverse-kinematics solve.
+        rng: random generator of the samples and of the IK restarts.
+    """
+    from cstr.solver.exact import object_manifold, solve_order
+
+    rng = np.random.default_rng() if rng is None else rng
+    problem, scene = cp.problem, cp.scene
+    q = np.asarray(q_start, dtype=float).copy()
+    unreached: dict[int, str] = {}
+    reached: list[int] = []
+    if not problem.constraints:
+        return Seed(q, (), {}, 0, 0)
+    try:
+        order = solve_order(problem)
+    except NoSolution as err:
+        return Seed(q, (), {-1: str(err)}, 0, 0)
+    ik = _IK(cp, budget, rng)
+    locked = np.zeros(scene.n, dtype=bool)
+    drawn = 0
+    for obj, specs in order:
+        if not specs:
+            continue
+        driver = _driver(cp, obj)
+        if driver is None:
+            continue  # a static object: its constraints are checked, not solved
+        mount, T_tool_obj = driver
+        poses = {o: s.T_world_object for o, s in problem.objects.items()}
+        poses.update(scene.object_poses(q))
+        try:
+            om = object_manifold(obj, specs, poses, poses[obj])
+        except NoSolution as err:
+            unreached[obj] = str(err)
+            continue
+        T_obj_flange = np.linalg.inv(mount.T_flange_tool @ T_tool_obj)
+        q_new, ok = ik(mount, om.T_solved @ T_obj_flange, q, locked)
+        tries = 0
+        while not ok and tries < samples:
+            T = om.manifold.sample(1, rng, _SAMPLE_EXTENT)[0]
+            q_new, ok = ik(mount, T @ T_obj_flange, q, locked)
+            tries += 1
+        drawn += tries
+        if not ok:
+            unreached[obj] = (
+                f"no pose on its nullspace manifold ({om.manifold.dof} DoF) within the robot's "
+                f"reach after the projection and {tries} samples"
+            )
+            continue
+        q = q_new
+        reached.append(obj)
+        entry = scene.robots[mount.robot]
+        J = entry.robot.jacobian(q[entry.slice], mount.frame_id)
+        used = np.zeros(scene.n, dtype=bool)
+        used[entry.slice] = np.abs(J).max(axis=0) > _JOINT_USED
+        locked |= used
+    return Seed(q, tuple(reached), unreached, drawn, ik.calls)
+
+
+def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solution:
+    """Hybrid solve (Algorithms 3 and 4, then the configuration-space solver).
+
+    Returns:
+        The configuration-space solution started from the seed, with solver
+        ``hybrid``; timing holds ``seed_ms`` and ``solve_ms`` (both stages).
+        When no seed could be found for some object, the iterative stage still
+        runs from the start and the reason is added to the message if the
+        result is not solved.
+    """
+    start_time = time.perf_counter()
+    params = dict(cp.problem.params or {})
+    rng = np.random.default_rng(seed_value)
+    q_start = cp.scene.start if cp.start is None else cp.start
+    s = seed(
+        cp,
+        q_start,
+        samples=int(params.get("samples", 100)),
+        budget=float(params.get("ik-budget", 0.005)),
+        rng=rng,
+    )
+    seed_ms = (time.perf_counter() - start_time) * 1e3
+    solution = solve_configuration(cp, solver="hybrid", seed=seed_value, initial=s.q)
+    message = solution.message
+    if s.unreached and solution.status != "solved":
+        labels = {o: cp.problem.objects[o].label for o in s.unreached if o in cp.problem.objects}
+        why = "; ".join(f"{labels.get(o, 'seed')}: {text}" for o, text in s.unreached.items())
+        message = f"{message} (hybrid seed: {why})" if message else f"hybrid seed: {why}"
+    total = (time.perf_counter() - start_time) * 1e3
+    return solution._replace(message=message, timing={"seed_ms": seed_ms, "solve_ms": total})

@@ -1,0 +1,188 @@
+"""The hybrid solver (thesis Section 3.6): exact seeds, then the iterative solver.
+
+Solutions are checked by independent forward kinematics; the seed by the
+exact manifold's own membership test on the tool pose it reaches.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cstr.cli.main import main
+from cstr.schemas.loader import validate_task
+from cstr.solver.api import solve_task
+from cstr.solver.exact import solve as solve_exact
+from cstr.solver.problem import build_problem
+from cstr.solver.robot.configuration import build_configuration_problem
+from cstr.solver.robot.configuration import solve as solve_iterative
+from cstr.solver.robot.hybrid import seed
+from cstr.solver.robot.hybrid import solve as solve_hybrid
+from cstr.solver.robot.model import load_robot
+from cstr.solver.robot.scene import build_scene
+from cstr.solver.robot.tool import load_tool
+
+
+def _plane(obj: int, z: float, normal: list[float]) -> dict[str, Any]:
+    return {"poseIndex": obj, "point": [0, 0, z], "normal": normal}
+
+
+def _objects_task() -> dict[str, Any]:
+    return {
+        "solver": "hybrid",
+        "fixedPoseId": 0,
+        "objectPoses": [
+            {"id": 0},
+            {
+                "id": 1,
+                "transformation": [[1, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0.5], [0, 0, 0, 1]],
+            },
+        ],
+        "constraints": [
+            {
+                "geometries": "plane_plane",
+                "type": "coincident",
+                "fixed": _plane(0, 0.0, [0, 0, 1]),
+                "constrained": _plane(1, 0.0, [0, 0, -1]),
+            }
+        ],
+    }
+
+
+def test_hybrid_without_robots_is_the_exact_solution() -> None:
+    task = validate_task(_objects_task())
+    hybrid = solve_task(task)
+    exact = solve_exact(build_problem(task))
+    assert hybrid.status == "solved" and hybrid.solver == "hybrid"
+    np.testing.assert_allclose(hybrid.objects[1].T_world_object, exact.objects[1].T_world_object)
+    assert hybrid.dof == exact.dof == 3
+
+
+def test_hybrid_solves_a_loop_the_exact_solver_cannot_order() -> None:
+    """Box 2 is 0.2 m above box 1 and 0.2 m above the floor: a loop of three objects."""
+    data = _objects_task()
+    data["objectPoses"].append(
+        {"id": 2, "transformation": [[1, 0, 0, 0], [0, 1, 0, 0.2], [0, 0, 1, 1.0], [0, 0, 0, 1]]}
+    )
+    data["constraints"] += [
+        {
+            "geometries": "plane_plane",
+            "type": "distance",
+            "value": 0.2,
+            "fixed": _plane(1, 0.0, [0, 0, 1]),
+            "constrained": _plane(2, 0.0, [0, 0, -1]),
+        },
+        {
+            "geometries": "plane_plane",
+            "type": "distance",
+            "value": 0.2,
+            "fixed": _plane(0, 0.0, [0, 0, 1]),
+            "constrained": _plane(2, 0.0, [0, 0, -1]),
+        },
+    ]
+    task = validate_task(data)
+    from cstr.solver.errors import UnorderableObjects
+
+    with pytest.raises(UnorderableObjects):
+        solve_exact(build_problem(task))
+    solution = solve_task(task)
+    assert solution.status == "solved" and solution.solver == "hybrid"
+    assert all(c.satisfied for c in solution.constraints)
+    assert "exact stage skipped" in (solution.message or "")
+    z = {o.id: o.T_world_object[2, 3] for o in solution.objects}
+    assert z[1] == pytest.approx(0.0, abs=1e-6) and z[2] == pytest.approx(0.2, abs=1e-6)
+
+
+def _robot_task(height: float = 0.1) -> dict[str, Any]:
+    return {
+        "solver": "hybrid",
+        "fixedPoseId": 0,
+        "objectPoses": [{"id": 0, "name": "table"}, {"id": 1, "name": "gripper"}],
+        "robots": [
+            {
+                "name": "arm",
+                "model": "ur5",
+                "start": [0.0, -1.2, 1.2, -1.5, -1.57, 0.0],
+                "tools": [{"poseId": 1, "tool": "parallel_gripper"}],
+            }
+        ],
+        "constraints": [
+            {
+                "geometries": "plane_point",
+                "type": "distance",
+                "value": height,
+                "fixed": _plane(0, 0.0, [0, 0, 1]),
+                "constrained": {"poseIndex": 1, "feature": "tcp"},
+            },
+            {
+                "geometries": "line_line",
+                "type": "parallel",
+                "flip": True,
+                "fixed": {"poseIndex": 0, "point": [0, 0, 0], "direction": [0, 0, 1]},
+                "constrained": {"poseIndex": 1, "feature": "approach"},
+            },
+        ],
+        "solver-params": {"samples": 20},
+    }
+
+
+def _problem(data: dict[str, Any]):
+    task = validate_task(data)
+    scene = build_scene(task)
+    problem = build_problem(task, None, scene)
+    return build_configuration_problem(problem, scene, task.environment, task.obstacles)
+
+
+def _tcp_height_and_axis(q: np.ndarray) -> tuple[float, float]:
+    tool = load_tool("parallel_gripper")
+    T = load_robot("ur5").fk(q, "tool0") @ np.asarray(tool.T_flange_tool)
+    tcp = T[:3, :3] @ tool.features["tcp"].point + T[:3, 3]
+    return float(tcp[2]), float(T[:3, 2] @ np.array([0.0, 0.0, -1.0]))
+
+
+def test_seed_lies_on_the_manifold() -> None:
+    cp = _problem(_robot_task())
+    s = seed(cp, cp.scene.start, rng=np.random.default_rng(1))
+    assert s.reached == (1,) and not s.unreached
+    height, along = _tcp_height_and_axis(s.q)
+    assert height == pytest.approx(0.1, abs=1e-5)
+    assert along == pytest.approx(1.0, abs=1e-9)
+
+
+def test_hybrid_converges_from_random_starts_where_the_solution_holds() -> None:
+    cp = _problem(_robot_task())
+    robot = cp.scene.robots[0].robot
+    rng = np.random.default_rng(7)
+    solved_hybrid = solved_iterative = 0
+    for k in range(12):
+        start = robot.random_configuration(rng)
+        cpk = cp._replace(start=start)
+        hybrid = solve_hybrid(cpk, seed_value=k)
+        iterative = solve_iterative(cpk)
+        for solution in (hybrid, iterative):
+            if solution.status == "solved":
+                height, along = _tcp_height_and_axis(solution.robots[0].configuration)
+                assert height == pytest.approx(0.1, abs=1e-5)
+                assert along == pytest.approx(1.0, abs=1e-6)
+        solved_hybrid += hybrid.status == "solved"
+        solved_iterative += iterative.status == "solved"
+    assert solved_hybrid >= solved_iterative
+    assert solved_hybrid >= 11
+
+
+def test_unreachable_task_is_infeasible_after_the_samples(tmp_path: Path) -> None:
+    data = copy.deepcopy(_robot_task(height=5.0))  # 5 m above the table: out of reach
+    path = tmp_path / "far.json"
+    path.write_text(json.dumps(data))
+    result = CliRunner().invoke(main, ["solve", str(path), "--json"])
+    assert result.exit_code == 1, result.output
+    out = json.loads(result.stdout)
+    assert out["status"] in ("infeasible", "not_converged")
+    assert "20 samples" in out["message"]
+    assert "Traceback" not in result.output
