@@ -429,17 +429,24 @@ class Model:
         plan = self._plan
         for i in active:
             kernel, r0, fside, cside = plan[i]
-            fs = _world_side(fside, states, K)
-            cs = _world_side(cside, states, K)
-            for r, (g, JU, JDf, JDc) in enumerate(kernel(fs, cs), start=r0):
+            fk, ck = fside[0], cside[0]
+            fs = fside[1] if fk >= K else _world_side(fside, states[fk])
+            cs = cside[1] if ck >= K else _world_side(cside, states[ck])
+            rows = kernel(fs, cs)
+            if J is None:
+                for r, row in enumerate(rows, start=r0):
+                    G[r] = row[0]
+                continue
+            if ck < K:
+                c_col, c_lever, c_jw = ck * bs, cs.L, states[ck][2]
+            if fk < K:
+                f_col, f_lever, f_jw = fk * bs, fs.L, states[fk][2]
+            for r, (g, JU, JDf, JDc) in enumerate(rows, start=r0):
                 G[r] = g
-                if J is None:
-                    continue
-                row = J[r]
-                if cside[0] < K:
-                    _chain(row, cside[0] * bs, nr, JU, cs.L, JDc, states[cside[0]][2], 1.0)
-                if fside[0] < K:
-                    _chain(row, fside[0] * bs, nr, JU, fs.L, JDf, states[fside[0]][2], -1.0)
+                if ck < K:
+                    _chain(J[r], c_col, nr, JU, c_lever, JDc, c_jw, 1.0)
+                if fk < K:
+                    _chain(J[r], f_col, nr, JU, f_lever, JDf, f_jw, -1.0)
         if lists:
             return f, fgrad, G, J
         return f, np.array(fgrad), np.array(G), None if J is None else np.array(J)
@@ -535,8 +542,8 @@ class Model:
             pos = self._inst_constraint_list[i]
             if pos < 0:
                 continue
-            fs = _world_side(fside, states, K)
-            cs = _world_side(cside, states, K)
+            fs = fside[1] if fside[0] >= K else _world_side(fside, states[fside[0]])
+            cs = cside[1] if cside[0] >= K else _world_side(cside, states[cside[0]])
             g = [row[0] for row in kernel(fs, cs)]
             r1 = r0 + len(g)
             block = self._inst_block[i]
@@ -552,32 +559,34 @@ class Model:
 
 
 _ZERO3 = (0.0, 0.0, 0.0)
-_PAD = ((_ZERO3,) * 3, (_ZERO3,) * 2, (_ZERO3,))
+_PAD = ((_ZERO3,) * 3, (_ZERO3,) * 2, (_ZERO3,), ())  # rows a block does not read, by count
+_new_side = tuple.__new__  # ScalarSide without its generated __new__ (hot path)
 
 
-def _world_side(side: tuple, states: list, K: int) -> ScalarSide:
-    """World data of one side for the scalar path (see :meth:`Model._plan_entry`)."""
-    slot = side[0]
-    if slot >= K:
-        return side[1]
-    (a, b, c), u, _ = states[slot]
+def _world_side(side: tuple, state: tuple) -> ScalarSide:
+    """World data of one side on a moving object (see :meth:`Model._plan_entries`).
+
+    ``state`` holds the object's rotation rows and reference point at this ``x``.
+    """
+    (a, b, c), (ux, uy, uz), _ = state
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    c0, c1, c2 = c
     px, py, pz = side[1]
-    L = (
-        a[0] * px + a[1] * py + a[2] * pz,
-        b[0] * px + b[1] * py + b[2] * pz,
-        c[0] * px + c[1] * py + c[2] * pz,
-    )
-    D = [
-        (
-            a[0] * x + a[1] * y + a[2] * z,
-            b[0] * x + b[1] * y + b[2] * z,
-            c[0] * x + c[1] * y + c[2] * z,
-        )
-        for x, y, z in side[2]
-    ]
-    while len(D) < 3:  # rows the block does not read
-        D.append(_ZERO3)
-    return ScalarSide((L[0] + u[0], L[1] + u[1], L[2] + u[2]), L, tuple(D))
+    lx = a0 * px + a1 * py + a2 * pz
+    ly = b0 * px + b1 * py + b2 * pz
+    lz = c0 * px + c1 * py + c2 * pz
+    rows = side[2]
+    if rows:
+        D = tuple(
+            [
+                (a0 * x + a1 * y + a2 * z, b0 * x + b1 * y + b2 * z, c0 * x + c1 * y + c2 * z)
+                for x, y, z in rows
+            ]
+        ) + _PAD[len(rows)]
+    else:
+        D = _PAD[0]
+    return _new_side(ScalarSide, ((lx + ux, ly + uy, lz + uz), (lx, ly, lz), D))
 
 
 def _chain(
