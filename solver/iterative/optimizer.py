@@ -36,6 +36,8 @@ whose penalty runs leave such points.
 from __future__ import annotations
 
 import math
+import operator
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -137,6 +139,14 @@ def _measured(measure: str, g: float, scale: float) -> tuple[float, float]:
     return g / scale, 1.0 / scale
 
 
+def _picker(rows: list[int]) -> Callable[[list], tuple]:
+    """``seq -> (seq[r] for r in rows)`` as a tuple, one C call (:func:`operator.itemgetter`)."""
+    if len(rows) == 1:
+        (r,) = rows
+        return lambda seq: (seq[r],)
+    return operator.itemgetter(*rows) if rows else lambda seq: ()
+
+
 class _Problem:
     """NLopt callbacks over one model, sharing one evaluation per point.
 
@@ -167,6 +177,8 @@ class _Problem:
         self.ineq_inv_tol = [1.0 / (ctol * tol_ub[r]) for r in selection.upper] + [
             1.0 / (ctol * tol_lb[r]) for r in selection.lower
         ]
+        self.n_upper = len(selection.upper)
+        self._pick_eq, self._pick_ineq = _picker(self.eq), _picker(self.ineq)
         self.eq_tol = np.array([1.0 / v for v in self.eq_inv_tol])
         self.ineq_tol = np.array([1.0 / v for v in self.ineq_inv_tol])
         used = [selection.eq, selection.upper, selection.lower]
@@ -248,24 +260,26 @@ class _Problem:
 
     def equalities(self, result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
         _, _, G, J = self.full(x, grad.size > 0)
-        r = [G[i] - t for i, t in zip(self.eq, self.eq_target, strict=True)]
+        r = [g - t for g, t in zip(self._pick_eq(G), self.eq_target, strict=True)]
         result[:] = r
         if grad.size:
-            grad[:] = [J[i] for i in self.eq]
-        self._eq_viol = max(abs(v) * w for v, w in zip(r, self.eq_inv_tol, strict=True))
+            grad[:] = self._pick_eq(J)
+        self._eq_viol = max([abs(v) * w for v, w in zip(r, self.eq_inv_tol, strict=True)])
         if not self.ineq:
             self._note(x, self._eq_viol)
 
     def inequalities(self, result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
         _, _, G, J = self.full(x, grad.size > 0)
-        r = [s * G[i] - o for i, s, o in zip(self.ineq, self.sign, self.offset, strict=True)]
+        r = [
+            s * g - o
+            for g, s, o in zip(self._pick_ineq(G), self.sign, self.offset, strict=True)
+        ]
         result[:] = r
         if grad.size:
-            grad[:] = [
-                J[i] if s > 0 else [-v for v in J[i]]
-                for i, s in zip(self.ineq, self.sign, strict=True)
-            ]
-        v = max(v * w for v, w in zip(r, self.ineq_inv_tol, strict=True))
+            grad[:] = self._pick_ineq(J)
+            if self.n_upper < len(self.ineq):  # g >= lb is written -g <= -lb
+                grad[self.n_upper :] *= -1.0
+        v = max([v * w for v, w in zip(r, self.ineq_inv_tol, strict=True)])
         self._note(x, max(v, self._eq_viol) if self.eq else v)
 
     def _violation(self, G: list[float]) -> float:
