@@ -420,3 +420,34 @@ def test_grasped_mesh_keeps_clear_of_an_obstacle(tmp_path: Path) -> None:
     assert gap(box_free) < d_min  # without the constraint the box comes too close
     q = solution.robots[0].configuration
     assert gap(_tool_pose(q) @ T_tool_box) >= d_min - 1e-6
+
+
+@pytest.mark.parametrize(
+    "name", ["ur5_plane_distance.json", "ur5_cup_grasp_collision.json", "panda_cylinder_grasp.json"]
+)
+def test_row_jacobians_match_central_differences(name: str) -> None:
+    """dg/dq of every row (geometric through FK, collision, ...) against eq. (3.7) differences."""
+    from cstr.schemas.loader import load_task
+    from cstr.solver.problem import build_problem
+    from cstr.solver.robot.configuration import build_configuration_problem
+
+    loaded = load_task(ROBOT_TASKS / name)
+    problem = build_problem(loaded.task, loaded.path, loaded.scene)
+    cp = build_configuration_problem(
+        problem, loaded.scene, loaded.task.environment, loaded.task.obstacles, loaded.path
+    )
+    rng = np.random.default_rng(3)
+    robot = loaded.scene.robots[0].robot
+    for _ in range(3):
+        q = robot.random_configuration(rng)
+        for row in cp.rows:
+            # GJK distances carry ~1e-11 m of noise: a larger step keeps it below atol
+            contact = row.type in ("collision", "selfCollision")
+            step, atol = (1e-5, 1e-5) if contact else (1e-7, 2e-6)
+            J = np.array(row.term.jacobian(q))
+            numeric = np.empty_like(J)
+            for i in range(len(q)):
+                dq = np.zeros(len(q))
+                dq[i] = step
+                numeric[:, i] = (row.term.value(q + dq) - row.term.value(q - dq)) / (2 * step)
+            np.testing.assert_allclose(J, numeric, atol=atol, err_msg=row.name)

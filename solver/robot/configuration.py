@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from cstr.solver.geometry.rotations import matrix_to_rotvec
-from cstr.solver.iterative.model import Model
+from cstr.solver.iterative.model import Model, _world_side
 from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
 from cstr.solver.iterative.solver import settings_from
 from cstr.solver.problem import Problem
@@ -194,7 +194,7 @@ class GeometricRows:
         self._key: bytes | None = None
         self._G = np.zeros(self.model.n_rows)
         self._J = np.zeros((self.model.n_rows, scene.n))
-        self._x = self.model.x0.copy()
+        self._poses: list[np.ndarray] = []
 
     def _object(self, obj: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """World pose (4, 4) of object ``obj`` and its twist Jacobian (6, n), None if static."""
@@ -218,28 +218,60 @@ class GeometricRows:
         return T, J
 
     def update(self, q: np.ndarray) -> None:
-        """Evaluate every row and its Jacobian at ``q`` (once per distinct ``q``)."""
+        """Evaluate every row and its Jacobian at ``q`` (once per distinct ``q``).
+
+        The rows come from the model's per-block kernels in plain floats (its
+        scalar plan: each block's ``g`` with the gradients against the
+        constrained side's translation ``JU`` and both sides' directions
+        ``JD``); a side's twist gradient is ``[s JU, L x s JU + JD]`` with
+        ``s = +1`` for the constrained and ``-1`` for the fixed side and ``L``
+        its point's lever from the object's origin. The twists are chained with
+        the objects' Jacobians ``[J_v(o); J_w]`` (6, n).
+        """
         key = q.tobytes()
         if key == self._key:
             return
         model = self.model
-        K, bs = len(model.moving), model.block_size
-        x = np.empty(K * bs)
-        jac: list[np.ndarray | None] = []
+        K = len(model.moving)
+        states = []
+        J_obj = np.zeros((6 * K, self.scene.n))
+        poses = []
         for k, obj in enumerate(model.moving):
             T, J = self._object(obj, q)
+            Rd = T[:3, :3] @ self.R0[k].T
+            a, b, c = Rd.tolist()
+            states.append(((a, b, c), tuple(T[:3, 3].tolist()), None))
+            poses.append(T)
+            if J is not None:
+                J_obj[6 * k : 6 * k + 6] = J
+        M = model.n_rows
+        G = [0.0] * M
+        Jt = [[0.0] * (6 * K) for _ in range(M)]
+        for kernel, r0, fside, cside in model._plan:
+            fs = fside[1] if fside[0] >= K else _world_side(fside, states[fside[0]])
+            cs = cside[1] if cside[0] >= K else _world_side(cside, states[cside[0]])
+            for r, (g, JU, JDf, JDc) in enumerate(kernel(fs, cs), start=r0):
+                G[r] = g
+                row = Jt[r]
+                if cside[0] < K:
+                    _add_twist(row, 6 * cside[0], JU, cs.L, JDc, 1.0)
+                if fside[0] < K:
+                    _add_twist(row, 6 * fside[0], JU, fs.L, JDf, -1.0)
+        self._G = np.array(G)
+        self._J = np.array(Jt) @ J_obj if M else np.zeros((0, self.scene.n))
+        self._poses, self._key = poses, key
+
+    def _x(self) -> np.ndarray:
+        """The model's variables for the poses of the last :meth:`update`."""
+        model = self.model
+        bs = model.block_size
+        x = np.empty(len(model.moving) * bs)
+        for k, T in enumerate(self._poses):
             x[k * bs : k * bs + 3] = T[:3, 3] - self.t0[k]
             x[k * bs + 3 : (k + 1) * bs] = self.param.from_rotvec(
                 matrix_to_rotvec(T[:3, :3] @ self.R0[k].T)
             )
-            jac.append(J)
-        G, _ = model.evaluate(x, jacobian=False)
-        Jt = model.twist_jacobian(x)
-        Jq = np.zeros((model.n_rows, self.scene.n))
-        for k, J in enumerate(jac):
-            if J is not None:
-                Jq += Jt[:, 6 * k : 6 * k + 6] @ J
-        self._G, self._J, self._x, self._key = G, Jq, x, key
+        return x
 
     def rows(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """All rows ``g`` (M,) and ``dg/dq`` (M, n) at ``q``."""
@@ -249,7 +281,7 @@ class GeometricRows:
     def residuals(self, q: np.ndarray) -> np.ndarray:
         """Each geometric constraint's violation (m or rad) at ``q``."""
         self.update(q)
-        return self.model.residuals(self._x).values
+        return self.model.residuals(self._x()).values
 
     def poses(self, q: np.ndarray) -> dict[int, np.ndarray]:
         """World poses of every object of the problem at ``q``."""
@@ -303,6 +335,17 @@ def _independent(
     slope = np.maximum(model.tol_lb, model.tol_ub)
     merged = Row("geometry", "geometric", -1, "geometry", 1, term, slope)
     return [(r, lb, ub) for r, lb, ub in hard if r.kind != "geometric"] + [(merged, lb_sel, ub_sel)]
+
+
+def _add_twist(row: list[float], c0: int, JU: tuple, L: tuple, JD: tuple, sign: float) -> None:
+    """Add one side's twist gradient ``[s JU, L x s JU + JD]`` to a Jacobian row."""
+    ux, uy, uz = sign * JU[0], sign * JU[1], sign * JU[2]
+    row[c0] += ux
+    row[c0 + 1] += uy
+    row[c0 + 2] += uz
+    row[c0 + 3] += L[1] * uz - L[2] * uy + JD[0]
+    row[c0 + 4] += L[2] * ux - L[0] * uz + JD[1]
+    row[c0 + 5] += L[0] * uy - L[1] * ux + JD[2]
 
 
 class _GeometricTerm(Term):
