@@ -46,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{'mean ms':>9s}"
     )
     for name, entry in report["robots"].items():
-        print(_row(name, "cstr", entry["cstr"]))
+        ours = entry["cstr"]
+        print(_row(name, "cstr", ours) + f"   ({ours['failures_starved']} failures starved of CPU)")
         if "tracik" in entry:
             print(_row(name, "trac-ik", entry["tracik"]))
     if args.json_file:

@@ -146,6 +146,26 @@ def test_orientation_only(robot):
         assert result.position_error == 0.0
 
 
+@pytest.mark.parametrize(
+    ("name", "frame"), [("dual_ur5", "left_tool0"), ("dual_ur5", "right_tool0"), ("gantry", None)]
+)
+def test_other_robots(name, frame):
+    """The 13-DoF dual arm (one arm's frame, torso shared) and the prismatic gantry."""
+    robot = load_robot(name)
+    frame = frame or robot.flanges[0]
+    solver = IKSolver(robot.model, frame, robot.lower, robot.upper)
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        T = _fk(robot, robot.random_configuration(rng), frame)
+        result = solver.solve(
+            T, robot.random_configuration(rng), budget=1.0, max_attempts=ATTEMPTS, rng=rng
+        )
+        assert result.success and _within(robot, result.q)
+        T_q = _fk(robot, result.q, frame)
+        assert np.linalg.norm(T_q[:3, 3] - T[:3, 3]) <= TOL
+        assert _angle(T_q[:3, :3], T[:3, :3]) <= TOL
+
+
 def test_unreachable_target_reports_best_error():
     robot = load_robot("ur5")
     T = np.eye(4)

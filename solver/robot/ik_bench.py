@@ -129,8 +129,10 @@ def run_ik_benchmark(
         ``{"samples", "seed", "budget", "robots": {name: {"frame", "dof",
         "cstr": {...}, "tracik": {...}}}}``; each solver entry holds
         ``success_rate`` (0..1), ``median_ms``, ``p95_ms`` and ``mean_ms``
-        (cstr's also ``mean_attempts`` and ``slsqp_share`` of its solutions,
-        TRAC-IK's its ``epsilon``), or ``skipped`` with the reason.
+        (cstr's also ``mean_attempts``, ``slsqp_share`` of its solutions and
+        ``failures_starved``, the failures that got less than 60 % of the budget
+        as CPU time of the thread, i.e. lost to other processes; TRAC-IK's its
+        ``epsilon``), or ``skipped`` with the reason.
     """
     report: dict[str, Any] = {
         "samples": int(samples),
@@ -159,11 +161,13 @@ def run_ik_benchmark(
         times = np.zeros((2, samples))
         attempts = np.zeros(samples)
         slsqp = np.zeros(samples, dtype=bool)
+        cpu = np.zeros(samples)
         for k in range(samples):
             T = poses[k]
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             result = solver.solve(T, seeds[k], budget=budget, rng=restarts)
             times[0, k] = time.perf_counter() - t0
+            cpu[k] = time.thread_time() - c0
             attempts[k] = result.attempts
             slsqp[k] = result.solver == "slsqp"
             success[0, k] = result.success and _verified(
@@ -177,6 +181,8 @@ def run_ik_benchmark(
         ours = _summary(success[0], times[0])
         ours["mean_attempts"] = float(attempts.mean())
         ours["slsqp_share"] = float(slsqp[success[0]].mean()) if success[0].any() else 0.0
+        # failures that ran less than 60 % of the budget on the CPU: the machine was busy
+        ours["failures_starved"] = int(np.sum(~success[0] & (cpu < 0.6 * budget)))
         entry: dict[str, Any] = {"frame": frame, "dof": robot.nq, "cstr": ours}
         if tracik_solve is not None:
             entry["tracik"] = {
