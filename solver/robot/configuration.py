@@ -211,10 +211,15 @@ class GeometricRows:
         T_flange = kin.pose(qr, mount.frame_id)
         J6 = kin.jacobian(qr, mount.frame_id)
         T = T_flange @ mount.T_flange_tool @ T_rel
-        lever = T[:3, 3] - T_flange[:3, 3]
+        lx, ly, lz = (T[:3, 3] - T_flange[:3, 3]).tolist()
+        wx, wy, wz = J6[3], J6[4], J6[5]
         J = np.zeros((6, scene.n))
-        J[:3, entry.slice] = J6[:3] + np.cross(J6[3:].T, lever).T
-        J[3:, entry.slice] = J6[3:]
+        cols = J[:, entry.slice]
+        cols[:] = J6
+        # v_o = v_f + w x (o - p_f)
+        cols[0] += wy * lz - wz * ly
+        cols[1] += wz * lx - wx * lz
+        cols[2] += wx * ly - wy * lx
         return T, J
 
     def update(self, q: np.ndarray) -> None:

@@ -75,12 +75,16 @@ def _driver(cp: ConfigurationProblem, obj: int) -> tuple[Any, np.ndarray] | None
     return None
 
 
+_SOLVERS: dict[tuple, Any] = {}  # IK solvers by (model, frame, bounds); kept small
+_SOLVERS_SIZE = 16
+
+
 class _IK:
-    """Inverse kinematics of each mount's flange, one solver per (robot, frame)."""
+    """Inverse kinematics of each mount's flange, one solver per (model, frame, bounds)."""
 
     def __init__(self, cp: ConfigurationProblem, budget: float, rng: np.random.Generator) -> None:
         self.cp, self.budget, self.rng = cp, budget, rng
-        self._solvers: dict[tuple[int, int], Any] = {}
+        self._solvers = _SOLVERS
         self.calls = 0
 
     def __call__(
@@ -94,12 +98,12 @@ class _IK:
         q_r = q[where]
         lock = locked[where]
         lo[lock] = hi[lock] = q_r[lock]
-        key = (mount.robot, mount.frame_id)
+        key = (id(entry.robot.model), mount.frame_id, lo.tobytes(), hi.tobytes())
         solver = self._solvers.get(key)
-        if solver is None or not (
-            np.array_equal(solver.lower, lo) and np.array_equal(solver.upper, hi)
-        ):
+        if solver is None or solver.model is not entry.robot.model:
             solver = IKSolver(entry.robot.model, mount.frame_id, lo, hi)
+            if len(self._solvers) >= _SOLVERS_SIZE:
+                self._solvers.pop(next(iter(self._solvers)))
             self._solvers[key] = solver
         self.calls += 1
         result = solver.solve(T_flange, np.clip(q_r, lo, hi), budget=self.budget, rng=self.rng)
@@ -126,7 +130,7 @@ def seed(
         budget: time budget (s) of each inverse-kinematics solve.
         rng: random generator of the samples and of the IK restarts.
     """
-    from cstr.solver.exact import object_manifold, solve_order
+    from cstr.solver.exact import _compiled_for, object_manifold, solve_order
 
     rng = np.random.default_rng() if rng is None else rng
     problem, scene = cp.problem, cp.scene
@@ -152,7 +156,8 @@ def seed(
         poses = {o: s.T_world_object for o, s in problem.objects.items()}
         poses.update(scene.object_poses(q))
         try:
-            om = object_manifold(obj, specs, poses, poses[obj])
+            compiled = _compiled_for(obj, specs, poses)  # memoised on the static poses
+            om = object_manifold(obj, specs, poses, poses[obj], compiled)
         except NoSolution as err:
             unreached[obj] = str(err)
             continue
