@@ -231,11 +231,15 @@ class Quaternion(Parametrisation):
             factor = 2.0 / max(w, 1e-300)
         else:
             factor = 2.0 * math.atan2(sv, w) / sv
-        e = (x * factor, y * factor, z * factor)
-        grad = _cost_gradient(Jw, e)
+        ex, ey, ez = x * factor, y * factor, z * factor
+        (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3) = Jw  # 2 J_w^T e, written out
         k = 4.0 * s / _Q_SCALE2
-        return e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + s * s, [
-            g + k * q for g, q in zip(grad, rho, strict=True)
+        qx, qy, qz, qw = rho
+        return ex * ex + ey * ey + ez * ez + s * s, [
+            2.0 * (a0 * ex + b0 * ey + c0 * ez) + k * qx,
+            2.0 * (a1 * ex + b1 * ey + c1 * ez) + k * qy,
+            2.0 * (a2 * ex + b2 * ey + c2 * ez) + k * qz,
+            2.0 * (a3 * ex + b3 * ey + c3 * ez) + k * qw,
         ]
 
     def from_rotvec(self, r: np.ndarray) -> np.ndarray:
