@@ -12,6 +12,7 @@ from typing import Any
 
 import click
 
+from cstr.cli.control import control
 from cstr.cli.ik import ik
 from cstr.cli.robots import robots
 from cstr.cli.schema import schema
@@ -78,3 +79,4 @@ main.add_command(validate)
 main.add_command(schema)
 main.add_command(robots)
 main.add_command(ik)
+main.add_command(control)
