@@ -54,15 +54,10 @@ def _solve_with_robots(
     task: Task, task_file: Path | None, name: str, seed: int | None, scene: Any
 ) -> Solution:
     """A task with robots: the iterative solver in configuration space (Section 3.5.2)."""
-    from cstr.solver.errors import UnsupportedSolver
     from cstr.solver.problem import build_problem
     from cstr.solver.robot.configuration import build_configuration_problem, solve
     from cstr.solver.robot.scene import build_scene
 
-    if name not in ("quaternions", "axis-angles", "hybrid"):
-        raise UnsupportedSolver(
-            name, ("quaternions", "axis-angles", "hybrid"), "for a task with robots"
-        )
     if scene is None:
         scene = build_scene(task, str(task_file or "<task>"))
     problem = build_problem(task, task_file, scene)
@@ -71,6 +66,10 @@ def _solve_with_robots(
         from cstr.solver.robot.hybrid import solve as solve_hybrid
 
         return solve_hybrid(cp, seed_value=seed)
+    if name == "exact":
+        from cstr.solver.robot.hybrid import solve_exact_ik
+
+        return solve_exact_ik(cp, seed_value=seed)
     return solve(cp, solver=name, seed=seed)
 
 

@@ -186,3 +186,24 @@ def test_unreachable_task_is_infeasible_after_the_samples(tmp_path: Path) -> Non
     assert out["status"] in ("infeasible", "not_converged")
     assert "20 samples" in out["message"]
     assert "Traceback" not in result.output
+
+
+def test_exact_with_robots_is_the_ik_of_the_projected_pose() -> None:
+    """``exact`` with a robot: the projection of the start pose, reached by IK (Table 4.8)."""
+    data = _robot_task()
+    data["solver"] = "exact"
+    task = validate_task(data)
+    solution = solve_task(task, None, scene=build_scene(task))
+    assert solution.status == "solved" and solution.solver == "exact"
+    q = solution.robots[0].configuration
+    height, along = _tcp_height_and_axis(q)
+    assert height == pytest.approx(0.1, abs=1e-5)
+    assert along == pytest.approx(1.0, abs=1e-9)
+    # the nearest pose: the TCP (the constrained point) moves straight down onto the plane
+    tool = load_tool("parallel_gripper")
+    tcp = tool.features["tcp"].point
+    start = np.array(data["robots"][0]["start"])
+    T0 = load_robot("ur5").fk(start, "tool0") @ np.asarray(tool.T_flange_tool)
+    T1 = load_robot("ur5").fk(q, "tool0") @ np.asarray(tool.T_flange_tool)
+    p0, p1 = T0[:3, :3] @ tcp + T0[:3, 3], T1[:3, :3] @ tcp + T1[:3, 3]
+    np.testing.assert_allclose(p1[:2], p0[:2], atol=1e-5)

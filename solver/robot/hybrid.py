@@ -39,7 +39,7 @@ from cstr.solver.robot.configuration import ConfigurationProblem
 from cstr.solver.robot.configuration import solve as solve_configuration
 from cstr.solver.solution import Solution
 
-__all__ = ["Seed", "seed", "solve"]
+__all__ = ["Seed", "seed", "solve", "solve_exact_ik"]
 
 _SAMPLE_EXTENT = 1.0  # m: direct samples of unbounded manifolds lie within this of the anchor
 _JOINT_USED = 1e-12  # a Jacobian column above this moves the frame
@@ -215,3 +215,41 @@ def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solutio
         message = f"{message} (hybrid seed: {why})" if message else f"hybrid seed: {why}"
     total = (time.perf_counter() - start_time) * 1e3
     return solution._replace(message=message, timing={"seed_ms": seed_ms, "solve_ms": total})
+
+
+def solve_exact_ik(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solution:
+    """The exact solver with robots: Algorithm 4's seed alone (exact pose + inverse kinematics).
+
+    Each robot-moved object goes to the projection of its current pose onto
+    its nullspace manifold (or a reachable sample of it), reached by
+    inverse kinematics; no iterative stage follows, so environment
+    constraints and goals are only checked at that configuration, not
+    optimised (``hybrid`` optimises them). This is the "exact + IK" column
+    of thesis Table 4.8.
+    """
+    from cstr.solver.robot.configuration import _solution
+
+    start_time = time.perf_counter()
+    params = dict(cp.problem.params or {})
+    q_start = cp.scene.start if cp.start is None else cp.start
+    s = seed(
+        cp,
+        q_start,
+        samples=int(params.get("samples", 100)),
+        budget=float(params.get("ik-budget", 0.005)),
+        rng=np.random.default_rng(seed_value),
+    )
+    ctol = float(params.get("constraint-tol", 1e-6))
+    solution = _solution(cp, s.q, "exact", False, ctol)
+    message = solution.message
+    if any(not e.satisfied for e in solution.environment):
+        hint = "the exact solver only checks environment constraints; 'hybrid' optimises them"
+        message = f"{message} ({hint})" if message else hint
+    if s.unreached:
+        labels = {o: cp.problem.objects[o].label for o in s.unreached if o in cp.problem.objects}
+        why = "; ".join(f"{labels.get(o, 'seed')}: {text}" for o, text in s.unreached.items())
+        message = f"{message} ({why})" if message else why
+        if solution.status == "solved":
+            solution = solution._replace(status="infeasible")
+    total = (time.perf_counter() - start_time) * 1e3
+    return solution._replace(message=message, timing={"solve_ms": total})
