@@ -64,6 +64,7 @@ _COMPILED_ATTRS = (
     "_inst_constraint_list",
     "_inst_block",
     "selections",
+    "_goals",
 )
 """What :meth:`Model._compiled` shares between models of one constraint set (read-only)."""
 
@@ -158,6 +159,8 @@ class Model:
         self._u = self.u0.copy()
         self._compiled(problem, slot)
         self._D_body = self._D_body.copy()  # the combined-rotation goals are per model
+        for i, goal in self._goals.items():  # the last ones set on this constraint set
+            self._D_body[i] = goal
         self.scalar = self.n_instances <= SCALAR_MAX_INSTANCES
         self._plan = self._plan_entries(range(self.n_instances))
 
@@ -180,6 +183,7 @@ class Model:
         self._inst_constraint_list = self.inst_constraint.tolist()
         self._inst_block = [BLOCKS[inst.block] for inst in self.instances]
         self.selections: dict = {}
+        self._goals: dict[int, np.ndarray] = {}
         _COMPILED[key] = (problem.constraints, {k: self.__dict__[k] for k in _COMPILED_ATTRS})
         if len(_COMPILED) > _COMPILED_SIZE:
             _COMPILED.popitem(last=False)
@@ -273,11 +277,18 @@ class Model:
     def set_rotation_goal(self, pair: tuple[int, int], R_ab: np.ndarray) -> np.ndarray:
         """Point the combined-rotation rows of object slots ``pair = (a, b)`` at ``R_b = R_a R_ab``.
 
-        Returns the rows (indices) of that combined instance.
+        Returns the rows (indices) of that combined instance. The goal depends on the
+        constraints only, so later models of the same constraint set start from it (and
+        skip recomputing the instance when their selection asks for it again).
         """
         i = self.aux[pair]
-        self._D_body[i] = np.asarray(R_ab, dtype=float).T
-        self._plan[i] = self._plan_entries([i])[0]
+        goal = np.asarray(R_ab, dtype=float).T
+        if not np.array_equal(self._D_body[i], goal):
+            self._D_body[i] = goal
+            self._plan[i] = self._plan_entries([i])[0]
+            goal = goal.copy()
+            goal.setflags(write=False)
+            self._goals[i] = goal
         return self.instance_rows[i]
 
     def _plan_entries(self, which: Sequence[int]) -> list[tuple]:
