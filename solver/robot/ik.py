@@ -346,65 +346,67 @@ class _Run:
 
     def lm(self, q: np.ndarray) -> np.ndarray | None:
         """One Levenberg-Marquardt attempt from ``q``; the solution or None."""
+        # written for speed: locals for every name used in the loop, Python floats
         model, data, fid, residual = self.model, self.data, self.fid, self.residual
         frame_jacobian, oMf = pin.computeFrameJacobian, data.oMf
         lo, hi, weights = self.lower, self.upper, self.weights
-        minimum, maximum, dot, perf_counter = np.minimum, np.maximum, np.dot, time.perf_counter
-        tol_any2, tol_all2, deadline = self.tol_any2, self.tol_all2, self.deadline
+        minimum, maximum, dot, equal = np.minimum, np.maximum, np.dot, np.equal
+        perf_counter, deadline = time.perf_counter, self.deadline
+        tol_any2, tol_all2 = self.tol_any2, self.tol_all2
+        bias, ratio, window_size = _LM_BIAS, _LM_STALL_RATIO, _LM_STALL_WINDOW
         q = q.copy()
         e, Je = residual(oMf[fid], frame_jacobian(model, data, q, fid, _LWA))
-        E = e.dot(e)
+        E = float(e.dot(e))
         m, n = Je.shape
         small = m <= n  # solve in the smaller of the row and column spaces
         A = np.empty((m, m) if small else (n, n))
         A_diagonal = A.ravel()[:: A.shape[0] + 1]  # a view on A's diagonal
-        llt = eigenpy.LLT(A.shape[0])
+        factorize = eigenpy.LLT(A.shape[0]).compute
         mu = _LM_MU_START
-        window = [math.inf] * _LM_STALL_WINDOW  # |e|^2 of the last accepted steps
+        window = [math.inf] * window_size  # |e|^2 before each of the last accepted steps
         accepted = 0
         solved = False
         for _ in range(_LM_MAX_ITERATIONS):
-            if E <= tol_any2 or (E <= tol_all2 and self._solved(e)):
+            if E <= tol_all2 and (E <= tol_any2 or self._solved(e)):
                 solved = True
                 break
             if perf_counter() >= deadline:
                 break
-            lam = mu * E + _LM_BIAS
+            lam = mu * E + bias
             if small:
-                dot(Je, Je.T, out=A)
+                JT = Je.T
+                dot(Je, JT, out=A)
                 A_diagonal += lam
-                dq = Je.T @ llt.compute(A).solve(e)
+                dq = JT @ factorize(A).solve(e)
             else:
                 dot(Je.T, Je, out=A)
                 A_diagonal += lam
-                dq = llt.compute(A).solve(Je.T @ e)
-            q_new = q - dq
-            before = q_new.dot(weights)
-            minimum(q_new, hi, out=q_new)
+                dq = factorize(A).solve(Je.T @ e)
+            q_raw = q - dq
+            q_new = minimum(q_raw, hi)
             maximum(q_new, lo, out=q_new)
-            if q_new.dot(weights) != before:
+            if q_new.dot(weights) != q_raw.dot(weights):
                 # the step left the limits: freeze the joints it pushed out, step again
-                blocked = (q - dq < lo) | (q - dq > hi)
-                Jf = Je.copy()
-                Jf[:, blocked] = 0.0
+                Jf = Je * equal(q_new, q_raw)  # their columns zeroed
                 if small:
                     dot(Jf, Jf.T, out=A)
                     A_diagonal += lam
-                    dq = Jf.T @ llt.compute(A).solve(e)
+                    dq = Jf.T @ factorize(A).solve(e)
                 else:
                     dot(Jf.T, Jf, out=A)
                     A_diagonal += lam
-                    dq = llt.compute(A).solve(Jf.T @ e)
+                    dq = factorize(A).solve(Jf.T @ e)
                 q_new = q - dq
                 minimum(q_new, hi, out=q_new)
                 maximum(q_new, lo, out=q_new)
             e_new, Je_new = residual(oMf[fid], frame_jacobian(model, data, q_new, fid, _LWA))
-            E_new = e_new.dot(e_new)
+            E_new = float(e_new.dot(e_new))
             if E_new < E:
-                if E_new > _LM_STALL_RATIO * window[accepted % _LM_STALL_WINDOW]:
+                slot = accepted % window_size
+                if E_new > ratio * window[slot]:
                     q, e, E = q_new, e_new, E_new
                     break  # too little progress over the window: a restart is cheaper
-                window[accepted % _LM_STALL_WINDOW] = E
+                window[slot] = E
                 accepted += 1
                 q, e, Je, E = q_new, e_new, Je_new, E_new
                 mu = max(mu * _LM_MU_DOWN, _LM_MU_MIN)

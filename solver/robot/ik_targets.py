@@ -121,7 +121,9 @@ class PoseTarget:
         else:
             axis_frame = _unit(np.asarray(axis, dtype=float).reshape(3), "axis")
         if direction is None:
-            target_direction = _unit(R @ axis_frame, "target axis direction")
+            target_direction = R @ axis_frame
+            if rotation == "axis":
+                target_direction = _unit(target_direction, "target axis direction")
         else:
             target_direction = _unit(np.asarray(direction, dtype=float).reshape(3), "direction")
         T.setflags(write=False)
