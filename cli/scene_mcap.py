@@ -1075,5 +1075,9 @@ def write_scene(path: Path, result: Mapping[str, Any], loaded: LoadedTask) -> tu
     from cstr.cli.writers import write_atomic
 
     scene = build_scene(result, loaded)
+    if getattr(loaded, "scene", None) is not None and loaded.scene.robots:
+        from cstr.cli.robot_mcap import solve_messages  # the robots at start and solution
+
+        scene = scene._replace(messages=tuple(solve_messages(result, loaded)) + scene.messages)
     write_atomic(path, lambda stream: _write_mcap(scene, stream))
     return scene.warnings
