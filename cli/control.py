@@ -45,7 +45,9 @@ def report_to_dict(report: ControlReport) -> dict[str, Any]:
         "worst_violation": {str(p): v for p, v in report.worst_violation.items()},
         "violated_ticks": {str(p): v for p, v in report.violated_ticks.items()},
         "min_distance": _num(report.min_distance),
-        "required_distance": _num(report.required_distance),
+        "distances": {
+            n: {"min": _num(d), "required": _num(m)} for n, (d, m) in report.distances.items()
+        },
         "max_velocity_share": report.max_velocity_share,
         "statuses": dict(report.statuses),
         "notes": list(report.notes),
@@ -121,9 +123,8 @@ def render_report(report: ControlReport) -> None:
     for p, v in report.worst_violation.items():
         bad = report.violated_ticks.get(p, 0)
         lines.append((f"worst violation, priority {p}", f"{v:.3g} ({bad} ticks violated)"))
-    if math.isfinite(report.min_distance):
-        need = report.required_distance
-        lines.append(("minimum distance", f"{report.min_distance:.4g} m (required {need:.4g} m)"))
+    for name, (least, need) in report.distances.items():
+        lines.append((f"minimum distance, {name}", f"{least:.4g} m (required {need:.4g} m)"))
     lines.append(("largest joint speed", f"{100 * report.max_velocity_share:.1f} % of the limit"))
     lines.append(("statuses", ", ".join(f"{s}: {c}" for s, c in report.statuses.items())))
     for name, value in lines:

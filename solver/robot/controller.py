@@ -112,9 +112,10 @@ class ControlReport(NamedTuple):
         worst_violation: priority -> the largest residual of its constraints
             over the run (m or rad; 0 when they always held).
         violated_ticks: priority -> ticks at which some constraint of it failed.
-        min_distance: least link–obstacle distance over the run (m; inf without
-            collision entries).
-        required_distance: the smallest ``min`` of the collision entries (m; nan without).
+        min_distance: least link–obstacle distance over the run and every
+            ``collision`` entry (m; inf without).
+        distances: per ``collision`` entry (by name): its least distance over
+            the run and its required ``min`` (m).
         max_velocity_share: largest ``|q_k - q_(k-1)| rate / v_max`` over joints and ticks.
         statuses: status -> number of ticks.
         solver: the solver that ran.
@@ -132,7 +133,7 @@ class ControlReport(NamedTuple):
     worst_violation: Mapping[int, float]
     violated_ticks: Mapping[int, int]
     min_distance: float
-    required_distance: float
+    distances: Mapping[str, tuple[float, float]]
     max_velocity_share: float
     statuses: Mapping[str, int]
     solver: str
@@ -158,6 +159,9 @@ class ControlRun(NamedTuple):
         reference_error: (K, 2) position (m) and rotation (rad) error of the
             reference frame, or None.
         min_distance: (K,) least link–obstacle distance per tick (m; inf without).
+        distance_names: (C,) names of the ``collision`` entries.
+        distances: (K, C) least distance of each entry per tick (m).
+        required_distances: (C,) each entry's ``min`` (m).
         rows: the recorded constraints (columns of ``residuals``).
         residuals: (K, R) each constraint's violation (m or rad; 0 when held).
         satisfied: (K, R) whether each held.
@@ -180,6 +184,9 @@ class ControlRun(NamedTuple):
     reference_poses: np.ndarray | None
     reference_error: np.ndarray | None
     min_distance: np.ndarray
+    distance_names: tuple[str, ...]
+    distances: np.ndarray
+    required_distances: np.ndarray
     rows: tuple[RowInfo, ...]
     residuals: np.ndarray
     satisfied: np.ndarray
@@ -468,13 +475,9 @@ def _configuration(scene: Scene, solution: Solution) -> np.ndarray:
     return np.concatenate([np.asarray(r.configuration, dtype=float) for r in solution.robots])
 
 
-def _min_distance(cp: ConfigurationProblem, q: np.ndarray) -> float:
-    """Least link–obstacle distance at ``q`` over the collision entries (inf without)."""
-    out = math.inf
-    for row in cp.rows:
-        if row.type == "collision":
-            out = min(out, row.term.closest(q)[0])
-    return out
+def _distances(cp: ConfigurationProblem, q: np.ndarray) -> np.ndarray:
+    """(C,) least link–obstacle distance of each ``collision`` entry at ``q`` (m)."""
+    return np.array([r.term.closest(q)[0] for r in cp.rows if r.type == "collision"])
 
 
 def _settle(ctl: Controller, q: np.ndarray, solve: Callable) -> tuple[np.ndarray, bool]:
@@ -543,7 +546,8 @@ def run_controller(
     obstacles = np.zeros((count, n_obstacles, 4, 4))
     ref_poses = np.zeros((count, 4, 4)) if ctl.reference is not None else None
     ref_error = np.zeros((count, 2)) if ctl.reference is not None else None
-    dmin = np.full(count, math.inf)
+    collision_rows = [r for r in ctl.cp.rows if r.type == "collision"]
+    dist = np.zeros((count, len(collision_rows)))
     R = len(ctl.cp.rows)
     residuals, satisfied = np.zeros((count, R)), np.ones((count, R), dtype=bool)
     statuses: list[str] = []
@@ -563,7 +567,7 @@ def run_controller(
         qs[k] = q
         statuses.append(solution.status)
         residuals[k], satisfied[k] = _row_values(cp, solution)
-        dmin[k] = _min_distance(cp, q)
+        dist[k] = _distances(cp, q)
         for m, (_, mount) in enumerate(mounts):
             tools[k, m] = scene.tool_pose(mount, q)
         for o, name in enumerate(ctl.obstacle_names):
@@ -572,12 +576,15 @@ def run_controller(
             ref_error[k] = ctl.reference.error(q)
         q_prev = q
     rows = tuple(RowInfo(r.name, r.kind, r.index, r.type, r.priority, r.unit) for r in ctl.cp.rows)
+    dmin = dist.min(axis=1, initial=math.inf)
+    names = tuple(r.name for r in collision_rows)
+    required = np.array([float(r.term.lower.min(initial=math.inf)) for r in collision_rows])
     report = _report(
         ctl,
         times,
         qs,
         initial,
-        dmin,
+        (names, dist, required),
         rows,
         residuals,
         satisfied,
@@ -602,6 +609,9 @@ def run_controller(
         ref_poses,
         ref_error,
         dmin,
+        names,
+        dist,
+        required,
         rows,
         residuals,
         satisfied,
@@ -616,7 +626,7 @@ def _report(
     times: np.ndarray,
     qs: np.ndarray,
     initial: np.ndarray,
-    dmin: np.ndarray,
+    distances: tuple[tuple[str, ...], np.ndarray, np.ndarray],
     rows: tuple[RowInfo, ...],
     residuals: np.ndarray,
     satisfied: np.ndarray,
@@ -634,7 +644,8 @@ def _report(
         violated[p] = int(np.sum(~satisfied[:, cols].all(axis=1)))
     steps = np.abs(np.diff(np.vstack([initial, qs]), axis=0)) * ctl.rate
     share = float(np.max(steps / ctl.velocity_limits, initial=0.0))
-    required = [r.term.lower.min(initial=math.inf) for r in ctl.cp.rows if r.type == "collision"]
+    names, dist, required = distances
+    least = dist.min(axis=0, initial=math.inf) if dist.size else np.zeros(0)
     counts: dict[str, int] = {}
     for s in statuses:
         counts[s] = counts.get(s, 0) + 1
@@ -649,8 +660,8 @@ def _report(
         worst_solve_time=float(solve_times.max()),
         worst_violation=worst,
         violated_ticks=violated,
-        min_distance=float(dmin.min()),
-        required_distance=float(min(required)) if required else math.nan,
+        min_distance=float(dist.min(initial=math.inf)),
+        distances={n: (float(d), float(m)) for n, d, m in zip(names, least, required, strict=True)},
         max_velocity_share=share,
         statuses=counts,
         solver=ctl.solver,
