@@ -197,7 +197,10 @@ class _Problem:
         self.best_viol = math.inf
         self.best_jacobian: list[list[float]] | None = None
         self._f = math.inf
-        self._eq_viol = 0.0
+        self._eq_viol = self._ineq_viol = 0.0
+        self._eq_at: bytes | None = None  # the point (x.tobytes()) these violations are at
+        self._ineq_at: bytes | None = None
+        self._noted_at: bytes | None = None
         self._stall_ref = math.inf  # least violation when progress was last made
         self._stall_count = 0
         self.stalled = False
@@ -265,8 +268,8 @@ class _Problem:
         if grad.size:
             grad[:] = self._pick_eq(J)
         self._eq_viol = max([abs(v) * w for v, w in zip(r, self.eq_inv_tol, strict=True)])
-        if not self.ineq:
-            self._note(x, self._eq_viol)
+        self._eq_at = self._key
+        self._note_if_complete(x)
 
     def inequalities(self, result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
         _, _, G, J = self.full(x, grad.size > 0)
@@ -279,8 +282,24 @@ class _Problem:
             grad[:] = self._pick_ineq(J)
             if self.n_upper < len(self.ineq):  # g >= lb is written -g <= -lb
                 grad[self.n_upper :] *= -1.0
-        v = max([v * w for v, w in zip(r, self.ineq_inv_tol, strict=True)])
-        self._note(x, max(v, self._eq_viol) if self.eq else v)
+        self._ineq_viol = max([v * w for v, w in zip(r, self.ineq_inv_tol, strict=True)])
+        self._ineq_at = self._key
+        self._note_if_complete(x)
+
+    def _note_if_complete(self, x: np.ndarray) -> None:
+        """:meth:`_note` once both kinds of rows have been evaluated at this point.
+
+        SLSQP asks for the equalities first, COBYLA for the inequalities first; a point
+        evaluated twice (SLSQP's gradient call) is noted once.
+        """
+        key = self._key
+        if (self.eq and self._eq_at != key) or (self.ineq and self._ineq_at != key):
+            return
+        if key == self._noted_at:
+            return
+        self._noted_at = key
+        eq = self._eq_viol if self.eq else 0.0
+        self._note(x, max(eq, self._ineq_viol) if self.ineq else eq)
 
     def _violation(self, G: list[float]) -> float:
         """Largest row violation in units of its tolerance (<= 1: feasible)."""
