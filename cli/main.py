@@ -12,6 +12,7 @@ from typing import Any
 
 import click
 
+from cstr.cli.bench import bench
 from cstr.cli.control import control
 from cstr.cli.ik import ik
 from cstr.cli.robots import robots
@@ -79,4 +80,5 @@ main.add_command(validate)
 main.add_command(schema)
 main.add_command(robots)
 main.add_command(ik)
+main.add_command(bench)
 main.add_command(control)

@@ -1,0 +1,121 @@
+"""``cstr bench``: rerun the thesis' evaluation tables (Chapter 4) beside the peers."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+__all__ = ["bench"]
+
+_SUITE_NAMES = ("exact", "environment", "convergence", "frameworks", "ik")  # runner.SUITES' keys
+
+
+def _print_tables(reports: list[dict[str, Any]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from cstr.solver.bench.report import format_cell
+
+    console = Console()
+    console = Console(width=max(console.width, 200))  # wide tables fold less; report.md has them
+    for report in reports:
+        table = Table(title=f"{report['table']}: {report['title']}", title_justify="left")
+        for column in report["columns"]:
+            table.add_column(column, overflow="fold")
+        for row in report["rows"]:
+            table.add_row(*(format_cell(row.get(c)) for c in report["columns"]))
+        console.print(table)
+        for line in report.get("skipped", []):
+            console.print(f"skipped: {line}", highlight=False)
+
+
+@click.command()
+@click.argument("suites", nargs=-1, metavar="[SUITE]...")
+@click.option(
+    "--samples",
+    type=int,
+    default=None,
+    help="Samples per scenario and solver for every suite (default: each suite's own, sized "
+    "for about 10 minutes in all; 10000 reproduces the thesis' counts).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random draw.")
+@click.option(
+    "-o",
+    "--output",
+    "output",
+    type=click.Path(file_okay=False),
+    default="report",
+    show_default=True,
+    help="Report folder: report.md, report.json and PNG plots.",
+)
+@click.option(
+    "--max-time",
+    "max_time",
+    type=float,
+    default=None,
+    help="Stop sampling a scenario after this many seconds (the report gives the n run).",
+)
+@click.option(
+    "--tasks",
+    "tasks_dir",
+    type=click.Path(file_okay=False, exists=True),
+    default=None,
+    help="Folder of the scenario task files (default: the checkout's tasks/).",
+)
+def bench(
+    suites: tuple[str, ...],
+    samples: int | None,
+    seed: int,
+    output: str,
+    max_time: float | None,
+    tasks_dir: str | None,
+) -> None:
+    """Run benchmark SUITEs (default: all) and write a report folder.
+
+    Suites: exact (Table 4.5), environment (Table 4.6), convergence (Table
+    4.7), frameworks (Table 4.8), ik (IK beside TRAC-IK and pink). Peers come
+    from the 'bench' extra (pip install .[bench]); a missing one is skipped
+    with a line saying so.
+    """
+    unknown = [s for s in suites if s not in _SUITE_NAMES]
+    if unknown:
+        raise click.BadParameter(
+            f"unknown suite '{unknown[0]}' (suites: {', '.join(_SUITE_NAMES)})",
+            param_hint="'SUITE'",
+        )
+    if samples is not None and samples < 1:
+        raise click.BadParameter("must be at least 1", param_hint="'--samples'")
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from cstr.solver.bench.runner import DEFAULT_SUITES, run_bench
+
+    names = list(suites) or list(DEFAULT_SUITES)
+    tasks: dict[str, Any] = {}
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        transient=False,
+    ) as bar:
+
+        def progress(suite: str, done: int, total: int) -> None:
+            if suite not in tasks:
+                tasks[suite] = bar.add_task(suite, total=total)
+            bar.update(tasks[suite], completed=done, total=total)
+
+        reports, meta = run_bench(
+            names,
+            output,
+            samples=samples,
+            seed=seed,
+            max_seconds=max_time,
+            tasks_dir=tasks_dir,
+            progress=progress,
+        )
+    _print_tables(reports)
+    for line in meta["skipped"]:
+        click.echo(f"skipped: {line}")
+    total = sum(meta["seconds"].values())
+    click.echo(f"report: {output}/report.md, {output}/report.json ({total:.0f} s)")

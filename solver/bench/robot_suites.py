@@ -1,0 +1,305 @@
+"""Suites ``environment`` (thesis Table 4.6) and ``convergence`` (Table 4.7), in joint space.
+
+Both draw ``samples`` start configurations uniformly within the joint limits
+(one ``default_rng(seed)`` per scenario) and solve the scenario's task from
+each (:meth:`ConfigurationProblem.advanced`: velocity limits and goals that
+follow the start refer to it). Obstacles with a timeline are moved along it,
+sample ``k`` of ``N`` at ``t = end k / (N - 1)`` (the thesis moves the colliding
+object along a predefined trajectory, Section 4.7.2.1). The solvers take
+turns start by start; each is warmed up on starts that are not recorded.
+
+- ``environment``: the configuration-space solver with SLSQP and with COBYLA
+  and the hybrid solver (SLSQP stage). Scenarios with a collision entry are
+  also split like the thesis: "obstacle far" samples, whose least distance at
+  the solution is more than :data:`ACTIVE_MARGIN` above the entry's ``min``,
+  and "collision active" samples, the others.
+- ``convergence``: the configuration-space solver (SLSQP) and the hybrid
+  solver; convergence is the share of starts whose solution is ``solved``
+  (every priority-1 constraint within its tolerance), the runtime the mean
+  over all starts, as in the thesis.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cstr.solver.bench.scenarios import RobotScenario, find_robot_scenarios, load_robot_problem
+from cstr.solver.bench.stats import summarize, timed
+
+__all__ = ["ACTIVE_MARGIN", "WARMUP", "run_environment", "run_convergence"]
+
+ACTIVE_MARGIN = 1e-3
+"""m: a collision constraint is active at a solution whose least distance is within this of min."""
+
+WARMUP = 2
+"""Unrecorded solves per solver and scenario before the timed ones."""
+
+Step = Callable[[int, int], None]
+
+
+def _collision_slack(task: Any, solution: Any) -> float | None:
+    """Least ``distance - min`` over the collision entries at the solution (m); None: none."""
+    slack = None
+    for report in solution.environment:
+        if report.type != "collision":
+            continue
+        minimum = task.environment[report.index].min or 0.0
+        s = float(report.value) - float(minimum)
+        slack = s if slack is None else min(slack, s)
+    return slack
+
+
+def _starts(cp: Any, task: Any, n: int, seed: int) -> list[tuple[np.ndarray, dict]]:
+    """``n`` (start configuration, obstacle poses) pairs of a scenario."""
+    from cstr.solver.robot.timeline import PoseTimeline
+
+    lower, upper = cp.limits if cp.limits is not None else (cp.lower, cp.upper)
+    rng = np.random.default_rng(seed)
+    qs = [rng.uniform(lower, upper) for _ in range(n)]
+    timelines = {o.name: PoseTimeline.from_keys(o.timeline) for o in task.obstacles if o.timeline}
+    out = []
+    for k, q in enumerate(qs):
+        poses = {}
+        for name, line in timelines.items():
+            poses[name] = line.pose(line.end * k / max(n - 1, 1))
+        out.append((q, poses))
+    return out
+
+
+def _run_scenario(
+    scenario: RobotScenario,
+    solvers: dict[str, Callable[[Any, int], Any]],
+    samples: int,
+    seed: int,
+    max_seconds: float | None,
+    tick: Callable[[], None],
+) -> dict[str, Any]:
+    """Time every solver on the scenario's starts; raw per-sample figures."""
+    task, cp = load_robot_problem(scenario.path)
+    n = samples + WARMUP
+    starts = _starts(cp, task, n, seed)
+    raw: dict[str, Any] = {
+        name: {"times_ms": [], "status": [], "collision_slack_m": []} for name in solvers
+    }
+    began = time.perf_counter()
+    for k, (q, poses) in enumerate(starts):
+        cpk = cp.advanced(q, poses)
+        for name, fn in solvers.items():
+            solution, dt = timed(fn, cpk, seed + k)
+            if k < WARMUP:
+                continue
+            raw[name]["times_ms"].append(dt * 1e3)
+            raw[name]["status"].append(solution.status)
+            raw[name]["collision_slack_m"].append(_collision_slack(task, solution))
+        if k >= WARMUP:
+            tick()
+        if max_seconds is not None and time.perf_counter() - began > max_seconds:
+            break
+    dims = int(sum(r.term.size for r in cp.rows))
+    levels = len({r.priority for r in cp.rows} | {g.priority for g in cp.goals})
+    collision = any(e.type == "collision" for e in task.environment)
+    return {
+        "task": str(scenario.path.name),
+        "fallback": scenario.fallback,
+        "dimensions": dims,
+        "levels": levels,
+        "collision": collision,
+        "solvers": raw,
+    }
+
+
+def _solver_functions(algorithms: dict[str, str | None]) -> dict[str, Callable[[Any, int], Any]]:
+    """Name -> ``fn(cp, seed)``: the configuration-space solver per algorithm, or the hybrid."""
+    from cstr.solver.robot.configuration import solve as solve_configuration
+    from cstr.solver.robot.hybrid import solve as solve_hybrid
+
+    def configuration(algorithm: str) -> Callable[[Any, int], Any]:
+        def fn(cp: Any, s: int) -> Any:
+            params = {**(cp.problem.params or {}), "algorithm": algorithm}
+            return solve_configuration(cp._replace(problem=cp.problem._replace(params=params)))
+
+        return fn
+
+    return {
+        name: configuration(a) if a else (lambda cp, s: solve_hybrid(cp, seed_value=s))
+        for name, a in algorithms.items()
+    }
+
+
+def _solved(raw: dict[str, Any]) -> float:
+    status = raw["status"]
+    return 100.0 * status.count("solved") / len(status) if status else 0.0
+
+
+def _subset(raw: dict[str, Any], active: bool) -> dict[str, Any]:
+    """Summary of the samples whose collision constraint is (not) active at the solution."""
+    picked = [
+        t
+        for t, s in zip(raw["times_ms"], raw["collision_slack_m"], strict=True)
+        if s is not None and (s <= ACTIVE_MARGIN) == active
+    ]
+    return summarize(np.asarray(picked) * 1e-3)
+
+
+def _loop(
+    table: str,
+    algorithms: dict[str, str | None],
+    samples: int,
+    seed: int,
+    on_step: Step | None,
+    max_seconds: float | None,
+    tasks_dir: str | Path | None,
+) -> tuple[list[tuple[RobotScenario, dict]], list[str]]:
+    scenarios, skipped = find_robot_scenarios(table, tasks_dir)
+    solvers = _solver_functions(algorithms)
+    total = max(len(scenarios) * samples, 1)
+    state = {"done": 0}
+
+    def tick() -> None:
+        state["done"] += 1
+        if on_step:
+            on_step(state["done"], total)
+
+    results = []
+    for index, scenario in enumerate(scenarios):
+        results.append(
+            (scenario, _run_scenario(scenario, solvers, samples, seed, max_seconds, tick))
+        )
+        state["done"] = (index + 1) * samples
+        if on_step:
+            on_step(state["done"], total)
+    return results, skipped
+
+
+def run_environment(
+    samples: int,
+    seed: int = 0,
+    *,
+    on_step: Step | None = None,
+    max_seconds: float | None = None,
+    tasks_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """Run the Table 4.6 suite (arguments as :func:`cstr.solver.bench.exact_suite.run`)."""
+    algorithms = {"SLSQP": "slsqp", "COBYLA": "cobyla", "hybrid": None}
+    results, skipped = _loop("4.6", algorithms, samples, seed, on_step, max_seconds, tasks_dir)
+    rows, raw = [], {}
+    for scenario, result in results:
+        r, s = scenario.row, result["solvers"]
+        label = scenario.label + (f" ({result['task']})" if scenario.fallback else "")
+        rows.append(
+            {
+                "scenario": label,
+                "rows / levels": f"{result['dimensions']} / {result['levels']}",
+                "thesis dims / levels": f"{r.dimensions} / {r.levels}" if r else None,
+                "COBYLA (ms)": summarize(np.asarray(s["COBYLA"]["times_ms"]) * 1e-3),
+                "thesis COBYLA (ms)": r.cobyla if r else None,
+                "SLSQP (ms)": summarize(np.asarray(s["SLSQP"]["times_ms"]) * 1e-3),
+                "thesis SLSQP (ms)": r.slsqp if r else None,
+                "hybrid (ms)": summarize(np.asarray(s["hybrid"]["times_ms"]) * 1e-3),
+                "thesis hybrid (ms)": r.hybrid if r else None,
+                "solved % (C/S/H)": " / ".join(
+                    f"{_solved(s[name]):.0f}" for name in ("COBYLA", "SLSQP", "hybrid")
+                ),
+            }
+        )
+        if result["collision"]:
+            for active, what in ((False, "obstacle far"), (True, "collision active")):
+                cells = {name: _subset(s[name], active) for name in ("COBYLA", "SLSQP", "hybrid")}
+                rows.append(
+                    {
+                        "scenario": f"{scenario.label}: {what}",
+                        "rows / levels": None,
+                        "thesis dims / levels": None,
+                        "COBYLA (ms)": cells["COBYLA"],
+                        "thesis COBYLA (ms)": None,
+                        "SLSQP (ms)": cells["SLSQP"],
+                        "thesis SLSQP (ms)": None,
+                        "hybrid (ms)": cells["hybrid"],
+                        "thesis hybrid (ms)": None,
+                        "solved % (C/S/H)": "n = "
+                        + " / ".join(str(cells[k]["n"]) for k in ("COBYLA", "SLSQP", "hybrid")),
+                    }
+                )
+        raw[scenario.label] = result
+    return {
+        "suite": "environment",
+        "table": "Table 4.6",
+        "title": "Geometric constraints with environment constraints and goals (joint space)",
+        "samples": samples,
+        "columns": list(rows[0]) if rows else ["scenario"],
+        "rows": rows,
+        "skipped": skipped,
+        "notes": [
+            "Time cells: median (p25-p75) in ms per solve from random start configurations "
+            "(uniform within the joint limits); the solvers take turns start by start.",
+            "'rows' counts our constraint rows (geometric + environment); the thesis counts "
+            "constraint dimensions. Our hybrid runs SLSQP after the seed; the thesis' hybrid "
+            "column used COBYLA.",
+            f"Collision scenarios: 'obstacle far' samples end more than {ACTIVE_MARGIN * 1e3:g} mm "
+            "above the collision min, 'collision active' ones within it (each solver's own "
+            "solutions; n per solver in the last column).",
+            "A row named after a bundled example file stands in for its missing table46_ file.",
+        ],
+        "raw": raw,
+    }
+
+
+def run_convergence(
+    samples: int,
+    seed: int = 0,
+    *,
+    on_step: Step | None = None,
+    max_seconds: float | None = None,
+    tasks_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """Run the Table 4.7 suite (arguments as :func:`cstr.solver.bench.exact_suite.run`)."""
+    algorithms = {"iterative": "slsqp", "hybrid": None}
+    results, skipped = _loop("4.7", algorithms, samples, seed, on_step, max_seconds, tasks_dir)
+    rows, raw = [], {}
+    for scenario, result in results:
+        r = scenario.row
+        label = scenario.label + (f" ({result['task']})" if scenario.fallback else "")
+        for name in ("iterative", "hybrid"):
+            s = result["solvers"][name]
+            cell = summarize(np.asarray(s["times_ms"]) * 1e-3)
+            rows.append(
+                {
+                    "scenario": label,
+                    "framework": name,
+                    "convergence (%)": _solved(s),
+                    "thesis convergence (%)": (
+                        (r.iterative_convergence if name == "iterative" else r.hybrid_convergence)
+                        if r
+                        else None
+                    ),
+                    "mean (ms)": cell["mean"],
+                    "median (ms)": cell,
+                    "thesis mean (ms)": (
+                        (r.iterative_ms if name == "iterative" else r.hybrid_ms) if r else None
+                    ),
+                    "n": cell["n"],
+                }
+            )
+        raw[scenario.label] = result
+    return {
+        "suite": "convergence",
+        "table": "Table 4.7",
+        "title": "Convergence from random start configurations (iterative vs hybrid)",
+        "samples": samples,
+        "columns": list(rows[0]) if rows else ["scenario"],
+        "rows": rows,
+        "skipped": skipped,
+        "notes": [
+            "Convergence: share of starts whose solution is 'solved' (every priority-1 "
+            "constraint within tolerance). Runtime: mean over all starts, as the thesis; the "
+            "median (p25-p75) beside it. Iterative: configuration-space SLSQP from the start; "
+            "hybrid: exact seed + IK, then the same solver.",
+            "A row named after a bundled example file stands in for its missing table47_ file.",
+        ],
+        "raw": raw,
+    }
