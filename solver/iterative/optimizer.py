@@ -59,7 +59,7 @@ _COBYLA_STEP = 0.1  # initial step of COBYLA (m, or the rotation parameters' uni
 _RECENTRE = 3  # extra runs after moving rotation parameters off the edge of their chart
 _SQRT_FLOOR = 1e-18  # floor under 1 - cos**2, whose square root the penalty's acos needs
 _DISTANCE_SCALE = 0.5  # NLopt minimises this times ||delta x||**2 (Hessian I at the start)
-_STALL_EVALS = 20  # evaluations without progress after which an infeasible run is stopped
+_STALL_EVALS = 15  # evaluations without progress after which an infeasible run is stopped
 _STALL_GAIN = 0.99  # progress: the least violation falls below this share of its last value
 _STALL_FAR = 1e3  # only runs whose least violation exceeds this many row tolerances stall
 
