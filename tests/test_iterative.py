@@ -22,6 +22,7 @@ from cstr.solver.errors import UnsupportedCombination
 from cstr.solver.geometry.rotations import (
     matrix_to_rotvec,
     random_rotations,
+    rotvec_to_matrix,
     skew,
 )
 from cstr.solver.iterative.blocks import BLOCKS, ScalarSide, Side, cross
@@ -300,3 +301,43 @@ def test_scalar_model_matches_the_batched_one(pair: str, type_: str, param: str)
         scalar = model.residuals(x)
         np.testing.assert_allclose(scalar.values, batched.values, atol=1e-10)
         assert scalar.units == batched.units
+
+
+def _moved(T: np.ndarray, r: np.ndarray, twist: np.ndarray) -> np.ndarray:
+    """Pose ``T`` (4, 4) moved by a world twist ``(du, phi)`` of its reference point ``r``."""
+    R, u = T[:3, :3], T[:3, :3] @ r + T[:3, 3]
+    R2 = rotvec_to_matrix(twist[3:]) @ R
+    out = np.eye(4)
+    out[:3, :3] = R2
+    out[:3, 3] = u + twist[:3] - R2 @ r
+    return out
+
+
+@pytest.mark.parametrize("pair, type_", PAIRS, ids=[f"{p}-{t}" for p, t in PAIRS])
+@pytest.mark.parametrize("param", list(PARAMETRISATIONS))
+def test_twist_rows_match_central_differences_over_world_twists(pair: str, type_: str,
+                                                                 param: str) -> None:
+    """``evaluate_twist`` at poses set by ``x_at``: columns are d g / d(du, phi) per object."""
+    rng = np.random.default_rng(11)
+    spec = _spec(pair, type_, rng, bool(rng.integers(2)), "range", height=True)
+    ref = {0: rng.normal(size=3), 1: rng.normal(size=3)}
+    model = Model(_two_moving(spec, rng), PARAMETRISATIONS[param], reference=ref)
+    poses = {obj: random_pose(rng) for obj in model.moving}
+    x = model.x_at(poses)
+    back = model.poses(x)
+    for obj in model.moving:
+        np.testing.assert_allclose(back[obj], poses[obj], atol=1e-12)
+    G, J = model.evaluate_twist(x)
+    np.testing.assert_allclose(G, model.evaluate(x, False)[0], atol=1e-12)
+    rows = model.row_constraint >= 0
+    np.testing.assert_allclose(J[rows], model.twist_jacobian(x)[rows], atol=1e-10)
+    h = 1e-7
+    for k, obj in enumerate(model.moving):
+        for i in range(6):
+            e = np.zeros(6)
+            e[i] = h
+            plus = model.x_at({**poses, obj: _moved(poses[obj], ref[obj], e)})
+            minus = model.x_at({**poses, obj: _moved(poses[obj], ref[obj], -e)})
+            dg = (model.evaluate(plus, False)[0] - model.evaluate(minus, False)[0]) / (2 * h)
+            scale = max(1.0, float(np.abs(dg[rows]).max()))
+            assert np.abs(J[rows, 6 * k + i] - dg[rows]).max() <= 1e-5 * scale

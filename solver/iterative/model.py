@@ -31,6 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from cstr.solver.geometry.rotations import matrix_to_rotvec
 from cstr.solver.iterative.blocks import BLOCKS, Block, ScalarSide, Side, cross
 from cstr.solver.iterative.functions import formulate
 from cstr.solver.iterative.parametrisation import Parametrisation
@@ -434,7 +435,22 @@ class Model:
             fgrad += [2.0 * du[0], 2.0 * du[1], 2.0 * du[2]] + [w2 * d for d in dcost]
             u0 = self._u0_list[k]
             states.append((R, (u0[0] + du[0], u0[1] + du[1], u0[2] + du[2]), Jw))
-        M, n = self.n_rows, self.size
+        G, J = self._scalar_rows(states, active, jacobian, bs, nr)
+        if lists:
+            return f, fgrad, G, J
+        return f, np.array(fgrad), np.array(G), None if J is None else np.array(J)
+
+    def _scalar_rows(
+        self, states: list, active: Sequence[int], jacobian: bool, bs: int, nr: int
+    ) -> tuple[list[float], list[list[float]] | None]:
+        """Rows and Jacobian (lists) of the ``active`` instances, from the objects' states.
+
+        ``states[k] = (R rows, reference point, chain rows)``: the Jacobian columns of object
+        ``k`` are ``[k bs, (k + 1) bs)``, its translation first, then the world rotation
+        gradient times the ``3 x nr`` chain rows (``J_w``; the identity gives twists).
+        """
+        K = len(states)
+        M, n = self.n_rows, K * bs
         G = [0.0] * M
         J = [[0.0] * n for _ in range(M)] if jacobian else None
         plan = self._plan
@@ -458,9 +474,56 @@ class Model:
                     _chain(J[r], c_col, nr, JU, c_lever, JDc, c_jw, 1.0)
                 if fk < K:
                     _chain(J[r], f_col, nr, JU, f_lever, JDf, f_jw, -1.0)
-        if lists:
-            return f, fgrad, G, J
-        return f, np.array(fgrad), np.array(G), None if J is None else np.array(J)
+        return G, J
+
+    def evaluate_twist(
+        self, x: np.ndarray, active: Sequence[int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Rows ``g`` (M,) and ``dg / d(du, phi)`` (M, 6K) at ``x``, before the parametrisation.
+
+        Column block ``k`` (6 columns) belongs to ``moving[k]``: the world velocity of its
+        reference point (3) and its world angular velocity (3). This is what a solver over
+        other variables (e.g. robot joints) chains with its own Jacobian of those twists.
+        Small problems take the scalar path and evaluate only ``active`` instances (default
+        all; other rows 0); larger ones evaluate every row (:meth:`twist_jacobian`).
+        """
+        if not self.scalar:
+            G, _ = self.evaluate(x, jacobian=False)
+            return G, self.twist_jacobian(x)
+        K, bs = len(self.moving), self.block_size
+        X = x.tolist()
+        states = []
+        for k in range(K):
+            R, _ = self.param.scalar_evaluate(X[k * bs + 3 : (k + 1) * bs])
+            u0 = self._u0_list[k]
+            u = (u0[0] + X[k * bs], u0[1] + X[k * bs + 1], u0[2] + X[k * bs + 2])
+            states.append((R, u, _IDENTITY_ROWS))
+        G, J = self._scalar_rows(
+            states, range(self.n_instances) if active is None else active, True, 6, 3
+        )
+        return np.array(G), np.array(J).reshape(self.n_rows, 6 * K)
+
+    def x_at(self, poses: Mapping[int, np.ndarray]) -> np.ndarray:
+        """The variables (n,) that place the moving objects at these world poses.
+
+        Args:
+            poses: object id -> world pose (4, 4); moving objects not given keep their
+                initial pose.
+
+        Returns:
+            ``x`` with ``self.poses(x)[obj] == poses[obj]`` (to round-off).
+        """
+        K, bs = len(self.moving), self.block_size
+        X = self.x0.reshape(K, bs).copy()
+        given = [k for k, obj in enumerate(self.moving) if obj in poses]
+        if given:
+            T = np.stack([np.asarray(poses[self.moving[k]], dtype=float) for k in given])
+            R = T[:, :3, :3]
+            u = (R @ self.ref[given][:, :, None])[:, :, 0] + T[:, :3, 3]
+            X[given, :3] = u - self.u0[given]
+            R_delta = R @ np.swapaxes(self.R0[given], 1, 2)
+            X[given, 3:] = self.param.from_rotvec(matrix_to_rotvec(R_delta))
+        return X.ravel()
 
     def twist_jacobian(self, x: np.ndarray) -> np.ndarray:
         """``dg / d(du, phi)`` of every row (M, 6K): world translation and rotation per object."""
@@ -570,6 +633,7 @@ class Model:
 
 
 _ZERO3 = (0.0, 0.0, 0.0)
+_IDENTITY_ROWS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  # J_w of twists
 _PAD = ((_ZERO3,) * 3, (_ZERO3,) * 2, (_ZERO3,), ())  # rows a block does not read, by count
 _new_side = tuple.__new__  # ScalarSide without its generated __new__ (hot path)
 
