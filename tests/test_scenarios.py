@@ -90,6 +90,8 @@ def _least_distances(loaded: Any, q: np.ndarray) -> list[tuple[float, float]]:
             obstacles.append(Obstacle(o.name, o.shape, dims, np.asarray(o.transformation)))
         check = RobotCollision(robot.model, robot.collision_model, obstacles)
         for mount in entry.mounts:
+            if mount.tool is None:
+                continue
             for s, (shape, dims, T_tool_shape) in enumerate(mount.tool.collision_shapes):
                 geometry = obstacle_geometry(Obstacle("tool", shape, tuple(dims), np.eye(4)))
                 T = mount.T_flange_tool @ np.asarray(T_tool_shape, dtype=float)
