@@ -450,4 +450,35 @@ def test_row_jacobians_match_central_differences(name: str) -> None:
                 dq = np.zeros(len(q))
                 dq[i] = step
                 numeric[:, i] = (row.term.value(q + dq) - row.term.value(q - dq)) / (2 * step)
+            if contact:  # pairs beyond the cutoff report a bound: constant rows, no gradient
+                exact = row.term.exact(q)
+                assert not J[~exact].any()
+                J, numeric = J[exact], numeric[exact]
             np.testing.assert_allclose(J, numeric, atol=atol, err_msg=row.name)
+
+
+def test_moving_an_obstacle_refreshes_the_distances() -> None:
+    from cstr.solver.problem import build_problem
+    from cstr.solver.robot.configuration import build_configuration_problem
+
+    T = np.eye(4)
+    T[:3, 3] = [2.0, 2.0, 2.0]
+    data = _task(
+        obstacles=[
+            {"name": "ball", "shape": "sphere", "radius": 0.05, "transformation": T.tolist()}
+        ],
+        environment=[{"type": "collision", "min": 0.02}],
+    )
+    task = validate_task(data)
+    scene = build_scene(task)
+    cp = build_configuration_problem(
+        build_problem(task, None, scene), scene, task.environment, task.obstacles
+    )
+    q = scene.start
+    far = cp.rows[-1].term.closest(q)[0]
+    value_far = cp.rows[-1].term.value(q).min()
+    near = load_robot("ur5").fk(q, "wrist_1_link")
+    near[:3, 3] += [0.0, 0.0, 0.2]
+    cp = cp.advanced(q, {"ball": near})
+    assert cp.rows[-1].term.value(q).min() < value_far
+    assert cp.rows[-1].term.closest(q)[0] < far - 1.0

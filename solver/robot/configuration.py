@@ -59,6 +59,7 @@ if TYPE_CHECKING:
 
 __all__ = ["Row", "Goal", "ConfigurationProblem", "build_configuration_problem", "solve"]
 
+_COLLISION_MARGIN = 0.1  # m beyond d_min within which pair distances are computed exactly
 _GOAL_SLACK = 1e-6  # relative slack of a goal frozen at its optimum for the next goal
 _DEFAULT_MAX_TIME = 2.0  # s per NLopt run when the task does not set max-time
 _RANK_TOL = 1e-7
@@ -135,6 +136,7 @@ class ConfigurationProblem(NamedTuple):
         for term in self.collisions:
             for name, T in (obstacles or {}).items():
                 term.collision.move_obstacle(name, T)
+            term.forget()  # distances cached for a configuration are stale now
         lower, upper = _box(self.limits, self.steps, q_prev)
         return self._replace(lower=lower, upper=upper, start=q_prev.copy())
 
@@ -379,13 +381,16 @@ class _CollisionTerm(Term):
         self.size = len(collision.pairs)
         self.lower = np.full(self.size, float(minimum))
         self.upper = np.full(self.size, np.inf)
+        self.cutoff = float(minimum) + _COLLISION_MARGIN
         self._key: bytes | None = None
 
     def _update(self, q: np.ndarray) -> None:
         key = q.tobytes()
         if key != self._key:
             qr = q[self.where]
-            d = self.collision.distances(qr)
+            # pairs whose bounding spheres are farther than this report a lower bound
+            # (inactive rows, zero gradient) instead of coal's exact distance
+            d = self.collision.distances(qr, cutoff=self.cutoff)
             self._d = d
             self._J = self.collision.gradient(qr, d)
             self._key = key
@@ -400,13 +405,22 @@ class _CollisionTerm(Term):
         J[:, self.where] = self._J
         return J
 
-    def closest(self, q: np.ndarray) -> tuple[float, tuple[str, str] | None]:
-        """The least distance (m) and its pair at ``q``."""
+    def forget(self) -> None:
+        """Drop the distances cached for the last configuration (the obstacles moved)."""
+        self._key = None
+
+    def exact(self, q: np.ndarray) -> np.ndarray:
+        """(size,) mask of the pairs computed exactly at ``q`` (the others are bounds)."""
         self._update(q)
+        return self._d.exact
+
+    def closest(self, q: np.ndarray) -> tuple[float, tuple[str, str] | None]:
+        """The least distance (m, exact over every pair) and its pair at ``q``."""
         if not self.size:
             return math.inf, None
-        i = int(np.argmin(self._d.distance))
-        return float(self._d.distance[i]), self._d.names[i]
+        d = self.collision.distances(q[self.where])
+        i = int(np.argmin(d.distance))
+        return float(d.distance[i]), d.names[i]
 
 
 # --- building the problem -------------------------------------------------------------------
@@ -967,12 +981,14 @@ def solve(
     solver: str = "quaternions",
     seed: int | None = None,
     initial: np.ndarray | None = None,
+    details: bool = True,
 ) -> Solution:
     """Solve a configuration-space problem (thesis Section 3.5.2, Algorithm 2).
 
     ``initial`` is where the optimisation starts (default: the start
     configuration ``cp.start``); the goals and velocity limits still refer to
-    ``cp.start`` (the hybrid solver passes its seed here).
+    ``cp.start`` (the hybrid solver passes its seed here). ``details=False``
+    skips what a control loop does not read (the DoF rank, reported as 0).
 
     Returns:
         A :class:`Solution` with each robot's configuration, the objects' poses
@@ -1000,7 +1016,7 @@ def solve(
             score = _score(cp, other, ctol)
             if score < best_score:
                 q, best_score, stopped = other, score, s2
-    solution = _solution(cp, q, solver, stopped, ctol)
+    solution = _solution(cp, q, solver, stopped, ctol, details)
     return solution._replace(timing={"solve_ms": (time.perf_counter() - start_time) * 1e3})
 
 
@@ -1015,7 +1031,12 @@ def _score(cp: ConfigurationProblem, q: np.ndarray, ctol: float) -> tuple:
 
 
 def _solution(
-    cp: ConfigurationProblem, q: np.ndarray, solver: str, stopped: bool, ctol: float
+    cp: ConfigurationProblem,
+    q: np.ndarray,
+    solver: str,
+    stopped: bool,
+    ctol: float,
+    details: bool = True,
 ) -> Solution:
     scene, problem = cp.scene, cp.problem
     geometric = cp.geometry.residuals(q) if cp.geometry is not None else np.zeros(0)
@@ -1081,7 +1102,7 @@ def _solution(
         RobotSolution(r.name, r.model_name, r.robot.joint_names, q[r.slice].copy(), r.start.copy())
         for r in scene.robots
     )
-    dof = _dof(cp, q)
+    dof = _dof(cp, q) if details else 0
     return Solution(
         status, solver, objects, tuple(reports), dof, message, {}, robots, tuple(env_reports)
     )
@@ -1089,9 +1110,9 @@ def _solution(
 
 def _measure(row: Row, q: np.ndarray) -> float:
     """The value a user reads for an environment row: least distance, least margin, ..."""
-    g = row.term.value(q)
     if row.type in ("collision", "selfCollision"):
-        return float(g.min(initial=math.inf))
+        return row.term.closest(q)[0]
+    g = row.term.value(q)
     if row.type == "manipulability":
         return float(g[0])
     # speed kinds (squared displacements): the largest share of the limit used (1 = at it)

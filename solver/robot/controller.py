@@ -452,7 +452,7 @@ def _tick_solver(
             "each tick ran the configuration-space iterative solver (quaternions)"
         )
         name = "quaternions"
-    return (lambda cp: solve_configuration(cp, solver=name, seed=seed)), name
+    return (lambda cp: solve_configuration(cp, solver=name, seed=seed, details=False)), name
 
 
 def _poses_at(ctl: Controller, t: float) -> dict[str, np.ndarray]:
