@@ -43,6 +43,7 @@ __all__ = ["Seed", "seed", "solve", "solve_exact_ik"]
 
 _SAMPLE_EXTENT = 1.0  # m: direct samples of unbounded manifolds lie within this of the anchor
 _JOINT_USED = 1e-12  # a Jacobian column above this moves the frame
+_ON_MANIFOLD = 1e-7  # m or rad: a current pose this close to its manifold is kept as the seed
 
 
 class Seed(NamedTuple):
@@ -162,7 +163,10 @@ def seed(
             unreached[obj] = str(err)
             continue
         T_obj_flange = np.linalg.inv(mount.T_flange_tool @ T_tool_obj)
-        q_new, ok = ik(mount, om.T_solved @ T_obj_flange, q, locked)
+        if om.manifold.contains(poses[obj][None], _ON_MANIFOLD)[0]:
+            q_new, ok = q, True  # already on the manifold (a warm start): nothing to seed
+        else:
+            q_new, ok = ik(mount, om.T_solved @ T_obj_flange, q, locked)
         tries = 0
         while not ok and tries < samples:
             T = om.manifold.sample(1, rng, _SAMPLE_EXTENT)[0]
