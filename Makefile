@@ -29,9 +29,19 @@ lint: install
 schema: install
 	$(BIN)/python -m cstr.schemas.export
 
-bench: install
-	@if [ -d benchmarks ]; then $(BIN)/pytest benchmarks -q --benchmark-only; \
-	else echo "no benchmarks/ folder yet"; fi
+# The thesis' evaluation tables beside the peers (README, "Benchmarks"): report/report.md.
+# Each scenario samples for at most BENCH_MAX_TIME s, so the run takes under 10 minutes
+# on a 2-core machine; `$(BIN)/cstr bench --samples 10000` gives the thesis' counts.
+# The pytest-benchmark micro-benchmarks: `$(BIN)/pytest benchmarks --benchmark-only`.
+BENCH_STAMP    := $(VENV)/.cstr-bench-installed
+BENCH_MAX_TIME ?= 20
+
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/python -m pip install -e '.[bench]'
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
+	$(BIN)/cstr bench --max-time $(BENCH_MAX_TIME) -o report
 
 clean:
 	rm -rf build dist *.egg-info result.json .pytest_cache .ruff_cache .hypothesis .benchmarks

@@ -8,19 +8,18 @@ for batched projection. Figures go in the closing notes, not in assertions.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from cstr.schemas.loader import load_task
+from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, random_starts
 from cstr.solver.exact import object_manifold, solve
 from cstr.solver.geometry.rotations import make_pose, normalize, random_rotations
 from cstr.solver.manifolds.rotation import SO3, FixedRotation, OneAngle, OneParallel
 from cstr.solver.manifolds.translation import Circle, Cylinder, Line, Plane, Point, Sphere
 from cstr.solver.problem import build_problem
 
-TASKS = Path(__file__).resolve().parent.parent / "tasks"
+TASKS = TASKS_DIR
 N = 100_000
 
 
@@ -33,42 +32,18 @@ def test_exact_solve(benchmark, name: str) -> None:
     assert sol.status == "solved"
 
 
-TABLE_4_5 = {
-    "A plane distance": "plane_distance.json",
-    "B seam welding": "seam_welding.json",
-    "C cylinder grasp": "cylinder_grasp.json",
-    "D cup grasp": "cup_grasp.json",
-    "E tray grasp": "tray_grasp.json",
-    "F tray with object": "tray_with_assembly.json",
-}
-"""Thesis Table 4.5 scenarios and the bundled task of each (D, the cup grasp, is mixed)."""
-
-
-def _random_starts(name: str, n: int = 100) -> list:
-    """The task ``name`` with ``n`` random initial poses of its moving objects (seed 0)."""
-    loaded = load_task(TASKS / name)
-    base = build_problem(loaded.task, loaded.path)
-    rng = np.random.default_rng(0)
-
-    def moved(o):
-        T = make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
-        return o if o.fixed else o._replace(T_world_object=T)
-
-    return [base._replace(objects={i: moved(o) for i, o in base.objects.items()}) for _ in range(n)]
-
-
-@pytest.mark.parametrize("scenario", list(TABLE_4_5))
+@pytest.mark.parametrize("scenario", list(TABLE_4_5_FILES))
 def test_table_4_5_exact(benchmark, scenario: str) -> None:
     """Median per exact solve from random initial poses (thesis: 0.05-0.17 ms in C++)."""
-    problems = _random_starts(TABLE_4_5[scenario])
+    problems = random_starts(TASKS / TABLE_4_5_FILES[scenario], 100)
     benchmark.group = "Table 4.5 exact: 100 solves from random initial poses (divide by 100)"
     benchmark(lambda: [solve(p, reuse=False) for p in problems])
 
 
-@pytest.mark.parametrize("scenario", list(TABLE_4_5))
+@pytest.mark.parametrize("scenario", list(TABLE_4_5_FILES))
 def test_table_4_5_exact_reused(benchmark, scenario: str) -> None:
     """As above, re-using the combined constraints between solves (``solve(reuse=True)``)."""
-    problems = _random_starts(TABLE_4_5[scenario])
+    problems = random_starts(TASKS / TABLE_4_5_FILES[scenario], 100)
     benchmark.group = "Table 4.5 exact, combined constraints reused: 100 solves (divide by 100)"
     benchmark(lambda: [solve(p) for p in problems])
 

@@ -15,50 +15,23 @@ that ended ``solved``. Figures go in the closing notes, not in assertions.
 from __future__ import annotations
 
 import itertools
-from pathlib import Path
 
-import numpy as np
 import pytest
 
-from cstr.schemas.loader import load_task
-from cstr.solver.geometry.rotations import make_pose, random_rotations
+from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, random_starts
+from cstr.solver.bench.thesis import TABLE_4_5 as THESIS_4_5
 from cstr.solver.iterative import solve
-from cstr.solver.problem import build_problem
-
-TASKS = Path(__file__).resolve().parent.parent / "tasks"
 
 TABLE_4_5 = {
-    "A plane distance": ("plane_distance.json", 0.6),
-    "B seam welding": ("seam_welding.json", 0.8),
-    "C cylinder grasp": ("cylinder_grasp.json", 0.8),
-    "D cup grasp": ("cup_grasp.json", 1.2),
-    "E tray grasp": ("tray_grasp.json", 2.0),
-    "F tray with object": ("tray_with_assembly.json", None),
+    row.key: (TABLE_4_5_FILES[row.key], row.iterative[0] if row.iterative else None)
+    for row in THESIS_4_5
 }
 """Scenario -> (bundled task, thesis iterative runtime in ms; F: N/A in the thesis)."""
 
 
 def _random_starts(name: str, algorithm: str, n: int = 200, cold: bool = False) -> list:
-    """The task with ``n`` random initial poses of its moving objects (seed 0).
-
-    ``cold``: each start gets its own copy of the constraints tuple.
-    """
-    loaded = load_task(TASKS / name)
-    base = build_problem(loaded.task, loaded.path)
-    base = base._replace(params={**base.params, "algorithm": algorithm})
-    rng = np.random.default_rng(0)
-
-    def moved(o):
-        T = make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
-        return o if o.fixed else o._replace(T_world_object=T)
-
-    return [
-        base._replace(
-            objects={i: moved(o) for i, o in base.objects.items()},
-            constraints=tuple(base.constraints) if not cold else tuple(list(base.constraints)),
-        )
-        for _ in range(n)
-    ]
+    """The task with ``n`` random initial poses of its moving objects (seed 0)."""
+    return random_starts(TASKS_DIR / name, n, 0, algorithm=algorithm, cold=cold)
 
 
 @pytest.mark.parametrize("solver", ["quaternions", "axis-angles"])

@@ -8,8 +8,6 @@ import click
 
 __all__ = ["bench"]
 
-_SUITE_NAMES = ("exact", "environment", "convergence", "frameworks", "ik")  # runner.SUITES' keys
-
 
 def _print_tables(reports: list[dict[str, Any]]) -> None:
     from rich.console import Console
@@ -78,17 +76,17 @@ def bench(
     from the 'bench' extra (pip install .[bench]); a missing one is skipped
     with a line saying so.
     """
-    unknown = [s for s in suites if s not in _SUITE_NAMES]
+    from cstr.solver.bench.runner import DEFAULT_SUITES, SUITES, run_bench
+
+    unknown = [s for s in suites if s not in SUITES]
     if unknown:
         raise click.BadParameter(
-            f"unknown suite '{unknown[0]}' (suites: {', '.join(_SUITE_NAMES)})",
+            f"unknown suite '{unknown[0]}' (suites: {', '.join(SUITES)})",
             param_hint="'SUITE'",
         )
     if samples is not None and samples < 1:
         raise click.BadParameter("must be at least 1", param_hint="'--samples'")
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-
-    from cstr.solver.bench.runner import DEFAULT_SUITES, run_bench
 
     names = list(suites) or list(DEFAULT_SUITES)
     tasks: dict[str, Any] = {}

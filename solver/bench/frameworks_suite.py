@@ -225,19 +225,15 @@ def run(
     thesis = {r.ours: r for r in TABLE_4_8 if r.ours}
     rows = []
     for key, (label, output, thesis_key) in SOLVERS.items():
+        if key not in raw["1"]:
+            continue  # a peer that is not installed (a skip line)
         row: dict[str, Any] = {"framework": label, "output": output}
         for constraints, word in ((1, "1 constraint"), (2, "2 constraints")):
-            entry = raw[str(constraints)].get(key)
+            entry = raw[str(constraints)][key]
             published = thesis[thesis_key] if thesis_key in thesis else None
             if key == "hybrid":
                 published = next(r for r in TABLE_4_8 if r.label == "Hybrid")
             fig = (published.one if constraints == 1 else published.two) if published else None
-            if entry is None:
-                row[f"{word} (ms)"] = None
-                row[f"thesis {word} (ms)"] = fig
-                row[f"{word}: max error"] = None
-                row[f"{word}: solved %"] = None
-                continue
             errors = np.asarray(entry["errors"])
             row[f"{word} (ms)"] = summarize(np.asarray(entry["times_ms"]) * 1e-3)
             row[f"thesis {word} (ms)"] = fig

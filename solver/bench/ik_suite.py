@@ -31,6 +31,8 @@ BUDGET = 0.005
 TOLERANCE = 1e-6
 """m and rad: a solution's largest position and rotation error."""
 
+_WARMUP = 3  # unrecorded pink solves before the timed ones
+
 Step = Callable[[int, int], None]
 
 
@@ -49,6 +51,8 @@ def _pink(name: str, samples: int, seed: int, budget: float) -> dict[str, Any]:
     targets = robot.random_configuration(rng, samples)
     seeds = robot.random_configuration(rng, samples)
     driver = PinkDriver(model, frame, robot.lower, robot.upper)
+    for q in robot.random_configuration(np.random.default_rng(seed + 2), _WARMUP):  # unrecorded
+        driver.solve(robot.fk(q, frame), q, budget=budget)
     times, success, steps = np.zeros(samples), np.zeros(samples, dtype=bool), np.zeros(samples)
     for k in range(samples):
         pin.framesForwardKinematics(model, data, targets[k])

@@ -187,8 +187,8 @@ def find_robot_scenarios(
     A file ``table46_<name>.json`` (``table47_`` for Table 4.7) belongs to the
     row whose label has the same words as ``<name>`` (``cup_grasping_lwr`` is
     "Cup grasping (LWR)"; ``iiwa`` counts as LWR) or that its ``meta.thesisRow``
-    names. A row without a file takes its bundled stand-in of
-    :data:`FALLBACK_FILES` when there is one.
+    names. A Table 4.7 row without a file takes the Table 4.6 file of the same
+    task, else (either table) its bundled stand-in of :data:`FALLBACK_FILES`.
 
     Args:
         table: ``"4.6"`` or ``"4.7"``.
@@ -221,11 +221,19 @@ def find_robot_scenarios(
             extra.append(f)
         else:
             by_row[match.slug] = f
+    stand_ins: dict[frozenset[str], Path] = {}
+    if table == "4.7":  # a Table 4.6 file of the same task stands in for a missing table47_ file
+        for s in find_robot_scenarios("4.6", base)[0]:
+            if s.row is not None and not s.fallback:
+                stand_ins[_tokens(s.row.label)] = s.path
     scenarios: list[RobotScenario] = []
     skipped: list[str] = []
     for r in rows:
         if r.slug in by_row:
             scenarios.append(RobotScenario(r.label, by_row[r.slug], r))
+            continue
+        if _tokens(r.label) in stand_ins:
+            scenarios.append(RobotScenario(r.label, stand_ins[_tokens(r.label)], r, fallback=True))
             continue
         stand_in = FALLBACK_FILES[table].get(r.slug)
         if stand_in and (base / stand_in).is_file():

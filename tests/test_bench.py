@@ -1,0 +1,220 @@
+"""`cstr bench` end to end with tiny sample counts: report files, table shapes, skip lines.
+
+The robot suites run on small task files written here (solver time capped),
+so the tests check the report's structure and figures, not the solvers' speed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner
+
+from cstr.cli.main import main
+from cstr.solver.bench import peers
+from cstr.solver.bench.runner import SUITES, run_bench
+from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, find_robot_scenarios
+from cstr.solver.bench.thesis import TABLE_4_5, TABLE_4_6, TABLE_4_7
+
+
+def _plane(obj: int, z: float, normal: list[float]) -> dict[str, Any]:
+    return {"poseIndex": obj, "point": [0, 0, z], "normal": normal}
+
+
+def _robot_task(collision: bool = False) -> dict[str, Any]:
+    """UR5 + gripper: TCP 0.1 m above the table, approach down (cf. tests/test_hybrid.py)."""
+    task: dict[str, Any] = {
+        "solver": "quaternions",
+        "fixedPoseId": 0,
+        "objectPoses": [{"id": 0, "name": "table"}, {"id": 1, "name": "gripper"}],
+        "robots": [
+            {
+                "name": "arm",
+                "model": "ur5",
+                "start": [0.0, -1.2, 1.2, -1.5, -1.57, 0.0],
+                "tools": [{"poseId": 1, "tool": "parallel_gripper"}],
+            }
+        ],
+        "constraints": [
+            {
+                "geometries": "plane_point",
+                "type": "distance",
+                "value": 0.1,
+                "fixed": _plane(0, 0.0, [0, 0, 1]),
+                "constrained": {"poseIndex": 1, "feature": "tcp"},
+            },
+            {
+                "geometries": "line_line",
+                "type": "parallel",
+                "flip": True,
+                "fixed": {"poseIndex": 0, "point": [0, 0, 0], "direction": [0, 0, 1]},
+                "constrained": {"poseIndex": 1, "feature": "approach"},
+            },
+        ],
+        "solver-params": {"samples": 5, "max-time": 0.05},
+    }
+    if collision:
+        task["obstacles"] = [
+            {
+                "name": "ball",
+                "shape": "sphere",
+                "radius": 0.05,
+                "transformation": [[1, 0, 0, 2.0], [0, 1, 0, 2.0], [0, 0, 1, 2.0], [0, 0, 0, 1]],
+            }
+        ]
+        task["environment"] = [{"type": "collision", "min": 0.02}]
+    return task
+
+
+@pytest.fixture(scope="module")
+def tasks_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("tasks")
+    for name in TABLE_4_5_FILES.values():
+        shutil.copy(TASKS_DIR / name, root / name)
+    robots = root / "robots"
+    robots.mkdir()
+    (robots / "table46_plane_distance.json").write_text(json.dumps(_robot_task()))
+    (robots / "table46_cup_collision.json").write_text(json.dumps(_robot_task(True)))
+    (robots / "table47_tray_grasping.json").write_text(json.dumps(_robot_task()))
+    (robots / "table47_extra_task.json").write_text(json.dumps(_robot_task()))
+    return root
+
+
+def _finite_times(row: dict[str, Any], columns: list[str]) -> None:
+    for c in columns:
+        cell = row[c]
+        assert isinstance(cell, dict), (c, cell)
+        assert cell["n"] >= 1
+        for key in ("median", "p25", "p75", "p5", "p95", "mean"):
+            assert math.isfinite(cell[key]) and cell[key] > 0, (c, key, cell)
+        assert cell["p5"] <= cell["p25"] <= cell["median"] <= cell["p75"] <= cell["p95"]
+
+
+def _report(out: Path) -> dict[str, Any]:
+    assert (out / "report.md").is_file()
+    return {s["suite"]: s for s in json.loads((out / "report.json").read_text())["suites"]}
+
+
+def test_exact_and_frameworks_suites_via_the_cli(tasks_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    args = ["bench", "exact", "frameworks", "--samples", "2", "--seed", "3"]
+    result = CliRunner().invoke(main, [*args, "-o", str(out), "--tasks", str(tasks_dir)])
+    assert result.exit_code == 0, result.output
+    suites = _report(out)
+    exact = suites["exact"]
+    assert [r["scenario"] for r in exact["rows"]] == [r.label for r in TABLE_4_5]
+    times = ["exact cold (ms)", "exact reused (ms)", "SLSQP (ms)", "COBYLA (ms)"]
+    for row in exact["rows"]:
+        _finite_times(row, times)
+        assert row["DoF"] is not None
+    assert exact["rows"][0]["thesis exact (ms)"] == [0.05, 0.01]  # published, JSON list
+    assert all(len(v["SLSQP"]["times_ms"]) == 2 for v in exact["raw"].values())
+    frameworks = suites["frameworks"]
+    ours = {r["framework"]: r for r in frameworks["rows"] if "thesis only" not in r["framework"]}
+    assert len(ours) == 6 and any(k.startswith("pink") for k in ours)
+    for row in ours.values():
+        _finite_times(row, ["1 constraint (ms)", "2 constraints (ms)"])
+        for word in ("1 constraint", "2 constraints"):
+            assert 0 <= row[f"{word}: max error"] < 1e-3
+    assert ours["Exact"]["1 constraint: solved %"] == 100.0
+    md = (out / "report.md").read_text()
+    assert "## Table 4.5" in md and "## Table 4.8" in md and "shared 2-core machine" in md
+    assert "| A. Plane Distance |" in md and "nproc" in md and "Seed 3" in md
+    assert (out / "exact_runtimes.png").stat().st_size > 1000
+    assert (out / "frameworks_runtimes.png").is_file()
+
+
+def test_robot_suites_and_missing_scenario_files(tasks_dir: Path, tmp_path: Path) -> None:
+    reports, meta = run_bench(
+        ["environment", "convergence"], tmp_path, samples=2, seed=1, tasks_dir=tasks_dir
+    )
+    suites = _report(tmp_path)
+    env = suites["environment"]
+    labels = [r["scenario"] for r in env["rows"]]
+    assert labels == [
+        "Plane Distance",
+        "Cup + Collision",
+        "Cup + Collision: obstacle far",
+        "Cup + Collision: collision active",
+    ]
+    for row in env["rows"][:3]:
+        _finite_times(row, ["COBYLA (ms)", "SLSQP (ms)", "hybrid (ms)"])
+    assert env["rows"][3]["SLSQP (ms)"]["n"] == 0  # the ball is 3 m away: never active
+    # every thesis row without a file is a skip line naming the file it looked for
+    assert len(env["skipped"]) == len(TABLE_4_6) - 2
+    assert any("table46_cylinder_grasp.json" in s for s in env["skipped"])
+    conv = suites["convergence"]
+    rows = {(r["scenario"], r["framework"]): r for r in conv["rows"]}
+    assert set(rows) >= {("Tray grasping", "iterative"), ("Tray grasping", "hybrid")}
+    # the Table 4.6 file stands in, named in the row
+    assert ("Plane distance (table46_plane_distance.json)", "hybrid") in rows
+    assert ("extra_task", "hybrid") in rows  # a file without a thesis row is a row of its own
+    for row in rows.values():
+        assert 0 <= row["convergence (%)"] <= 100 and row["n"] == 2
+        assert math.isfinite(row["mean (ms)"])
+    assert rows[("Tray grasping", "hybrid")]["thesis convergence (%)"] == 100.0
+    assert len(conv["skipped"]) == len(TABLE_4_7) - 2
+    assert (tmp_path / "convergence.png").is_file()
+    assert meta["samples"] == {"environment": 2, "convergence": 2}
+
+
+def test_missing_peers_are_skip_lines(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    real = peers.import_peer
+
+    def fake(name: str):
+        if name in ("pink", "pytracik", "matplotlib"):
+            raise ImportError(name)
+        return real(name)
+
+    monkeypatch.setattr(peers, "import_peer", fake)
+    monkeypatch.setattr("cstr.solver.bench.ik_suite.ROBOTS", ("ur5",))
+    reports, meta = run_bench(["frameworks", "ik"], tmp_path, samples=2)
+    frameworks, ik = reports
+    assert "pink not installed: pip install .[bench]" in frameworks["skipped"]
+    assert not any(r["framework"].startswith("pink") for r in frameworks["rows"])
+    assert "pytracik not installed: pip install .[bench]" in ik["skipped"]
+    assert [r["solver"] for r in ik["rows"]] == ["cstr"]
+    assert 0 <= ik["rows"][0]["success (%)"] <= 100
+    assert "matplotlib not installed: pip install .[bench] (no plots)" in meta["skipped"]
+    assert not list(tmp_path.glob("*.png"))
+    assert "pink not installed" in (tmp_path / "report.md").read_text()
+
+
+def test_ik_suite_beside_tracik_and_pink(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    if peers.missing("pytracik", "pink", "daqp"):
+        pytest.skip("bench extra not installed")
+    monkeypatch.setattr("cstr.solver.bench.ik_suite.ROBOTS", ("panda",))
+    (report,), _ = run_bench(["ik"], tmp_path, samples=3, seed=2)
+    assert [r["solver"] for r in report["rows"]] == ["cstr", "TRAC-IK", "pink"]
+    for row in report["rows"]:
+        assert row["robot"] == "panda" and row["DoF"] == 7
+        assert 0 <= row["success (%)"] <= 100
+        assert math.isfinite(row["median (ms)"]) and row["median (ms)"] <= row["p95 (ms)"]
+    assert len(report["raw"]["panda"]["pink"]["times_ms"]) == 3
+
+
+def test_unknown_suite_exits_2_listing_the_suites() -> None:
+    result = CliRunner().invoke(main, ["bench", "nosuchsuite"])
+    assert result.exit_code == 2
+    for name in SUITES:
+        assert name in result.output
+
+
+def test_scenario_files_match_thesis_rows(tmp_path: Path) -> None:
+    robots = tmp_path / "robots"
+    robots.mkdir()
+    for name in ("table47_cup_grasping_iiwa14", "table47_tray_grasp", "table47_other"):
+        (robots / f"{name}.json").write_text("{}")
+    scenarios, skipped = find_robot_scenarios("4.7", tmp_path)
+    found = {s.label: s.path.name for s in scenarios}
+    assert found == {
+        "Cup grasping (LWR)": "table47_cup_grasping_iiwa14.json",
+        "Tray grasping": "table47_tray_grasp.json",
+        "other": "table47_other.json",
+    }
+    assert len(skipped) == 3
