@@ -314,7 +314,7 @@ class _Problem:
         """Start tracking the best point afresh (the parameters were changed, not the poses)."""
         self.best_x, self.best_f, self.best_viol = None, math.inf, math.inf
         self.best_jacobian = None
-        self._stall_ref, self._stall_count = math.inf, 0
+        self._stall_count = 0  # (the poses, and so the violations, are the same)
 
     def _note(self, x: np.ndarray, viol: float) -> None:
         """Keep the best point as NLopt does: feasible with lower f, else less infeasible.
