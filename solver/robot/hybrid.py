@@ -15,8 +15,11 @@ manifold (:func:`cstr.solver.exact.object_manifold`). Algorithm 4 (the seed):
 The configuration-space solver (:mod:`cstr.solver.robot.configuration`)
 then starts from that seed with every constraint: the geometric rows (the
 independent row selection plays the role of Algorithm 3's composite
-constraint), the environment constraints, the goals and the priorities. Its
-goals still refer to the start configuration (eq. 3.8).
+constraint), the environment constraints, the goals and the priorities. The
+task's own goals keep their references; the default goal (eq. 3.8, the
+nearest configuration) refers to the seed, which inverse kinematics found
+from the start configuration, so a seed that meets every constraint is
+returned as it is.
 
 Objects are seeded in the exact solver's order (:func:`cstr.solver.exact.solve_order`).
 Only objects a robot moves (tool-bound or grasped ones) are seeded; joints a
@@ -35,7 +38,12 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cstr.solver.errors import NoSolution
-from cstr.solver.robot.configuration import ConfigurationProblem
+from cstr.solver.robot.configuration import (
+    ConfigurationProblem,
+    _retarget,
+    _solution,
+    _violation,
+)
 from cstr.solver.robot.configuration import solve as solve_configuration
 from cstr.solver.solution import Solution
 
@@ -43,7 +51,7 @@ __all__ = ["Seed", "seed", "solve", "solve_exact_ik"]
 
 _SAMPLE_EXTENT = 1.0  # m: direct samples of unbounded manifolds lie within this of the anchor
 _JOINT_USED = 1e-12  # a Jacobian column above this moves the frame
-_ON_MANIFOLD = 1e-7  # m or rad: a current pose this close to its manifold is kept as the seed
+_ON_MANIFOLD = 1e-9  # a current pose this close to its projection is on the manifold already
 
 
 class Seed(NamedTuple):
@@ -163,7 +171,7 @@ def seed(
             unreached[obj] = str(err)
             continue
         T_obj_flange = np.linalg.inv(mount.T_flange_tool @ T_tool_obj)
-        if om.manifold.contains(poses[obj][None], _ON_MANIFOLD)[0]:
+        if np.abs(om.T_solved - poses[obj]).max() <= _ON_MANIFOLD:
             q_new, ok = q, True  # already on the manifold (a warm start): nothing to seed
         else:
             q_new, ok = ik(mount, om.T_solved @ T_obj_flange, q, locked)
@@ -211,7 +219,22 @@ def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solutio
         rng=rng,
     )
     seed_ms = (time.perf_counter() - start_time) * 1e3
-    solution = solve_configuration(cp, solver="hybrid", seed=seed_value, initial=s.q)
+    # the default goal (eq. 3.8) is the nearest configuration to the seed, which IK found
+    # from the start: the iterative stage then only enforces what the seed does not meet
+    default = [g for g in cp.goals if g.index < 0 and g.follows_start]
+    for goal in default:
+        _retarget(goal.objective, s.q)
+    try:
+        ctol = float(params.get("constraint-tol", 1e-6))
+        if len(default) == len(cp.goals) and all(
+            _violation(r, s.q) <= ctol for r in cp.rows
+        ):  # the seed meets everything and is the goal's optimum: nothing left to iterate
+            solution = _solution(cp, s.q, "hybrid", False, ctol)
+        else:
+            solution = solve_configuration(cp, solver="hybrid", seed=seed_value, initial=s.q)
+    finally:
+        for goal in default:
+            _retarget(goal.objective, q_start)
     message = solution.message
     if s.unreached and solution.status != "solved":
         labels = {o: cp.problem.objects[o].label for o in s.unreached if o in cp.problem.objects}
@@ -231,8 +254,6 @@ def solve_exact_ik(cp: ConfigurationProblem, *, seed_value: int | None = None) -
     optimised (``hybrid`` optimises them). This is the "exact + IK" column
     of thesis Table 4.8.
     """
-    from cstr.solver.robot.configuration import _solution
-
     start_time = time.perf_counter()
     params = dict(cp.problem.params or {})
     q_start = cp.scene.start if cp.start is None else cp.start
