@@ -60,6 +60,8 @@ if TYPE_CHECKING:
 __all__ = ["Row", "Goal", "ConfigurationProblem", "build_configuration_problem", "solve"]
 
 _COLLISION_MARGIN = 0.1  # m beyond d_min within which pair distances are computed exactly
+_STATIONARY_GRADIENT = 1e-12  # a goal gradient below this (per joint) cannot improve a start
+_COLLISION_CUTOFF_PAIRS = 40  # from this many pairs on, far pairs report cheap bounds
 _GOAL_SLACK = 1e-6  # relative slack of a goal frozen at its optimum for the next goal
 _DEFAULT_MAX_TIME = 2.0  # s per NLopt run when the task does not set max-time
 _RANK_TOL = 1e-7
@@ -381,7 +383,10 @@ class _CollisionTerm(Term):
         self.size = len(collision.pairs)
         self.lower = np.full(self.size, float(minimum))
         self.upper = np.full(self.size, np.inf)
-        self.cutoff = float(minimum) + _COLLISION_MARGIN
+        # bounding-sphere bounds pay off for many pairs only (measured: benchmarks/
+        # test_bench_collision.py); a small scene computes every pair exactly
+        many = self.size >= _COLLISION_CUTOFF_PAIRS
+        self.cutoff = float(minimum) + _COLLISION_MARGIN if many else None
         self._key: bytes | None = None
 
     def _update(self, q: np.ndarray) -> None:
@@ -920,6 +925,20 @@ def _violation(
     return float(over.max(initial=0.0))
 
 
+def _stationary(cp: ConfigurationProblem, q: np.ndarray, ctol: float) -> bool:
+    """Whether ``q`` already solves the problem: every row holds and no goal can improve.
+
+    True when every constraint holds at ``q`` and every goal's gradient vanishes
+    there (e.g. the nearest configuration to ``q`` itself, a control tick whose
+    task still holds): NLopt would return ``q`` after its first iterations.
+    """
+    if any(
+        np.any(np.abs(g.objective.gradient(q)) > _STATIONARY_GRADIENT) for g in cp.goals
+    ):
+        return False
+    return all(_violation(r, q) <= 0.5 * ctol for r in cp.rows)
+
+
 def _attempt(cp: ConfigurationProblem, q_start: np.ndarray, settings: Any, ctol: float) -> tuple:
     """One start: direct solve, else Algorithm 2's levels; then the goals in priority order."""
     rows = cp.rows
@@ -930,6 +949,8 @@ def _attempt(cp: ConfigurationProblem, q_start: np.ndarray, settings: Any, ctol:
         return [(r, *bounds[id(r)]) for r in selected]
 
     q = q_start
+    if _stationary(cp, q, ctol):
+        return q, False
     goal_levels = sorted({g.priority for g in cp.goals})
     first_goals = [g for g in cp.goals if g.priority == goal_levels[0]] if goal_levels else []
     run = _optimise(cp, q, hard_of(rows), _goal_objective(first_goals), settings, ctol)
