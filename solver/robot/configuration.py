@@ -1116,8 +1116,10 @@ def _solution(
     else:
         status = "infeasible"
         message = "no configuration satisfies constraints " + desc
+    nullspaces = _task_nullspaces(cp, poses) if details else {}
     objects = tuple(
-        ObjectSolution(o.id, o.name, o.fixed, poses[o.id], None) for o in problem.objects.values()
+        ObjectSolution(o.id, o.name, o.fixed, poses[o.id], nullspaces.get(o.id))
+        for o in problem.objects.values()
     )
     robots = tuple(
         RobotSolution(r.name, r.model_name, r.robot.joint_names, q[r.slice].copy(), r.start.copy())
@@ -1127,6 +1129,33 @@ def _solution(
     return Solution(
         status, solver, objects, tuple(reports), dof, message, {}, robots, tuple(env_reports)
     )
+
+
+def _task_nullspaces(cp: ConfigurationProblem, poses: Mapping[int, np.ndarray]) -> dict:
+    """Each robot-moved object's geometric nullspace at the solution (the exact manifold).
+
+    This is the free motion the geometric constraints leave the tool (thesis
+    Table 2.3) in Cartesian space, whatever the robot can reach of it; None for
+    objects the exact solver cannot order or has no manifold for.
+    """
+    from cstr.solver.errors import NoSolution
+    from cstr.solver.exact import _nullspace, object_manifold, solve_order
+
+    problem, scene = cp.problem, cp.scene
+    moved = set(scene.bound) | set(scene.attached)
+    try:
+        order = solve_order(problem)
+    except NoSolution:
+        return {}
+    out = {}
+    for obj, specs in order:
+        if obj not in moved or not specs:
+            continue
+        try:
+            out[obj] = _nullspace(object_manifold(obj, specs, dict(poses), poses[obj]).manifold)
+        except NoSolution:
+            continue
+    return out
 
 
 def _measure(row: Row, q: np.ndarray) -> float:
