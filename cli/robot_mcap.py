@@ -18,6 +18,9 @@ A controller run (``cstr control TASK -o run.mcap``, :func:`write_run`) holds:
     The robots' link geometry and tools; the obstacles.
 ``/cstr/reference`` (``foxglove.SceneUpdate``, at t = 0)
     Axes on the ``reference`` frame (only with a reference).
+``/cstr/nullspace`` (``foxglove.SceneUpdate``, at t = 0)
+    Each tool's geometric nullspace manifold (where the exact solver has one),
+    in ``world``, with its anchor point.
 ``/cstr/control`` (JSON, schema ``cstr.ControlTick``)
     One message per tick: time, solve time, deadline miss, least obstacle
     distance, status, worst violation per priority, configuration, reference error.
@@ -42,7 +45,7 @@ from typing import IO, TYPE_CHECKING, Any
 import numpy as np
 
 from cstr.cli import foxglove as fg
-from cstr.cli.scene_mcap import WORLD, SceneMessage
+from cstr.cli.scene_mcap import NULLSPACE_TOPIC, WORLD, SceneMessage
 
 if TYPE_CHECKING:
     from cstr.schemas.loader import LoadedTask
@@ -344,6 +347,9 @@ def run_messages(run: ControlRun, loaded: LoadedTask) -> tuple[list[SceneMessage
     if run.reference_poses is not None:
         ref = fg.scene_update([_axes_entity("reference", "reference")])
         messages.append(SceneMessage(REFERENCE_TOPIC, fg.SCENE_UPDATE, 0, ref))
+    tools = tool_nullspaces(loaded, run.configurations[0])
+    if tools:
+        messages.append(SceneMessage(NULLSPACE_TOPIC, fg.SCENE_UPDATE, 0, fg.scene_update(tools)))
     levels = sorted({r.priority for r in run.rows})
     for k, t in enumerate(run.times):
         t_ns = round(float(t) * 1e9)
@@ -387,6 +393,29 @@ def run_messages(run: ControlRun, loaded: LoadedTask) -> tuple[list[SceneMessage
     messages.append(SceneMessage(STATUS_TOPIC, fg.SCENE_UPDATE, last_ns, fg.scene_update([status])))
     messages.sort(key=lambda m: m.log_time_ns)
     return messages, warnings
+
+
+def tool_nullspaces(loaded: LoadedTask, q: np.ndarray) -> list[dict[str, Any]]:
+    """Each tool's geometric nullspace (thesis Table 2.3) at configuration ``q``, drawn.
+
+    The geometric constraints are relative to static objects, so the manifold
+    stays where it is during a run; it is drawn once, in ``world``.
+    """
+    from cstr.cli.scene_mcap import Sizes, nullspace_entities
+    from cstr.schemas.result import _nullspace
+    from cstr.solver.problem import build_problem
+    from cstr.solver.robot.configuration import task_nullspaces
+
+    scene = loaded.scene
+    problem = build_problem(loaded.task, loaded.path, scene)
+    poses = {o: spec.T_world_object for o, spec in problem.objects.items()}
+    poses.update(scene.object_poses(np.asarray(q, dtype=float)))
+    sizes = Sizes.for_scene(2.0)
+    out: list[dict[str, Any]] = []
+    for obj, ns in task_nullspaces(problem, scene, poses).items():
+        frame = f"tool{obj}/nullspace"
+        out += nullspace_entities(_nullspace(ns), poses[obj], frame, TOOL_COLOUR, sizes)
+    return out
 
 
 def solve_messages(result: Mapping[str, Any], loaded: LoadedTask) -> list[SceneMessage]:

@@ -864,6 +864,45 @@ class _Meshes:
         return vertices, faces
 
 
+def nullspace_entities(
+    nullspace: Mapping[str, Any],
+    T_solved: np.ndarray,
+    frame: str,
+    colour: fg.Rgba,
+    sizes: Sizes,
+    meta: Mapping[str, str] | None = None,
+) -> list[dict[str, Any]]:
+    """Entities drawing one object's nullspace (result-file form) at its solved pose.
+
+    Args:
+        nullspace: the object's ``nullspace`` entry of the result file.
+        T_solved: (4, 4) the object's solved pose.
+        frame: the object's frame name; the anchor marker is drawn in it.
+        colour: the object's colour.
+        sizes: drawing sizes of the scene.
+        meta: entity metadata.
+
+    Returns:
+        The free-motion shape (in ``world``) and the anchor marker.
+    """
+    meta = dict(meta or {})
+    translation = nullspace.get("translation") or nullspace.get("manifold") or {}
+    anchor = np.asarray(translation.get("anchor", (0.0, 0.0, 0.0)), dtype=float)
+    anchor_world = _apply(T_solved, anchor)
+    p = _Prims(sizes)
+    draw = TRANSLATION_SHAPES.get(translation.get("manifold", ""))
+    if draw is not None:
+        draw(p, translation, anchor_world, colour)
+    rotation = nullspace.get("rotation") or nullspace.get("manifold") or {}
+    _draw_rotation(p, rotation, anchor_world, colour, T_solved[:3, 3])
+    marker = _Prims(sizes)
+    marker.ball(anchor, 1.3 * sizes.point, _lighter(colour))
+    return [
+        p.entity(f"{frame}/nullspace", WORLD, meta, locked=False),
+        marker.entity(f"{frame}/anchor", frame, meta),
+    ]
+
+
 def build_scene(result: Mapping[str, Any], loaded: LoadedTask) -> Scene:
     """The messages of the MCAP scene of a result (module docstring).
 
@@ -907,19 +946,7 @@ def build_scene(result: Mapping[str, Any], loaded: LoadedTask) -> Scene:
                 labels.label(np.zeros(3), _label(b), colour)
                 topic_list.append(labels.entity(f"{b.frame}/label", frame, meta))
         if b.nullspace is not None:
-            anchor = _anchor(b)
-            anchor_world = _apply(b.T_solved, anchor)
-            p = _Prims(sizes)
-            translation = b.nullspace.get("translation") or b.nullspace.get("manifold") or {}
-            draw = TRANSLATION_SHAPES.get(translation.get("manifold", ""))
-            if draw is not None:
-                draw(p, translation, anchor_world, b.colour)
-            rotation = b.nullspace.get("rotation") or b.nullspace.get("manifold") or {}
-            _draw_rotation(p, rotation, anchor_world, b.colour, b.T_solved[:3, 3])
-            nullspace.append(p.entity(f"{b.frame}/nullspace", WORLD, meta, locked=False))
-            marker = _Prims(sizes)
-            marker.ball(anchor, 1.3 * sizes.point, _lighter(b.colour))
-            nullspace.append(marker.entity(f"{b.frame}/anchor", b.frame, meta))
+            nullspace += nullspace_entities(b.nullspace, b.T_solved, b.frame, b.colour, sizes, meta)
 
     status = _Prims(sizes)
     solved = result.get("status") == SOLVED

@@ -57,7 +57,14 @@ from cstr.solver.solution import (
 if TYPE_CHECKING:
     from cstr.schemas.robots import EnvironmentConstraint, Obstacle
 
-__all__ = ["Row", "Goal", "ConfigurationProblem", "build_configuration_problem", "solve"]
+__all__ = [
+    "Row",
+    "Goal",
+    "ConfigurationProblem",
+    "build_configuration_problem",
+    "solve",
+    "task_nullspaces",
+]
 
 _COLLISION_MARGIN = 0.1  # m beyond d_min within which pair distances are computed exactly
 _STATIONARY_GRADIENT = 1e-12  # a goal gradient below this (per joint) cannot improve a start
@@ -932,9 +939,7 @@ def _stationary(cp: ConfigurationProblem, q: np.ndarray, ctol: float) -> bool:
     there (e.g. the nearest configuration to ``q`` itself, a control tick whose
     task still holds): NLopt would return ``q`` after its first iterations.
     """
-    if any(
-        np.any(np.abs(g.objective.gradient(q)) > _STATIONARY_GRADIENT) for g in cp.goals
-    ):
+    if any(np.any(np.abs(g.objective.gradient(q)) > _STATIONARY_GRADIENT) for g in cp.goals):
         return False
     return all(_violation(r, q) <= 0.5 * ctol for r in cp.rows)
 
@@ -1116,7 +1121,7 @@ def _solution(
     else:
         status = "infeasible"
         message = "no configuration satisfies constraints " + desc
-    nullspaces = _task_nullspaces(cp, poses) if details else {}
+    nullspaces = task_nullspaces(cp.problem, cp.scene, poses) if details else {}
     objects = tuple(
         ObjectSolution(o.id, o.name, o.fixed, poses[o.id], nullspaces.get(o.id))
         for o in problem.objects.values()
@@ -1131,7 +1136,7 @@ def _solution(
     )
 
 
-def _task_nullspaces(cp: ConfigurationProblem, poses: Mapping[int, np.ndarray]) -> dict:
+def task_nullspaces(problem: Problem, scene: Scene, poses: Mapping[int, np.ndarray]) -> dict:
     """Each robot-moved object's geometric nullspace at the solution (the exact manifold).
 
     This is the free motion the geometric constraints leave the tool (thesis
@@ -1141,7 +1146,6 @@ def _task_nullspaces(cp: ConfigurationProblem, poses: Mapping[int, np.ndarray]) 
     from cstr.solver.errors import NoSolution
     from cstr.solver.exact import _nullspace, object_manifold, solve_order
 
-    problem, scene = cp.problem, cp.scene
     moved = set(scene.bound) | set(scene.attached)
     try:
         order = solve_order(problem)
