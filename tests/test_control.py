@@ -240,6 +240,7 @@ def test_cli_writes_mcap_and_json_with_one_message_per_tick(tmp_path: Path) -> N
         "/cstr/robot": "foxglove.SceneUpdate",
         "/cstr/obstacles": "foxglove.SceneUpdate",
         "/cstr/control": "cstr.ControlTick",
+        "/cstr/nullspace": "foxglove.SceneUpdate",
         "/cstr/status": "foxglove.SceneUpdate",
     }
     assert counts["/tf"] == 21 == counts["/cstr/control"]
