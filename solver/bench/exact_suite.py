@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, random_starts
-from cstr.solver.bench.stats import summarize, timed
+from cstr.solver.bench.stats import ratio, summarize, timed
 from cstr.solver.bench.thesis import TABLE_4_5
 
 __all__ = ["SOLVERS", "WARMUP", "run"]
@@ -122,6 +122,8 @@ def run(
                 "COBYLA (ms)": cells["COBYLA"],
                 "thesis iterative (ms)": spec.iterative,
                 "thesis hybrid (ms)": spec.hybrid,
+                "SLSQP ÷ exact reused": ratio(cells["SLSQP"], cells["exact reused"]),
+                "thesis iterative ÷ exact": ratio(spec.iterative, spec.exact),
                 "solved % (SLSQP/COBYLA)": f"{solved['SLSQP']:.0f} / {solved['COBYLA']:.0f}",
             }
         )
@@ -141,6 +143,7 @@ def run(
         "notes": [
             "Time cells: median (p25-p75) in ms per solve from random initial poses "
             "(uniform rotation, position in [-1, 1]^3 m); the solvers take turns start by start.",
+            "Ratios: of medians measured in this run (ours), of the thesis' means (thesis).",
             "Iterative solver: quaternions; thesis figures are mean ± spread, C++ on an "
             "i7-6700K (Section 4.7.2).",
         ],

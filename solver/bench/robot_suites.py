@@ -29,14 +29,14 @@ from typing import Any
 import numpy as np
 
 from cstr.solver.bench.scenarios import RobotScenario, find_robot_scenarios, load_robot_problem
-from cstr.solver.bench.stats import summarize, timed
+from cstr.solver.bench.stats import ratio, summarize, timed
 
 __all__ = ["ACTIVE_MARGIN", "WARMUP", "run_environment", "run_convergence"]
 
 ACTIVE_MARGIN = 1e-3
 """m: a collision constraint is active at a solution whose least distance is within this of min."""
 
-WARMUP = 2
+WARMUP = 1
 """Unrecorded solves per solver and scenario before the timed ones."""
 
 Step = Callable[[int, int], None]
@@ -191,17 +191,20 @@ def run_environment(
     for scenario, result in results:
         r, s = scenario.row, result["solvers"]
         label = scenario.label + (f" ({result['task']})" if scenario.fallback else "")
+        cells = {name: summarize(np.asarray(s[name]["times_ms"]) * 1e-3) for name in algorithms}
         rows.append(
             {
                 "scenario": label,
                 "rows / levels": f"{result['dimensions']} / {result['levels']}",
                 "thesis dims / levels": f"{r.dimensions} / {r.levels}" if r else None,
-                "COBYLA (ms)": summarize(np.asarray(s["COBYLA"]["times_ms"]) * 1e-3),
+                "COBYLA (ms)": cells["COBYLA"],
                 "thesis COBYLA (ms)": r.cobyla if r else None,
-                "SLSQP (ms)": summarize(np.asarray(s["SLSQP"]["times_ms"]) * 1e-3),
+                "SLSQP (ms)": cells["SLSQP"],
                 "thesis SLSQP (ms)": r.slsqp if r else None,
-                "hybrid (ms)": summarize(np.asarray(s["hybrid"]["times_ms"]) * 1e-3),
+                "hybrid (ms)": cells["hybrid"],
                 "thesis hybrid (ms)": r.hybrid if r else None,
+                "SLSQP ÷ hybrid": ratio(cells["SLSQP"], cells["hybrid"]),
+                "thesis SLSQP ÷ hybrid": ratio(r.slsqp, r.hybrid) if r else None,
                 "solved % (C/S/H)": " / ".join(
                     f"{_solved(s[name]):.0f}" for name in ("COBYLA", "SLSQP", "hybrid")
                 ),
@@ -209,20 +212,22 @@ def run_environment(
         )
         if result["collision"]:
             for active, what in ((False, "obstacle far"), (True, "collision active")):
-                cells = {name: _subset(s[name], active) for name in ("COBYLA", "SLSQP", "hybrid")}
+                split = {name: _subset(s[name], active) for name in ("COBYLA", "SLSQP", "hybrid")}
                 rows.append(
                     {
                         "scenario": f"{scenario.label}: {what}",
                         "rows / levels": None,
                         "thesis dims / levels": None,
-                        "COBYLA (ms)": cells["COBYLA"],
+                        "COBYLA (ms)": split["COBYLA"],
                         "thesis COBYLA (ms)": None,
-                        "SLSQP (ms)": cells["SLSQP"],
+                        "SLSQP (ms)": split["SLSQP"],
                         "thesis SLSQP (ms)": None,
-                        "hybrid (ms)": cells["hybrid"],
+                        "hybrid (ms)": split["hybrid"],
                         "thesis hybrid (ms)": None,
+                        "SLSQP ÷ hybrid": ratio(split["SLSQP"], split["hybrid"]),
+                        "thesis SLSQP ÷ hybrid": None,
                         "solved % (C/S/H)": "n = "
-                        + " / ".join(str(cells[k]["n"]) for k in ("COBYLA", "SLSQP", "hybrid")),
+                        + " / ".join(str(split[k]["n"]) for k in ("COBYLA", "SLSQP", "hybrid")),
                     }
                 )
         raw[scenario.label] = result
@@ -237,6 +242,7 @@ def run_environment(
         "notes": [
             "Time cells: median (p25-p75) in ms per solve from random start configurations "
             "(uniform within the joint limits); the solvers take turns start by start.",
+            "Ratios: of medians measured in this run (ours), of the thesis' means (thesis).",
             "'rows' counts our constraint rows (geometric + environment); the thesis counts "
             "constraint dimensions. Our hybrid runs SLSQP after the seed; the thesis' hybrid "
             "column used COBYLA.",
@@ -264,9 +270,14 @@ def run_convergence(
     for scenario, result in results:
         r = scenario.row
         label = scenario.label + (f" ({result['task']})" if scenario.fallback else "")
+        means = {
+            name: summarize(np.asarray(result["solvers"][name]["times_ms"]) * 1e-3)["mean"]
+            for name in ("iterative", "hybrid")
+        }
         for name in ("iterative", "hybrid"):
             s = result["solvers"][name]
             cell = summarize(np.asarray(s["times_ms"]) * 1e-3)
+            thesis_ms = (r.iterative_ms if name == "iterative" else r.hybrid_ms) if r else None
             rows.append(
                 {
                     "scenario": label,
@@ -279,9 +290,9 @@ def run_convergence(
                     ),
                     "mean (ms)": cell["mean"],
                     "median (ms)": cell,
-                    "thesis mean (ms)": (
-                        (r.iterative_ms if name == "iterative" else r.hybrid_ms) if r else None
-                    ),
+                    "thesis mean (ms)": thesis_ms,
+                    "mean ÷ hybrid mean": ratio(means[name], means["hybrid"]),
+                    "thesis ÷ hybrid": ratio(thesis_ms, r.hybrid_ms) if r else None,
                     "n": cell["n"],
                 }
             )

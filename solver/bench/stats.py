@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["timed", "summarize"]
+__all__ = ["timed", "summarize", "ratio"]
 
 
 def timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
@@ -20,6 +20,23 @@ def timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
     t0 = time.perf_counter()
     out = fn(*args)
     return out, time.perf_counter() - t0
+
+
+def ratio(numerator: Any, denominator: Any) -> float | None:
+    """Ratio of two figures: medians of summaries, means of published ``(mean, spread)``.
+
+    None when either is missing or the denominator is zero.
+    """
+
+    def value(x: Any) -> float | None:
+        if isinstance(x, dict):
+            return x.get("median")
+        if isinstance(x, tuple | list):
+            return float(x[0])
+        return None if x is None else float(x)
+
+    a, b = value(numerator), value(denominator)
+    return None if a is None or b is None or b == 0 else a / b
 
 
 def summarize(times_s: Sequence[float] | np.ndarray) -> dict[str, float | int | None]:
