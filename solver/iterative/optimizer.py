@@ -28,7 +28,9 @@ apply only at feasible points): a run that lands on one (e.g. the cup grasp,
 Table 4.5 D, with the gripper facing away from the cup) would search on until
 ``max-time``. A run whose least violation has not fallen by ``_STALL_GAIN``
 for ``_STALL_EVALS`` evaluations while it exceeds ``_STALL_FAR`` row tolerances
-(far from feasible; slow convergence near a solution goes on) is stopped (result
+(far from feasible; slow convergence near a solution goes on), or for
+``_STALL_BACKTRACKS`` SLSQP line-search points in a row (points at which it
+asks for no gradient: it is shrinking a step that did not pay), is stopped (result
 ``STALLED``); the caller goes on with the task priorities (Algorithm 2),
 whose penalty runs leave such points.
 """
@@ -62,6 +64,7 @@ _DISTANCE_SCALE = 0.5  # NLopt minimises this times ||delta x||**2 (Hessian I at
 _STALL_EVALS = 15  # evaluations without progress after which an infeasible run is stopped
 _STALL_GAIN = 0.99  # progress: the least violation falls below this share of its last value
 _STALL_FAR = 1e3  # only runs whose least violation exceeds this many row tolerances stall
+_STALL_BACKTRACKS = 2  # ... or that many line-search points (no gradient asked) in a row
 
 
 class Settings(NamedTuple):
@@ -203,6 +206,8 @@ class _Problem:
         self._noted_at: bytes | None = None
         self._stall_ref = math.inf  # least violation when progress was last made
         self._stall_count = 0
+        self._backtracks = 0  # points since then at which NLopt asked for no gradient
+        self._gradient_asked = True
         self.stalled = False
         self.stall_evals: float = _STALL_EVALS
         self.K = len(model.moving)
@@ -230,6 +235,7 @@ class _Problem:
         if self.watch_edge and self.model.param.near_edge(x.tolist(), self.model.block_size):
             self.edge_x = x.copy()
             self.opt.force_stop()
+        self._gradient_asked = grad.size > 0
         f, fgrad, G, J = self.full(x, grad.size > 0)
         if self.penalty is None:  # NLopt minimises _DISTANCE_SCALE ||delta x||**2
             self._f = f
@@ -314,7 +320,7 @@ class _Problem:
         """Start tracking the best point afresh (the parameters were changed, not the poses)."""
         self.best_x, self.best_f, self.best_viol = None, math.inf, math.inf
         self.best_jacobian = None
-        self._stall_count = 0  # (the poses, and so the violations, are the same)
+        self._stall_count = self._backtracks = 0  # (same poses, same violations)
 
     def _note(self, x: np.ndarray, viol: float) -> None:
         """Keep the best point as NLopt does: feasible with lower f, else less infeasible.
@@ -323,10 +329,17 @@ class _Problem:
         """
         feasible, best_feasible = viol <= 1.0, self.best_viol <= 1.0
         if viol < _STALL_GAIN * self._stall_ref:
-            self._stall_ref, self._stall_count = viol, 0
+            self._stall_ref, self._stall_count, self._backtracks = viol, 0, 0
         elif self._stall_ref > _STALL_FAR:
             self._stall_count += 1
-            if self._stall_count >= self.stall_evals and self.opt is not None:
+            self._backtracks = 0 if self._gradient_asked else self._backtracks + 1
+            stalled = self._stall_count >= self.stall_evals
+            stalled |= (  # (SLSQP only: COBYLA never asks for gradients)
+                self.derivatives
+                and self.stall_evals < math.inf
+                and self._backtracks >= _STALL_BACKTRACKS
+            )
+            if stalled and self.opt is not None:
                 self.stalled = True
                 self.opt.force_stop()
         if (feasible and (not best_feasible or self._f < self.best_f)) or (
