@@ -131,7 +131,7 @@ def _attempt(
             run = optimise(model, sel, x, settings, penalty=model.rows_of(soft))
             stopped |= run.result in STOPPED_EARLY
             x = run.x
-        G, _ = model.evaluate(x, jacobian=False)
+        G = model.evaluate_full(x, jacobian=False)[2]
         violation = model.residuals(x).values
         for i in soft[violation[soft] > ctol]:  # freeze what this level reached
             rows = model.rows_of([i])
