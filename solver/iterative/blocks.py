@@ -374,6 +374,16 @@ class Distance(_Length):
         p = _sub(c.P, f.P)
         return [(_dot(p, p), _scale(2.0, p), _ZERO, _ZERO)]
 
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """:meth:`_Length.scalar_rows` written out: ``|p|`` and ``p / |p|``."""
+        (cx, cy, cz), (fx, fy, fz) = c.P, f.P
+        px, py, pz = cx - fx, cy - fy, cz - fz
+        q = px * px + py * py + pz * pz
+        if q <= 0.0:
+            return [(0.0, _ZERO, _ZERO, _ZERO)]
+        d = math.sqrt(q)
+        return [(d, (px / d, py / d, pz / d), _ZERO, _ZERO)]
+
 
 class AxisDistance(_Length):
     """Distance of a point from an axis: ``|p - (n . p) n|`` (Table 3.3 Pt-L and L-L Dist).
@@ -386,6 +396,7 @@ class AxisDistance(_Length):
     def __init__(self, side: str) -> None:
         self.side = side
         self.reads = (1, 0) if side == "fixed" else (0, 1)
+        self._on_fixed = side == "fixed"
 
     def squared(self, f: Side, c: Side) -> BlockRows:
         """``g = p.p - (n.p)**2``: ``JU = 2 (p - (n.p) n)``, ``JD = -2 (n.p) n x p`` on n's side."""
@@ -410,6 +421,25 @@ class AxisDistance(_Length):
         JD = _scale(-2.0 * a, _cross(n, p))
         g = _dot(p, p) - a * a
         return [(g, JU, JD, _ZERO) if self.side == "fixed" else (g, JU, _ZERO, JD)]
+
+    def scalar_rows(self, f: ScalarSide, c: ScalarSide) -> list[ScalarRow]:
+        """:meth:`_Length.scalar_rows` written out: ``d = |p - a n|``, ``a = n . p``.
+
+        ``JU = (p - a n) / d`` and, on the axis' side, ``JD = -a (n x p) / d``.
+        """
+        (cx, cy, cz), (fx, fy, fz) = c.P, f.P
+        px, py, pz = cx - fx, cy - fy, cz - fz
+        nx, ny, nz = (f if self._on_fixed else c).D[0]
+        a = nx * px + ny * py + nz * pz
+        q = px * px + py * py + pz * pz - a * a
+        if q <= 0.0:
+            return [(0.0, _ZERO, _ZERO, _ZERO)]
+        d = math.sqrt(q)
+        k = 1.0 / d
+        JU = ((px - a * nx) * k, (py - a * ny) * k, (pz - a * nz) * k)
+        m = -a * k
+        JD = (m * (ny * pz - nz * py), m * (nz * px - nx * pz), m * (nx * py - ny * px))
+        return [(d, JU, JD, _ZERO) if self._on_fixed else (d, JU, _ZERO, JD)]
 
 
 class Tangent(_Length):
