@@ -69,6 +69,8 @@ __all__ = [
 _COLLISION_MARGIN = 0.1  # m beyond d_min within which pair distances are computed exactly
 _STATIONARY_GRADIENT = 1e-12  # a goal gradient below this (per joint) cannot improve a start
 _COLLISION_CUTOFF_PAIRS = 40  # from this many pairs on, far pairs report cheap bounds
+_STALL_EVALS = 150  # SLSQP evaluations without a tenth less violation: the run has stalled
+_STALL_FAR = 1e-3  # m or rad: a stalled run this far from feasible is stopped
 _GOAL_SLACK = 1e-6  # relative slack of a goal frozen at its optimum for the next goal
 _DEFAULT_MAX_TIME = 2.0  # s per NLopt run when the task does not set max-time
 _RANK_TOL = 1e-7
@@ -756,7 +758,7 @@ class _Run(NamedTuple):
 
 
 _STOPPED = {5: "MAXEVAL_REACHED", 6: "MAXTIME_REACHED"}
-_FAILED = {"-1", "-4"}  # NLopt's FAILURE and ROUNDOFF_LIMITED (SLSQP's own failures)
+_FAILED = {"-1", "-4", "-5"}  # NLopt FAILURE, ROUNDOFF_LIMITED; -5: stopped as stalled (ours)
 _RETRIES = 3
 _RETRY_STEP = 0.05  # rad or m: spread of the perturbed starts after a failed run
 _RETRY_SEED = 20261213
@@ -820,24 +822,39 @@ def _optimise_once(
         if len(down):
             in_rows.append((row, down, lb[down], -1.0))
     best: dict[str, Any] = {"q": q0.copy(), "f": math.inf, "feasible": False}
+    # the least violation seen, and at which evaluation it last fell by a tenth
+    stall = {"v": math.inf, "q": q0.copy(), "at": 0, "evals": 0}
+    window = _STALL_EVALS * (10 if settings.algorithm == "cobyla" else 1)
+
+    def violation_at(q: np.ndarray) -> float:
+        """Largest excess over a hard row's bound, in m or rad."""
+        worst = 0.0
+        for row, idx, b in eq_rows:
+            worst = max(worst, float((np.abs(row.term.value(q)[idx] - b) / row.slope[idx]).max()))
+        for row, idx, b, s in in_rows:
+            over = s * (row.term.value(q)[idx] - b) / row.slope[idx]
+            worst = max(worst, float(over.max()))
+        return worst
 
     def feasible_at(q: np.ndarray) -> bool:
-        for row, idx, b in eq_rows:
-            if np.any(np.abs(row.term.value(q)[idx] - b) > ctol * row.slope[idx]):
-                return False
-        for row, idx, b, s in in_rows:
-            if np.any(s * (row.term.value(q)[idx] - b) > ctol * row.slope[idx]):
-                return False
-        return True
+        return violation_at(q) <= ctol
 
     def f(x: np.ndarray, grad: np.ndarray) -> float:
         value, g = objective(x)
         if grad.size:
             grad[:] = g
-        if value < best["f"] or not best["feasible"]:
-            ok = feasible_at(x)
-            if ok and (value < best["f"] or not best["feasible"]):
-                best.update(q=x.copy(), f=value, feasible=True)
+        stall["evals"] += 1
+        v = violation_at(x)
+        if v <= ctol and (value < best["f"] or not best["feasible"]):
+            best.update(q=x.copy(), f=value, feasible=True)
+        if v < 0.9 * stall["v"]:
+            stall.update(v=v, q=x.copy(), at=stall["evals"])
+        elif (
+            not best["feasible"]
+            and stall["v"] > _STALL_FAR
+            and stall["evals"] - stall["at"] > window
+        ):
+            raise nlopt.ForcedStop  # stalled far from feasible: more time will not help
         return value
 
     def add(kind: str, row: Row, idx: np.ndarray, b: np.ndarray, s: float) -> None:
@@ -871,8 +888,10 @@ def _optimise_once(
     try:
         q = opt.optimize(start)
         code = opt.last_optimize_result()
+    except nlopt.ForcedStop:
+        q, code = stall["q"], -5
     except (nlopt.exception, RuntimeError, ValueError, nlopt.RoundoffLimited):
-        q, code = best["q"], -4
+        q, code = (best["q"] if best["feasible"] else stall["q"]), -4
     if best["feasible"] and not feasible_at(q):
         q = best["q"]
     return _Run(np.asarray(q, dtype=float), _STOPPED.get(code, str(code)), code in _STOPPED)
