@@ -220,9 +220,9 @@ class _Problem:
         """``(f, grad f, G, J)`` at ``x`` as lists, evaluated once per point.
 
         With SLSQP the Jacobian is computed at every point, asked for or not: NLopt's SLSQP
-        evaluates each accepted step twice, first without gradients (line search) and then
-        with them at the same ``x``; the Jacobian costs about a third of an evaluation, a
-        second evaluation all of it.
+        asks for gradients at almost every point, and a line-search point it evaluated
+        without them and then accepts is asked for again, with them, at the same ``x``;
+        the Jacobian costs about a third of an evaluation, a second evaluation all of it.
         """
         key = x.tobytes()
         if key != self._key or (jacobian and not self._has_jacobian):
