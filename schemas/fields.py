@@ -12,10 +12,11 @@ import math
 from collections.abc import Sequence
 from typing import Annotated
 
-from pydantic import BeforeValidator, Field
+from pydantic import BeforeValidator, ConfigDict, Field
 from pydantic_core import PydanticCustomError
 
 __all__ = [
+    "MODEL_CONFIG",
     "RIGID_TOL",
     "ZERO_VECTOR_TOL",
     "IDENTITY",
@@ -146,3 +147,14 @@ Mat4 = Annotated[
     ),
 ]
 """A rigid 4x4 homogeneous pose as 4 rows of 4 floats (checked within :data:`RIGID_TOL`)."""
+
+
+MODEL_CONFIG = ConfigDict(
+    extra="forbid",
+    strict=True,
+    allow_inf_nan=False,
+    frozen=True,
+    use_attribute_docstrings=True,
+)
+"""Configuration of every task-file model: unknown keys refused, no type coercion, no
+NaN or infinity, immutable, attribute docstrings as schema descriptions."""

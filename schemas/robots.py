@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, Field, model_validator
 
-from cstr.schemas.fields import IDENTITY, Mat4, Vec3, fail
+from cstr.schemas.fields import IDENTITY, MODEL_CONFIG, Mat4, Vec3, fail
 
 __all__ = [
     "ENVIRONMENT_KEYS",
@@ -35,19 +35,11 @@ __all__ = [
     "EnvironmentConstraint",
 ]
 
-_MODEL_CONFIG = ConfigDict(
-    extra="forbid",
-    strict=True,
-    allow_inf_nan=False,
-    frozen=True,
-    use_attribute_docstrings=True,
-)
-
 
 class ToolMount(BaseModel):
     """A tool on one of a robot's flanges, bound to an object of the task."""
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     pose_id: int = Field(alias="poseId")
     """Id of the object (``objectPoses``) whose pose is this tool's frame."""
@@ -62,7 +54,7 @@ class ToolMount(BaseModel):
 class RobotEntry(BaseModel):
     """One robot of the scene: model, base pose, start configuration and tools."""
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     name: str
     """Name used by ``environment`` entries and in results."""
@@ -82,7 +74,7 @@ ShapeName = Literal["box", "sphere", "cylinder", "capsule", "mesh"]
 class PoseKey(BaseModel):
     """One key of a pose timeline: a world pose at a time (``cstr control``)."""
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     t: float = Field(ge=0)
     """Time of the key (s from the start of the run)."""
@@ -141,7 +133,7 @@ def _shape_issues(
 class Obstacle(BaseModel):
     """A shape the robots must keep their distance from (thesis eq. 2.3)."""
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     name: str
     """Name used by ``collision`` entries and in results."""
@@ -178,7 +170,7 @@ class Obstacle(BaseModel):
 class Zone(BaseModel):
     """A region of space with its own Cartesian speed limit (thesis Fig. 2.4)."""
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     name: str | None = None
     """Name used in results."""
@@ -234,7 +226,7 @@ class EnvironmentConstraint(BaseModel):
     motion of a frame).
     """
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     type: Literal[tuple(ENVIRONMENT_KEYS)]  # type: ignore[valid-type]
     """The kind of constraint or goal."""

@@ -21,7 +21,6 @@ from typing import Any, Literal
 
 from pydantic import (
     BaseModel,
-    ConfigDict,
     Field,
     ValidationInfo,
     field_validator,
@@ -32,6 +31,7 @@ from pydantic_core import PydanticCustomError
 from cstr.schemas.fields import (
     IDENTITY,
     ISSUES_ERROR,
+    MODEL_CONFIG,
     RIGID_TOL,
     ZERO_VECTOR_TOL,
     Mat4,
@@ -77,15 +77,6 @@ SolverName = Literal[SOLVER_NAMES]  # type: ignore[valid-type]
 """The solvers a task may name."""
 
 
-_MODEL_CONFIG = ConfigDict(
-    extra="forbid",
-    strict=True,
-    allow_inf_nan=False,
-    frozen=True,
-    use_attribute_docstrings=True,
-)
-
-
 class Feature(BaseModel):
     """A feature (point, line, plane, circle, cylinder, sphere or frame) of one object.
 
@@ -94,7 +85,7 @@ class Feature(BaseModel):
     ``geometries``; :class:`Constraint` checks that against the catalogue.
     """
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     pose_index: int = Field(alias="poseIndex")
     """Id of the object the feature belongs to."""
@@ -157,7 +148,7 @@ class Constraint(BaseModel):
     the types the catalogue lists for that pair (thesis Tables 2.2, 3.3).
     """
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     geometries: str = Field(json_schema_extra={"enum": list(CONSTRAINT_TYPES)})
     """The feature pair, ``"<fixed>_<constrained>"``, e.g. ``plane_plane``, ``line_point``."""
@@ -299,7 +290,7 @@ class Constraint(BaseModel):
 class ObjectPose(BaseModel):
     """An object of the task and its starting pose (thesis Listing 3.2)."""
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     id: int
     """The object's id, referred to by features' ``poseIndex`` and by ``fixedPoseId``."""
@@ -323,7 +314,7 @@ class SolverParams(BaseModel):
     same limits.
     """
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     f_tol: float = Field(default=1e-8, ge=0, alias="f-tol")
     """Relative tolerance on the change of the objective function (0 disables it; the default
@@ -359,7 +350,7 @@ class SolverParams(BaseModel):
 class Reference(BaseModel):
     """A trajectory for a robot frame to follow at low priority (``cstr control``)."""
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     robot: str | None = None
     """Name of the robot (``robots[].name``); may be left out when there is one robot."""
@@ -384,7 +375,7 @@ class Reference(BaseModel):
 class Control(BaseModel):
     """Settings of the real-time controller ``cstr control`` (thesis Chapter 4, Section 4.7.2)."""
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     rate: float = Field(default=100.0, gt=0)
     """Control rate (Hz); one solve per period ``1 / rate``."""
@@ -405,7 +396,7 @@ class Task(BaseModel):
     ``poseIndex`` values name, at the identity pose (:attr:`objects`).
     """
 
-    model_config = _MODEL_CONFIG
+    model_config = MODEL_CONFIG
 
     solver: SolverName = "exact"
     """Which solver to run: exact, quaternions, axis-angles (iterative) or hybrid."""

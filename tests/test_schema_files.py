@@ -34,6 +34,7 @@ def test_task_schema_lists_catalogue_pairs_and_file_keys() -> None:
         "robots",
         "obstacles",
         "environment",
+        "control",
         "meta",
     }
     constraint = schema["$defs"]["Constraint"]

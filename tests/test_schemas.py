@@ -245,7 +245,7 @@ REJECTIONS = {
         _set(["solver-params"], {"f_tol": 1e-6}),
         "solver-params.f_tol",
         "unknown key 'f_tol' (expected one of: f-tol, x-tol, constraint-tol, stopval, max-time, "
-        "f-tol-abs, x-tol-abs, max-evals, algorithm, restarts)",
+        "f-tol-abs, x-tol-abs, max-evals, algorithm, restarts, samples, ik-budget)",
     ),
     "vector of 2": (
         _set(["constraints", 0, "fixed", "normal"], [0, 1]),

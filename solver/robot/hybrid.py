@@ -197,6 +197,25 @@ def seed(
     return Seed(q, tuple(reached), unreached, drawn, ik.calls)
 
 
+def _seed_from_params(
+    cp: ConfigurationProblem, q_start: np.ndarray, params: Mapping[str, Any], seed_value: Any
+) -> Seed:
+    """:func:`seed` with ``solver-params.samples`` and ``ik-budget`` (defaults 100, 5 ms)."""
+    return seed(
+        cp,
+        q_start,
+        samples=int(params.get("samples", 100)),
+        budget=float(params.get("ik-budget", 0.005)),
+        rng=np.random.default_rng(seed_value),
+    )
+
+
+def _unreached(cp: ConfigurationProblem, s: Seed) -> str:
+    """Why objects have no seed, by object label."""
+    labels = {o: cp.problem.objects[o].label for o in s.unreached if o in cp.problem.objects}
+    return "; ".join(f"{labels.get(o, 'seed')}: {text}" for o, text in s.unreached.items())
+
+
 def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solution:
     """Hybrid solve (Algorithms 3 and 4, then the configuration-space solver).
 
@@ -209,15 +228,8 @@ def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solutio
     """
     start_time = time.perf_counter()
     params = dict(cp.problem.params or {})
-    rng = np.random.default_rng(seed_value)
     q_start = cp.scene.start if cp.start is None else cp.start
-    s = seed(
-        cp,
-        q_start,
-        samples=int(params.get("samples", 100)),
-        budget=float(params.get("ik-budget", 0.005)),
-        rng=rng,
-    )
+    s = _seed_from_params(cp, q_start, params, seed_value)
     seed_ms = (time.perf_counter() - start_time) * 1e3
     # the default goal (eq. 3.8) is the nearest configuration to the seed, which IK found
     # from the start: the iterative stage then only enforces what the seed does not meet
@@ -237,8 +249,7 @@ def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solutio
             _retarget(goal.objective, q_start)
     message = solution.message
     if s.unreached and solution.status != "solved":
-        labels = {o: cp.problem.objects[o].label for o in s.unreached if o in cp.problem.objects}
-        why = "; ".join(f"{labels.get(o, 'seed')}: {text}" for o, text in s.unreached.items())
+        why = _unreached(cp, s)
         message = f"{message} (hybrid seed: {why})" if message else f"hybrid seed: {why}"
     total = (time.perf_counter() - start_time) * 1e3
     return solution._replace(message=message, timing={"seed_ms": seed_ms, "solve_ms": total})
@@ -257,13 +268,7 @@ def solve_exact_ik(cp: ConfigurationProblem, *, seed_value: int | None = None) -
     start_time = time.perf_counter()
     params = dict(cp.problem.params or {})
     q_start = cp.scene.start if cp.start is None else cp.start
-    s = seed(
-        cp,
-        q_start,
-        samples=int(params.get("samples", 100)),
-        budget=float(params.get("ik-budget", 0.005)),
-        rng=np.random.default_rng(seed_value),
-    )
+    s = _seed_from_params(cp, q_start, params, seed_value)
     ctol = float(params.get("constraint-tol", 1e-6))
     solution = _solution(cp, s.q, "exact", False, ctol)
     message = solution.message
@@ -271,8 +276,7 @@ def solve_exact_ik(cp: ConfigurationProblem, *, seed_value: int | None = None) -
         hint = "the exact solver only checks environment constraints; 'hybrid' optimises them"
         message = f"{message} ({hint})" if message else hint
     if s.unreached:
-        labels = {o: cp.problem.objects[o].label for o in s.unreached if o in cp.problem.objects}
-        why = "; ".join(f"{labels.get(o, 'seed')}: {text}" for o, text in s.unreached.items())
+        why = _unreached(cp, s)
         message = f"{message} ({why})" if message else why
         if solution.status == "solved":
             solution = solution._replace(status="infeasible")
