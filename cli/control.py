@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
+from cstr.cli.options import allow_outside_files_option, output_option, seed_option, task_argument
+
 if TYPE_CHECKING:
     from cstr.schemas.loader import LoadedTask
     from cstr.solver.robot.controller import ControlReport, ControlRun
@@ -134,46 +136,19 @@ def render_report(report: ControlReport) -> None:
         console.print(f"note: {note}")
 
 
-def _check_outputs(outputs: tuple[Path, ...], task_file: Path) -> None:
-    protected = task_file.resolve()
-    for path in outputs:
-        if path.suffix.lower() not in RUN_WRITERS:
-            raise click.BadParameter(
-                f"cannot write '{path}': unsupported extension '{path.suffix}' "
-                f"(supported: {', '.join(RUN_WRITERS)})",
-                param_hint="'-o' / '--output'",
-            )
-        if not path.parent.resolve().is_dir():
-            raise click.BadParameter(
-                f"cannot write '{path}': folder '{path.parent}' does not exist",
-                param_hint="'-o' / '--output'",
-            )
-        if path.resolve() == protected:
-            raise click.BadParameter(
-                f"'{path}' is an input file; refusing to overwrite it",
-                param_hint="'-o' / '--output'",
-            )
-
-
 def _write(path: Path, run: ControlRun, loaded: LoadedTask, data: Mapping[str, Any]) -> None:
-    from cstr.cli.writers import OutputError, dump_json, write_atomic
+    from cstr.cli.writers import write_json, write_output
 
-    try:
-        if path.suffix.lower() == ".json":
-            write_atomic(path, lambda stream: dump_json(data, stream))
-            warnings: tuple[str, ...] = ()
-        else:
-            from cstr.cli.robot_mcap import write_run
+    if path.suffix.lower() == ".json":
+        write_output(path, lambda: write_json(path, data, loaded))
+    else:
+        from cstr.cli.robot_mcap import write_run
 
-            warnings = write_run(path, run, loaded)
-    except OSError as err:
-        raise OutputError(f"cannot write '{path}': {err.strerror or err}") from err
-    for warning in warnings:
-        click.echo(f"warning: {path}: {warning}", err=True)
+        write_output(path, lambda: write_run(path, run, loaded))
 
 
 @click.command()
-@click.argument("task_file", metavar="TASK", type=click.Path(dir_okay=False, path_type=Path))
+@task_argument
 @click.option("--rate", type=float, default=None, help="Control rate in Hz (default: the task's).")
 @click.option("--duration", type=float, default=None, help="Run length in s (default: the task's).")
 @click.option(
@@ -182,26 +157,15 @@ def _write(path: Path, run: ControlRun, loaded: LoadedTask, data: Mapping[str, A
     default=None,
     help="Solver of each tick instead of the task's.",
 )
-@click.option("--seed", type=int, default=None, help="Seed for every random choice.")
+@seed_option
 @click.option(
     "--max-time",
     type=float,
     default=None,
     help="Time limit of each NLopt run of a tick in s (default: half the period).",
 )
-@click.option(
-    "-o",
-    "--output",
-    "outputs",
-    multiple=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Write the run to FILE, by extension: .json (every tick) or .mcap (Foxglove); "
-    "may be repeated.",
-    metavar="FILE",
-)
-@click.option(
-    "--allow-outside-files", is_flag=True, help="Accept mesh files outside the task's folder."
-)
+@output_option("the run", ".json (every tick) or .mcap (Foxglove)")
+@allow_outside_files_option
 def control(
     task_file: Path,
     rate: float | None,
@@ -221,11 +185,12 @@ def control(
     input.
     """
     from cstr.cli.validate import echo_warnings
+    from cstr.cli.writers import check_outputs
     from cstr.schemas.loader import load_task
     from cstr.solver.errors import InputError
     from cstr.solver.robot.controller import run_controller
 
-    _check_outputs(outputs, task_file)
+    check_outputs(outputs, [task_file], RUN_WRITERS)
     for name, value in (("--rate", rate), ("--duration", duration), ("--max-time", max_time)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise click.BadParameter(f"expected a positive number, got {value:g}", param_hint=name)

@@ -7,23 +7,15 @@ from typing import Any
 
 import click
 
+from cstr.cli.options import allow_outside_files_option, output_option, seed_option, task_argument
 from cstr.schemas.names import SOLVED, SOLVER_NAMES
 
 __all__ = ["solve"]
 
 
 @click.command()
-@click.argument("task_file", metavar="TASK", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    "outputs",
-    multiple=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Write the result to FILE, by extension: .json (result file) or .mcap (Foxglove "
-    "scene); may be repeated.",
-    metavar="FILE",
-)
+@task_argument
+@output_option("the result", ".json (result file) or .mcap (Foxglove scene)")
 @click.option("--json", "as_json", is_flag=True, help="Print the result JSON to stdout.")
 @click.option(
     "--solver",
@@ -31,14 +23,8 @@ __all__ = ["solve"]
     default=None,
     help="Solver to run instead of the task's own 'solver'.",
 )
-@click.option(
-    "--seed", type=int, default=None, help="Seed for every random choice (reproducible runs)."
-)
-@click.option(
-    "--allow-outside-files",
-    is_flag=True,
-    help="Accept mesh files outside the task file's folder.",
-)
+@seed_option
+@allow_outside_files_option
 def solve(
     task_file: Path,
     outputs: tuple[Path, ...],

@@ -33,6 +33,7 @@ __all__ = [
     "write_atomic",
     "write_json",
     "write_mcap",
+    "write_output",
     "write_result",
 ]
 
@@ -119,24 +120,27 @@ WRITERS: dict[str, Writer] = {".json": write_json, ".mcap": write_mcap}
 """File extension -> writer of a result (spec/task-format.md, "Result file"; MCAP scenes)."""
 
 
-def check_outputs(outputs: Iterable[Path], inputs: Iterable[Path]) -> None:
+def check_outputs(
+    outputs: Iterable[Path], inputs: Iterable[Path], supported: Iterable[str] = WRITERS
+) -> None:
     """Refuse, before any work, outputs that cannot be written.
 
     Args:
         outputs: The ``-o`` paths.
         inputs: Files the command reads; writing over them is refused.
+        supported: The extensions the command writes (default: those of :data:`WRITERS`).
 
     Raises:
         click.BadParameter: An unsupported extension, a missing folder, or an
             output that is an input file (exit code 2).
     """
-    supported = ", ".join(sorted(WRITERS))
+    extensions = sorted(supported)
     protected = {p.resolve() for p in inputs}
     for path in outputs:
-        if path.suffix.lower() not in WRITERS:
+        if path.suffix.lower() not in extensions:
             raise click.BadParameter(
                 f"cannot write '{path}': unsupported extension '{path.suffix}' "
-                f"(supported: {supported})",
+                f"(supported: {', '.join(extensions)})",
                 param_hint="'-o' / '--output'",
             )
         if not path.parent.resolve().is_dir():
@@ -151,6 +155,24 @@ def check_outputs(outputs: Iterable[Path], inputs: Iterable[Path]) -> None:
             )
 
 
+def write_output(path: Path, write: Callable[[], Sequence[str]]) -> None:
+    """Run ``write``, which writes ``path`` and returns warnings; echo them to stderr.
+
+    Args:
+        path: The output file ``write`` writes.
+        write: Writes it (atomically) and returns warnings for the user.
+
+    Raises:
+        OutputError: The file could not be written (it is left as it was).
+    """
+    try:
+        warnings = write()
+    except OSError as err:
+        raise OutputError(f"cannot write '{path}': {err.strerror or err}") from err
+    for warning in warnings:
+        click.echo(f"warning: {path}: {warning}", err=True)
+
+
 def write_result(path: Path, result: Mapping[str, Any], loaded: LoadedTask) -> None:
     """Write ``result`` with the writer for ``path``'s extension; echo its warnings to stderr.
 
@@ -163,9 +185,4 @@ def write_result(path: Path, result: Mapping[str, Any], loaded: LoadedTask) -> N
         OutputError: The file could not be written (it is left as it was).
     """
     writer = WRITERS[path.suffix.lower()]
-    try:
-        warnings = writer(path, result, loaded)
-    except OSError as err:
-        raise OutputError(f"cannot write '{path}': {err.strerror or err}") from err
-    for warning in warnings:
-        click.echo(f"warning: {path}: {warning}", err=True)
+    write_output(path, lambda: writer(path, result, loaded))
