@@ -35,17 +35,16 @@ scene.mcap``: translucent at the start configuration (frames
 from __future__ import annotations
 
 import base64
-import json
 import math
 from collections.abc import Mapping, Sequence
 from functools import cache
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cstr.cli import foxglove as fg
-from cstr.cli.scene_mcap import NULLSPACE_TOPIC, WORLD, SceneMessage
+from cstr.cli.scene_mcap import NULLSPACE_TOPIC, WORLD, SceneMessage, write_messages
 
 if TYPE_CHECKING:
     from cstr.schemas.loader import LoadedTask
@@ -447,35 +446,6 @@ _SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 
-def _write(
-    messages: Sequence[SceneMessage], metadata: Mapping[str, str], stream: IO[bytes]
-) -> None:
-    from mcap.writer import Writer
-
-    writer = Writer(stream)
-    writer.start(profile="", library="cstr")
-    schema_ids: dict[str, int] = {}
-    channels: dict[str, int] = {}
-    for m in messages:
-        if m.schema not in schema_ids:
-            data = json.dumps(_SCHEMAS[m.schema]).encode("utf-8")
-            schema_ids[m.schema] = writer.register_schema(
-                name=m.schema, encoding="jsonschema", data=data
-            )
-        if m.topic not in channels:
-            channels[m.topic] = writer.register_channel(
-                topic=m.topic, message_encoding="json", schema_id=schema_ids[m.schema]
-            )
-        writer.add_message(
-            channel_id=channels[m.topic],
-            log_time=m.log_time_ns,
-            data=json.dumps(m.message, separators=(",", ":"), allow_nan=False).encode("utf-8"),
-            publish_time=m.log_time_ns,
-        )
-    writer.add_metadata("cstr", dict(metadata))
-    writer.finish()
-
-
 def write_run(path: Path, run: ControlRun, loaded: LoadedTask) -> tuple[str, ...]:
     """Write a controller run to ``path`` as MCAP, atomically; returns warnings.
 
@@ -491,5 +461,5 @@ def write_run(path: Path, run: ControlRun, loaded: LoadedTask) -> tuple[str, ...
         "rate": f"{run.report.rate:g}",
         "ticks": str(run.report.ticks),
     }
-    write_atomic(path, lambda stream: _write(messages, metadata, stream))
+    write_atomic(path, lambda stream: write_messages(messages, _SCHEMAS, metadata, stream))
     return tuple(warnings)

@@ -99,6 +99,7 @@ __all__ = [
     "Scene",
     "build_scene",
     "write_scene",
+    "write_messages",
     "cluster_vertices",
 ]
 
@@ -1054,8 +1055,20 @@ def _dump(message: Mapping[str, Any]) -> bytes:
     return json.dumps(message, separators=(",", ":"), allow_nan=False).encode("utf-8")
 
 
-def _write_mcap(scene: Scene, stream: IO[bytes]) -> None:
-    """Write ``scene`` to ``stream`` as MCAP (zstd-compressed chunks, with a summary)."""
+def write_messages(
+    messages: Iterable[SceneMessage],
+    schemas: Mapping[str, Mapping[str, Any]],
+    metadata: Mapping[str, str],
+    stream: IO[bytes],
+) -> None:
+    """Write messages to ``stream`` as MCAP (zstd-compressed chunks, with a summary).
+
+    Args:
+        messages: In log-time order; each one's ``schema`` is a key of ``schemas``.
+        schemas: Schema name -> JSON schema, all registered first, in this order.
+        metadata: Written as the MCAP metadata record ``cstr``.
+        stream: The binary stream to write.
+    """
     from mcap.writer import Writer
 
     writer = Writer(stream)
@@ -1064,13 +1077,10 @@ def _write_mcap(scene: Scene, stream: IO[bytes]) -> None:
         name: writer.register_schema(
             name=name, encoding="jsonschema", data=json.dumps(schema).encode("utf-8")
         )
-        for name, schema in (
-            (fg.SCENE_UPDATE, fg.SCENE_UPDATE_SCHEMA),
-            (fg.FRAME_TRANSFORMS, fg.FRAME_TRANSFORMS_SCHEMA),
-        )
+        for name, schema in schemas.items()
     }
     channels: dict[str, int] = {}
-    for m in scene.messages:
+    for m in messages:
         if m.topic not in channels:
             channels[m.topic] = writer.register_channel(
                 topic=m.topic, message_encoding="json", schema_id=schema_ids[m.schema]
@@ -1081,8 +1091,14 @@ def _write_mcap(scene: Scene, stream: IO[bytes]) -> None:
             data=_dump(m.message),
             publish_time=m.log_time_ns,
         )
-    writer.add_metadata("cstr", dict(scene.metadata))
+    writer.add_metadata("cstr", dict(metadata))
     writer.finish()
+
+
+_SCENE_SCHEMAS = {
+    fg.SCENE_UPDATE: fg.SCENE_UPDATE_SCHEMA,
+    fg.FRAME_TRANSFORMS: fg.FRAME_TRANSFORMS_SCHEMA,
+}
 
 
 def write_scene(path: Path, result: Mapping[str, Any], loaded: LoadedTask) -> tuple[str, ...]:
@@ -1106,5 +1122,7 @@ def write_scene(path: Path, result: Mapping[str, Any], loaded: LoadedTask) -> tu
         from cstr.cli.robot_mcap import solve_messages  # the robots at start and solution
 
         scene = scene._replace(messages=tuple(solve_messages(result, loaded)) + scene.messages)
-    write_atomic(path, lambda stream: _write_mcap(scene, stream))
+    write_atomic(
+        path, lambda stream: write_messages(scene.messages, _SCENE_SCHEMAS, scene.metadata, stream)
+    )
     return scene.warnings
