@@ -60,6 +60,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Row",
     "Goal",
+    "ObjectiveOnRobot",
     "ConfigurationProblem",
     "build_configuration_problem",
     "solve",
@@ -172,17 +173,25 @@ class _OnRobot(Term):
         return J
 
 
-class _ObjectiveOnRobot(Objective):
-    """An objective on one robot's joints, seen on the scene's joint vector."""
+class ObjectiveOnRobot(Objective):
+    """An objective on one robot's joints, seen on the scene's joint vector.
+
+    Args:
+        objective: the objective on the robot's own joint vector.
+        where: the robot's joints in the scene's joint vector.
+        n: length of the scene's joint vector.
+    """
 
     def __init__(self, objective: Objective, where: slice, n: int) -> None:
         self.inner, self.where, self.n = objective, where, n
         self.name = objective.name
 
     def value(self, q: np.ndarray) -> float:
+        """The objective at scene configuration ``q`` (n,)."""
         return float(self.inner.value(q[self.where]))
 
     def gradient(self, q: np.ndarray) -> np.ndarray:
+        """Its gradient (n,) on the scene's joint vector (zero off the robot's joints)."""
         g = np.zeros(self.n)
         g[self.where] = self.inner.gradient(q[self.where])
         return g
@@ -543,15 +552,13 @@ def build_configuration_problem(
                 rows.append(_env_row(name, e, env, _OnRobot(term, where, n)))
             else:
                 obj = ManipulabilityObjective(k, fid, part=part, name=name)
-                goals.append(
-                    Goal(name, e, env.type, env.priority, _ObjectiveOnRobot(obj, where, n))
-                )
+                goals.append(Goal(name, e, env.type, env.priority, ObjectiveOnRobot(obj, where, n)))
         elif env.type == "closestConfiguration":
             from cstr.solver.robot.objectives import ClosestConfiguration
 
             ref = np.asarray(env.reference, dtype=float) if env.reference is not None else q0
             obj = ClosestConfiguration(ref, env.weights, name=name)
-            wrapped = _ObjectiveOnRobot(obj, where, n)
+            wrapped = ObjectiveOnRobot(obj, where, n)
             follows = env.reference is None
             goals.append(Goal(name, e, env.type, env.priority, wrapped, follows))
         elif env.type == "smallestMotion":
@@ -560,7 +567,7 @@ def build_configuration_problem(
             fid = _tool_frame(scene, r, env.frame, kin)
             w = 0.1 if env.rotation_weight is None else env.rotation_weight
             obj = SmallestCartesianMotion(k, fid, k.pose(q0, fid), rotation_weight=w * w, name=name)
-            wrapped = _ObjectiveOnRobot(obj, where, n)
+            wrapped = ObjectiveOnRobot(obj, where, n)
             goals.append(Goal(name, e, env.type, env.priority, wrapped, True))
     if not any(g.type == "closestConfiguration" for g in goals):
         from cstr.solver.robot.objectives import ClosestConfiguration

@@ -49,13 +49,13 @@ from cstr.solver.errors import InvalidTask, UnknownName, ValidationIssue
 from cstr.solver.robot.configuration import (
     ConfigurationProblem,
     Goal,
+    ObjectiveOnRobot,
     build_configuration_problem,
 )
 from cstr.solver.robot.configuration import solve as solve_configuration
 from cstr.solver.robot.kinematics import Kinematics
 from cstr.solver.robot.objectives import SmallestCartesianMotion
 from cstr.solver.robot.scene import Scene, build_scene, frame_ref
-from cstr.solver.robot.terms import Objective
 from cstr.solver.robot.timeline import PoseTimeline
 from cstr.solver.robot.velocity import rotation_error
 from cstr.solver.solution import Solution
@@ -195,7 +195,7 @@ class ControlRun(NamedTuple):
     report: ControlReport
 
 
-class ReferenceGoal(Objective):
+class ReferenceGoal(ObjectiveOnRobot):
     """Distance of one robot frame to a moving reference pose, on the scene's joint vector.
 
     ``1/2 |p(q) - p_ref|^2 + 1/2 w^2 |log(R_ref^T R(q))|^2``
@@ -220,10 +220,11 @@ class ReferenceGoal(Objective):
         reference: np.ndarray,
         rotation_weight: float,
     ) -> None:
-        self.inner = SmallestCartesianMotion(
+        inner = SmallestCartesianMotion(
             kinematics, frame, reference, rotation_weight=rotation_weight**2, name="reference"
         )
-        self.where, self.n, self.name = where, n, "reference"
+        super().__init__(inner, where, n)
+        self.inner: SmallestCartesianMotion = inner
 
     def move(self, T_world_ref: np.ndarray) -> None:
         """Set the reference pose (4, 4)."""
@@ -239,16 +240,6 @@ class ReferenceGoal(Objective):
             float(np.linalg.norm(p - inner.position_ref)),
             float(np.linalg.norm(rotation_error(inner.rotation_ref, R))),
         )
-
-    def value(self, q: np.ndarray) -> float:
-        """The cost at scene configuration ``q`` (m^2)."""
-        return float(self.inner.value(q[self.where]))
-
-    def gradient(self, q: np.ndarray) -> np.ndarray:
-        """Its gradient (n,) on the scene's joint vector."""
-        g = np.zeros(self.n)
-        g[self.where] = self.inner.gradient(q[self.where])
-        return g
 
 
 class Controller(NamedTuple):
