@@ -206,31 +206,29 @@ def _reduce(spec: RobotSpec, model: Any, geometry: list[Any]) -> tuple[Any, list
     return reduced, list(geometry)
 
 
-@functools.cache
-def _parsed(name: str) -> _Parsed:
-    """Parse a robot's URDF and collision meshes once per process; lock its locked joints."""
+def _with_geometry(name: str, kind: str) -> tuple[Any, Any]:
+    """A robot's reduced model and its reduced ``"COLLISION"`` or ``"VISUAL"`` geometry model."""
     import pinocchio as pin
 
     spec = robot_spec(name)
     model = pin.buildModelFromUrdf(str(spec.urdf))
-    collision = pin.buildGeomFromUrdf(
-        model, str(spec.urdf), pin.COLLISION, None, _package_dirs(spec), _mesh_loader()
+    geometry = pin.buildGeomFromUrdf(
+        model, str(spec.urdf), getattr(pin, kind), None, _package_dirs(spec), _mesh_loader()
     )
-    model, (collision,) = _reduce(spec, model, [collision])
-    return _Parsed(model, collision)
+    model, (geometry,) = _reduce(spec, model, [geometry])
+    return model, geometry
+
+
+@functools.cache
+def _parsed(name: str) -> _Parsed:
+    """Parse a robot's URDF and collision meshes once per process; lock its locked joints."""
+    return _Parsed(*_with_geometry(name, "COLLISION"))
 
 
 @functools.cache
 def _parsed_visual(name: str) -> Any:
     """The visual geometry model of a robot (its meshes are slow to read: only on demand)."""
-    import pinocchio as pin
-
-    spec = robot_spec(name)
-    model = pin.buildModelFromUrdf(str(spec.urdf))
-    visual = pin.buildGeomFromUrdf(
-        model, str(spec.urdf), pin.VISUAL, None, _package_dirs(spec), _mesh_loader()
-    )
-    return _reduce(spec, model, [visual])[1][0]
+    return _with_geometry(name, "VISUAL")[1]
 
 
 @functools.cache
