@@ -34,24 +34,19 @@ def _checker(name: str, self_collision: bool) -> tuple[RobotCollision, itertools
     return checker, itertools.cycle(qs)
 
 
+@pytest.mark.parametrize("cutoff", [None, 0.2], ids=["exact", "cutoff=0.2"])
 @pytest.mark.parametrize("self_collision", [False, True], ids=["box", "box+self"])
 @pytest.mark.parametrize("name", ROBOTS)
-def test_distances(benchmark, name: str, self_collision: bool) -> None:
-    """Full query: every pair with exact witness points (``distances(q)``)."""
-    checker, qs = _checker(name, self_collision)
-    benchmark.group = "full-robot distances(q)"
-    benchmark.extra_info["pairs"] = len(checker.pairs)
-    benchmark(lambda: checker.distances(next(qs)))
+def test_distances(benchmark, name: str, self_collision: bool, cutoff: float | None) -> None:
+    """Full query with exact witness points, every pair or those within 0.2 m (bounding spheres).
 
-
-@pytest.mark.parametrize("self_collision", [False, True], ids=["box", "box+self"])
-@pytest.mark.parametrize("name", ROBOTS)
-def test_distances_cutoff(benchmark, name: str, self_collision: bool) -> None:
-    """Pairs beyond 0.2 m (bounding spheres) skipped: ``distances(q, cutoff=0.2)``."""
+    ``distances(q)`` and ``distances(q, cutoff=0.2)``.
+    """
     checker, qs = _checker(name, self_collision)
-    benchmark.group = "full-robot distances(q, cutoff=0.2)"
+    where = "" if cutoff is None else f", cutoff={cutoff:g}"
+    benchmark.group = f"full-robot distances(q{where})"
     benchmark.extra_info["pairs"] = len(checker.pairs)
-    benchmark(lambda: checker.distances(next(qs), cutoff=0.2))
+    benchmark(lambda: checker.distances(next(qs), cutoff=cutoff))
 
 
 @pytest.mark.parametrize("self_collision", [False, True], ids=["box", "box+self"])
