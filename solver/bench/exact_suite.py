@@ -15,13 +15,12 @@ Each is warmed up on starts that are not recorded.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, random_starts
-from cstr.solver.bench.stats import ratio, summarize, timed
+from cstr.solver.bench.stats import Progress, Step, ratio, sample_starts, summarize, timed
 from cstr.solver.bench.thesis import TABLE_4_5
 
 __all__ = ["SOLVERS", "WARMUP", "run"]
@@ -31,8 +30,6 @@ WARMUP = 3
 
 SOLVERS = ("exact cold", "exact reused", "SLSQP", "COBYLA")
 """The solvers of the suite, in the order they take turns."""
-
-Step = Callable[[int, int], None]
 
 
 def _solvers() -> dict[str, Callable[[Any, Any], Any]]:
@@ -71,14 +68,13 @@ def run(
     """
     base = Path(tasks_dir) if tasks_dir is not None else TASKS_DIR
     solvers = _solvers()
-    total = len(TABLE_4_5) * samples
-    done = 0
+    progress = Progress(len(TABLE_4_5) * samples, on_step)
     rows, raw, skipped = [], {}, []
     for spec in TABLE_4_5:
         path = base / TABLE_4_5_FILES[spec.key]
         if not path.is_file():
             skipped.append(f"Table 4.5 {spec.label}: no task file {path.name} (skipped)")
-            done += samples
+            progress.done += samples
             continue
         n = samples + WARMUP
         slsqp = random_starts(path, n, seed, algorithm="slsqp")
@@ -86,8 +82,7 @@ def run(
         times: dict[str, list[float]] = {s: [] for s in SOLVERS}
         status: dict[str, list[str]] = {s: [] for s in SOLVERS}
         dof = None
-        began = time.perf_counter()
-        for k in range(n):
+        for k in sample_starts(n, WARMUP, max_seconds, progress.step):
             for name, fn in solvers.items():
                 solution, dt = timed(fn, slsqp[k], cobyla[k])
                 if k >= WARMUP:
@@ -95,15 +90,8 @@ def run(
                     status[name].append(solution.status)
                 if name == "exact cold" and dof is None and solution.status == "solved":
                     dof = solution.dof
-            if k >= WARMUP:
-                done += 1
-                if on_step:
-                    on_step(done, total)
-            if max_seconds is not None and time.perf_counter() - began > max_seconds:
-                break
-        done += samples - len(times["SLSQP"])
-        if on_step:
-            on_step(done, total)
+        progress.done += samples - len(times["SLSQP"])
+        progress.report()
         cells = {name: summarize(times[name]) for name in SOLVERS}
         solved = {
             name: 100.0 * status[name].count("solved") / max(len(status[name]), 1)

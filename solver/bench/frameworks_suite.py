@@ -26,7 +26,6 @@ configuration). A result counts as solved when that error is within
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -39,7 +38,7 @@ from cstr.solver.bench.scenarios import (
     load_robot_problem,
     plane_task,
 )
-from cstr.solver.bench.stats import summarize, timed
+from cstr.solver.bench.stats import Progress, Step, sample_starts, summarize, timed
 from cstr.solver.bench.thesis import TABLE_4_8
 
 __all__ = ["TOLERANCE", "WARMUP", "SOLVERS", "task_error", "run"]
@@ -61,8 +60,6 @@ SOLVERS: dict[str, tuple[str, str, str | None]] = {
 """Our solver key -> (label, output, key of the thesis row it corresponds to)."""
 
 _START_SPREAD = 0.3  # rad: standard deviation of the start configurations about the task's start
-
-Step = Callable[[int, int], None]
 
 
 def task_error(T_world_tool: np.ndarray, constraints: int) -> float:
@@ -201,26 +198,19 @@ def run(
         )
         for _ in range(n)
     ]
-    total, done = 2 * samples, 0
+    progress = Progress(2 * samples, on_step)
     raw: dict[str, Any] = {}
     for constraints in (1, 2):
         functions = _case(constraints, starts, why is None, seed)
         record = {name: {"times_ms": [], "errors": []} for name in functions}
-        began = time.perf_counter()
-        for k in range(n):
+        for k in sample_starts(n, WARMUP, max_seconds, progress.step):
             for name, (solve, pose_of) in functions.items():
                 result, dt = timed(solve, k)
                 if k < WARMUP:
                     continue
                 record[name]["times_ms"].append(dt * 1e3)
                 record[name]["errors"].append(task_error(pose_of(result), constraints))
-            if k >= WARMUP:
-                done += 1
-                if on_step:
-                    on_step(done, total)
-            if max_seconds is not None and time.perf_counter() - began > max_seconds:
-                break
-        done = constraints * samples
+        progress.done = constraints * samples
         raw[str(constraints)] = record
     thesis = {r.ours: r for r in TABLE_4_8 if r.ours}
     rows = []

@@ -12,13 +12,12 @@ same budget, and is checked the same way.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from cstr.solver.bench.peers import missing
-from cstr.solver.bench.stats import summarize
+from cstr.solver.bench.stats import Step, summarize
 
 __all__ = ["ROBOTS", "BUDGET", "TOLERANCE", "run"]
 
@@ -32,8 +31,6 @@ TOLERANCE = 1e-6
 """m and rad: a solution's largest position and rotation error."""
 
 _WARMUP = 3  # unrecorded pink solves before the timed ones
-
-Step = Callable[[int, int], None]
 
 
 def _pink(name: str, samples: int, seed: int, budget: float) -> dict[str, Any]:

@@ -21,7 +21,6 @@ turns start by start; each is warmed up on starts that are not recorded.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -29,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from cstr.solver.bench.scenarios import RobotScenario, find_robot_scenarios, load_robot_problem
-from cstr.solver.bench.stats import ratio, summarize, timed
+from cstr.solver.bench.stats import Progress, Step, ratio, sample_starts, summarize, timed
 
 __all__ = ["ACTIVE_MARGIN", "WARMUP", "run_environment", "run_convergence"]
 
@@ -38,8 +37,6 @@ ACTIVE_MARGIN = 1e-3
 
 WARMUP = 1
 """Unrecorded solves per solver and scenario before the timed ones."""
-
-Step = Callable[[int, int], None]
 
 
 def _collision_slack(task: Any, solution: Any) -> float | None:
@@ -86,9 +83,8 @@ def _run_scenario(
     raw: dict[str, Any] = {
         name: {"times_ms": [], "status": [], "collision_slack_m": []} for name in solvers
     }
-    began = time.perf_counter()
-    for k, (q, poses) in enumerate(starts):
-        cpk = cp.advanced(q, poses)
+    for k in sample_starts(len(starts), WARMUP, max_seconds, tick):
+        cpk = cp.advanced(*starts[k])
         for name, fn in solvers.items():
             solution, dt = timed(fn, cpk, seed + k)
             if k < WARMUP:
@@ -96,10 +92,6 @@ def _run_scenario(
             raw[name]["times_ms"].append(dt * 1e3)
             raw[name]["status"].append(solution.status)
             raw[name]["collision_slack_m"].append(_collision_slack(task, solution))
-        if k >= WARMUP:
-            tick()
-        if max_seconds is not None and time.perf_counter() - began > max_seconds:
-            break
     dims = int(sum(r.term.size for r in cp.rows))
     levels = len({r.priority for r in cp.rows} | {g.priority for g in cp.goals})
     collision = any(e.type == "collision" for e in task.environment)
@@ -157,22 +149,14 @@ def _loop(
 ) -> tuple[list[tuple[RobotScenario, dict]], list[str]]:
     scenarios, skipped = find_robot_scenarios(table, tasks_dir)
     solvers = _solver_functions(algorithms)
-    total = max(len(scenarios) * samples, 1)
-    state = {"done": 0}
-
-    def tick() -> None:
-        state["done"] += 1
-        if on_step:
-            on_step(state["done"], total)
-
+    progress = Progress(max(len(scenarios) * samples, 1), on_step)
     results = []
     for index, scenario in enumerate(scenarios):
         results.append(
-            (scenario, _run_scenario(scenario, solvers, samples, seed, max_seconds, tick))
+            (scenario, _run_scenario(scenario, solvers, samples, seed, max_seconds, progress.step))
         )
-        state["done"] = (index + 1) * samples
-        if on_step:
-            on_step(state["done"], total)
+        progress.done = (index + 1) * samples
+        progress.report()
     return results, skipped
 
 

@@ -1,14 +1,39 @@
-"""Timing helpers of the bench: one timed call, and the summary of a sample of times."""
+"""Timing helpers of the bench: one timed call, the loop over starts, the summary of times."""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
 
-__all__ = ["timed", "summarize", "ratio"]
+__all__ = ["Step", "Progress", "timed", "sample_starts", "summarize", "ratio"]
+
+Step = Callable[[int, int], None]
+"""A suite's progress callback: ``on_step(done, total)`` in timed starts."""
+
+
+class Progress:
+    """Counts a suite's timed starts and reports the count to its ``on_step``.
+
+    Args:
+        total: The number of timed starts the suite plans.
+        on_step: Called as ``on_step(done, total)`` by :meth:`report`; None: silent.
+    """
+
+    def __init__(self, total: int, on_step: Step | None) -> None:
+        self.done, self.total, self.on_step = 0, total, on_step
+
+    def step(self) -> None:
+        """One more start timed: count it and report."""
+        self.done += 1
+        self.report()
+
+    def report(self) -> None:
+        """Call ``on_step(done, total)`` (if there is one)."""
+        if self.on_step:
+            self.on_step(self.done, self.total)
 
 
 def timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
@@ -20,6 +45,31 @@ def timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
     t0 = time.perf_counter()
     out = fn(*args)
     return out, time.perf_counter() - t0
+
+
+def sample_starts(
+    n: int, warmup: int, max_seconds: float | None, on_sample: Callable[[], None] | None
+) -> Iterator[int]:
+    """Start indices ``0 .. n-1`` for solvers that take turns start by start.
+
+    The caller times every solver at the start it is given. After that, once
+    the start is past the first ``warmup`` (whose times are discarded),
+    ``on_sample()`` is called; and once ``max_seconds`` have passed since the
+    first start, no further start is given.
+
+    Args:
+        n: Starts, warm-up included.
+        warmup: Leading starts that are not counted.
+        max_seconds: Time budget of the loop (s); None: no limit.
+        on_sample: Called after each counted start; None: nothing.
+    """
+    began = time.perf_counter()
+    for k in range(n):
+        yield k
+        if k >= warmup and on_sample is not None:
+            on_sample()
+        if max_seconds is not None and time.perf_counter() - began > max_seconds:
+            return
 
 
 def ratio(numerator: Any, denominator: Any) -> float | None:
