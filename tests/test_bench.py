@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
+from robot_tasks import gripper_task
 
 from cstr.cli.main import main
 from cstr.solver.bench import peers
@@ -22,42 +23,10 @@ from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, find_robot_s
 from cstr.solver.bench.thesis import TABLE_4_5, TABLE_4_6, TABLE_4_7
 
 
-def _plane(obj: int, z: float, normal: list[float]) -> dict[str, Any]:
-    return {"poseIndex": obj, "point": [0, 0, z], "normal": normal}
-
-
 def _robot_task(collision: bool = False) -> dict[str, Any]:
-    """UR5 + gripper: TCP 0.1 m above the table, approach down (cf. tests/test_hybrid.py)."""
-    task: dict[str, Any] = {
-        "solver": "quaternions",
-        "fixedPoseId": 0,
-        "objectPoses": [{"id": 0, "name": "table"}, {"id": 1, "name": "gripper"}],
-        "robots": [
-            {
-                "name": "arm",
-                "model": "ur5",
-                "start": [0.0, -1.2, 1.2, -1.5, -1.57, 0.0],
-                "tools": [{"poseId": 1, "tool": "parallel_gripper"}],
-            }
-        ],
-        "constraints": [
-            {
-                "geometries": "plane_point",
-                "type": "distance",
-                "value": 0.1,
-                "fixed": _plane(0, 0.0, [0, 0, 1]),
-                "constrained": {"poseIndex": 1, "feature": "tcp"},
-            },
-            {
-                "geometries": "line_line",
-                "type": "parallel",
-                "flip": True,
-                "fixed": {"poseIndex": 0, "point": [0, 0, 0], "direction": [0, 0, 1]},
-                "constrained": {"poseIndex": 1, "feature": "approach"},
-            },
-        ],
-        "solver-params": {"samples": 5, "max-time": 0.05},
-    }
+    """UR5 + gripper: TCP 0.1 m above the table, approach down (tests/robot_tasks.py)."""
+    task = gripper_task("quaternions")
+    task["solver-params"] = {"samples": 5, "max-time": 0.05}
     if collision:
         task["obstacles"] = [
             {

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from robot_tasks import START, gripper_task
 
 from cstr.cli.main import main
 from cstr.schemas.loader import validate_task
@@ -23,41 +24,12 @@ from cstr.solver.robot.model import load_robot
 from cstr.solver.robot.scene import build_scene
 from cstr.solver.robot.tool import load_tool
 
-START = [0.0, -1.2, 1.2, -1.5, -1.57, 0.0]
 TABLE_HEIGHT = 0.1
 
 
 def _task(**extra: Any) -> dict[str, Any]:
     """UR5 with a parallel gripper: TCP 0.1 m above the table plane, approach pointing down."""
-    task: dict[str, Any] = {
-        "solver": "quaternions",
-        "fixedPoseId": 0,
-        "objectPoses": [{"id": 0, "name": "table"}, {"id": 1, "name": "gripper"}],
-        "robots": [
-            {
-                "name": "arm",
-                "model": "ur5",
-                "start": list(START),
-                "tools": [{"poseId": 1, "tool": "parallel_gripper"}],
-            }
-        ],
-        "constraints": [
-            {
-                "geometries": "plane_point",
-                "type": "distance",
-                "value": TABLE_HEIGHT,
-                "fixed": {"poseIndex": 0, "point": [0, 0, 0], "normal": [0, 0, 1]},
-                "constrained": {"poseIndex": 1, "feature": "tcp"},
-            },
-            {
-                "geometries": "plane_line",
-                "type": "perpendicular",
-                "flip": True,
-                "fixed": {"poseIndex": 0, "point": [0, 0, 0], "normal": [0, 0, 1]},
-                "constrained": {"poseIndex": 1, "feature": "approach"},
-            },
-        ],
-    }
+    task = gripper_task("quaternions", TABLE_HEIGHT, approach="plane_line")
     task.update(extra)
     return task
 

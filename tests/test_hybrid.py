@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from robot_tasks import gripper_task, plane
 
 from cstr.cli.main import main
 from cstr.schemas.loader import validate_task
@@ -27,10 +28,6 @@ from cstr.solver.robot.hybrid import solve as solve_hybrid
 from cstr.solver.robot.model import load_robot
 from cstr.solver.robot.scene import build_scene
 from cstr.solver.robot.tool import load_tool
-
-
-def _plane(obj: int, z: float, normal: list[float]) -> dict[str, Any]:
-    return {"poseIndex": obj, "point": [0, 0, z], "normal": normal}
 
 
 def _objects_task() -> dict[str, Any]:
@@ -48,8 +45,8 @@ def _objects_task() -> dict[str, Any]:
             {
                 "geometries": "plane_plane",
                 "type": "coincident",
-                "fixed": _plane(0, 0.0, [0, 0, 1]),
-                "constrained": _plane(1, 0.0, [0, 0, -1]),
+                "fixed": plane(0, 0.0, [0, 0, 1]),
+                "constrained": plane(1, 0.0, [0, 0, -1]),
             }
         ],
     }
@@ -75,15 +72,15 @@ def test_hybrid_solves_a_loop_the_exact_solver_cannot_order() -> None:
             "geometries": "plane_plane",
             "type": "distance",
             "value": 0.2,
-            "fixed": _plane(1, 0.0, [0, 0, 1]),
-            "constrained": _plane(2, 0.0, [0, 0, -1]),
+            "fixed": plane(1, 0.0, [0, 0, 1]),
+            "constrained": plane(2, 0.0, [0, 0, -1]),
         },
         {
             "geometries": "plane_plane",
             "type": "distance",
             "value": 0.2,
-            "fixed": _plane(0, 0.0, [0, 0, 1]),
-            "constrained": _plane(2, 0.0, [0, 0, -1]),
+            "fixed": plane(0, 0.0, [0, 0, 1]),
+            "constrained": plane(2, 0.0, [0, 0, -1]),
         },
     ]
     task = validate_task(data)
@@ -100,36 +97,9 @@ def test_hybrid_solves_a_loop_the_exact_solver_cannot_order() -> None:
 
 
 def _robot_task(height: float = 0.1) -> dict[str, Any]:
-    return {
-        "solver": "hybrid",
-        "fixedPoseId": 0,
-        "objectPoses": [{"id": 0, "name": "table"}, {"id": 1, "name": "gripper"}],
-        "robots": [
-            {
-                "name": "arm",
-                "model": "ur5",
-                "start": [0.0, -1.2, 1.2, -1.5, -1.57, 0.0],
-                "tools": [{"poseId": 1, "tool": "parallel_gripper"}],
-            }
-        ],
-        "constraints": [
-            {
-                "geometries": "plane_point",
-                "type": "distance",
-                "value": height,
-                "fixed": _plane(0, 0.0, [0, 0, 1]),
-                "constrained": {"poseIndex": 1, "feature": "tcp"},
-            },
-            {
-                "geometries": "line_line",
-                "type": "parallel",
-                "flip": True,
-                "fixed": {"poseIndex": 0, "point": [0, 0, 0], "direction": [0, 0, 1]},
-                "constrained": {"poseIndex": 1, "feature": "approach"},
-            },
-        ],
-        "solver-params": {"samples": 20},
-    }
+    task = gripper_task("hybrid", height)
+    task["solver-params"] = {"samples": 20}
+    return task
 
 
 def _problem(data: dict[str, Any]):
