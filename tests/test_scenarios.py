@@ -178,6 +178,43 @@ def test_table47_random_starts(name: str, capsys: pytest.CaptureFixture[str]) ->
         )
 
 
+HYBRID_STARTS = 200
+
+
+@pytest.mark.parametrize("name", _table47())
+def test_table47_hybrid_from_random_starts(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """Hybrid from 200 seeded random starts: each result holds, or its status says why not."""
+    from cstr.solver.robot.configuration import build_configuration_problem
+    from cstr.solver.robot.hybrid import solve as solve_hybrid
+
+    loaded = load_task(ROBOT_TASKS / name)
+    scene = loaded.scene
+    problem = build_problem(loaded.task, loaded.path, scene)
+    cp = build_configuration_problem(
+        problem, scene, loaded.task.environment, loaded.task.obstacles, loaded.path
+    )
+    rng = np.random.default_rng(470)
+    solved, times = 0, []
+    for k in range(HYBRID_STARTS):
+        start = np.concatenate([e.robot.random_configuration(rng) for e in scene.robots])
+        solution = solve_hybrid(cp._replace(start=start), seed_value=k)
+        times.append(solution.timing["solve_ms"])
+        if solution.status == "solved":
+            solved += 1
+            q = _q(solution)
+            for priority, res in _residuals(loaded, q):  # independent FK and residuals
+                assert priority != 1 or res <= TOL
+            for entry in scene.robots:
+                assert entry.robot.within_limits(q[entry.slice], 1e-9)
+        else:
+            assert solution.message, "an unsolved result says why"
+    with capsys.disabled():
+        print(
+            f"\n{name}: hybrid converged from {solved}/{HYBRID_STARTS} random starts, "
+            f"mean {np.mean(times):.1f} ms"
+        )
+
+
 def test_scenarios_cover_both_tables() -> None:
     names = {n.removesuffix(".json") for n in SCENARIOS}
     assert len(names) == 13 and len(_table47()) == 6
