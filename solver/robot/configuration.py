@@ -1034,6 +1034,7 @@ def solve(
     seed: int | None = None,
     initial: np.ndarray | None = None,
     details: bool = True,
+    manifolds: Mapping[int, Any] | None = None,
 ) -> Solution:
     """Solve a configuration-space problem (thesis Section 3.5.2, Algorithm 2).
 
@@ -1041,6 +1042,8 @@ def solve(
     configuration ``cp.start``); the goals and velocity limits still refer to
     ``cp.start`` (the hybrid solver passes its seed here). ``details=False``
     skips what a control loop does not read (the DoF rank, reported as 0).
+    ``manifolds`` (object id -> PoseManifold) are the tools' nullspaces when the
+    caller built them already (the hybrid seed); others are built here.
 
     Returns:
         A :class:`Solution` with each robot's configuration, the objects' poses
@@ -1068,7 +1071,7 @@ def solve(
             score = _score(cp, other, ctol)
             if score < best_score:
                 q, best_score, stopped = other, score, s2
-    solution = _solution(cp, q, solver, stopped, ctol, details)
+    solution = _solution(cp, q, solver, stopped, ctol, details, manifolds)
     return solution._replace(timing={"solve_ms": (time.perf_counter() - start_time) * 1e3})
 
 
@@ -1089,6 +1092,7 @@ def _solution(
     stopped: bool,
     ctol: float,
     details: bool = True,
+    manifolds: Mapping[int, Any] | None = None,
 ) -> Solution:
     scene, problem = cp.scene, cp.problem
     geometric = cp.geometry.residuals(q) if cp.geometry is not None else np.zeros(0)
@@ -1147,7 +1151,13 @@ def _solution(
     else:
         status = "infeasible"
         message = "no configuration satisfies constraints " + desc
-    nullspaces = task_nullspaces(cp.problem, cp.scene, poses) if details else {}
+    nullspaces: dict = {}
+    if manifolds:
+        from cstr.solver.exact import _nullspace
+
+        nullspaces = {obj: _nullspace(m) for obj, m in manifolds.items()}
+    elif details:
+        nullspaces = task_nullspaces(cp.problem, cp.scene, poses)
     objects = tuple(
         ObjectSolution(o.id, o.name, o.fixed, poses[o.id], nullspaces.get(o.id))
         for o in problem.objects.values()
@@ -1170,7 +1180,7 @@ def task_nullspaces(problem: Problem, scene: Scene, poses: Mapping[int, np.ndarr
     objects the exact solver cannot order or has no manifold for.
     """
     from cstr.solver.errors import NoSolution
-    from cstr.solver.exact import _nullspace, object_manifold, solve_order
+    from cstr.solver.exact import _compiled_for, _nullspace, object_manifold, solve_order
 
     moved = set(scene.bound) | set(scene.attached)
     try:
@@ -1182,7 +1192,11 @@ def task_nullspaces(problem: Problem, scene: Scene, poses: Mapping[int, np.ndarr
         if obj not in moved or not specs:
             continue
         try:
-            out[obj] = _nullspace(object_manifold(obj, specs, dict(poses), poses[obj]).manifold)
+            placed = dict(poses)
+            compiled = _compiled_for(obj, specs, placed)  # memoised on the other poses
+            out[obj] = _nullspace(
+                object_manifold(obj, specs, placed, poses[obj], compiled).manifold
+            )
         except NoSolution:
             continue
     return out

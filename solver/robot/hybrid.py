@@ -64,6 +64,7 @@ class Seed(NamedTuple):
             no manifold).
         samples: direct samples drawn in all.
         ik_calls: inverse-kinematics solves run.
+        manifolds: object id -> its nullspace :class:`~cstr.solver.manifolds.pose.PoseManifold`.
     """
 
     q: np.ndarray
@@ -71,6 +72,7 @@ class Seed(NamedTuple):
     unreached: Mapping[int, str]
     samples: int
     ik_calls: int
+    manifolds: Mapping[int, Any] = {}  # object id -> its PoseManifold (reported as nullspace)
 
 
 def _driver(cp: ConfigurationProblem, obj: int) -> tuple[Any, np.ndarray] | None:
@@ -153,6 +155,7 @@ def seed(
     except NoSolution as err:
         return Seed(q, (), {-1: str(err)}, 0, 0)
     ik = _IK(cp, budget, rng)
+    manifolds: dict[int, Any] = {}
     locked = np.zeros(scene.n, dtype=bool)
     drawn = 0
     for obj, specs in order:
@@ -167,6 +170,7 @@ def seed(
         try:
             compiled = _compiled_for(obj, specs, poses)  # memoised on the static poses
             om = object_manifold(obj, specs, poses, poses[obj], compiled)
+            manifolds[obj] = om.manifold
         except NoSolution as err:
             unreached[obj] = str(err)
             continue
@@ -194,7 +198,7 @@ def seed(
         used = np.zeros(scene.n, dtype=bool)
         used[entry.slice] = np.abs(J).max(axis=0) > _JOINT_USED
         locked |= used
-    return Seed(q, tuple(reached), unreached, drawn, ik.calls)
+    return Seed(q, tuple(reached), unreached, drawn, ik.calls, manifolds)
 
 
 def _seed_from_params(
@@ -241,9 +245,11 @@ def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solutio
         if len(default) == len(cp.goals) and all(
             _violation(r, s.q) <= ctol for r in cp.rows
         ):  # the seed meets everything and is the goal's optimum: nothing left to iterate
-            solution = _solution(cp, s.q, "hybrid", False, ctol)
+            solution = _solution(cp, s.q, "hybrid", False, ctol, manifolds=s.manifolds)
         else:
-            solution = solve_configuration(cp, solver="hybrid", seed=seed_value, initial=s.q)
+            solution = solve_configuration(
+                cp, solver="hybrid", seed=seed_value, initial=s.q, manifolds=s.manifolds
+            )
     finally:
         for goal in default:
             _retarget(goal.objective, q_start)
@@ -270,7 +276,7 @@ def solve_exact_ik(cp: ConfigurationProblem, *, seed_value: int | None = None) -
     q_start = cp.scene.start if cp.start is None else cp.start
     s = _seed_from_params(cp, q_start, params, seed_value)
     ctol = float(params.get("constraint-tol", 1e-6))
-    solution = _solution(cp, s.q, "exact", False, ctol)
+    solution = _solution(cp, s.q, "exact", False, ctol, manifolds=s.manifolds)
     message = solution.message
     if any(not e.satisfied for e in solution.environment):
         hint = "the exact solver only checks environment constraints; 'hybrid' optimises them"
