@@ -69,6 +69,13 @@ def _report(out: Path) -> dict[str, Any]:
     return {s["suite"]: s for s in json.loads((out / "report.json").read_text())["suites"]}
 
 
+def _have(*modules: str) -> bool:
+    """Whether the optional peers are installed (the ``bench`` extra)."""
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) is not None for m in modules)
+
+
 def test_exact_and_frameworks_suites_via_the_cli(tasks_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "report"
     args = ["bench", "exact", "frameworks", "--samples", "2", "--seed", "3"]
@@ -85,7 +92,11 @@ def test_exact_and_frameworks_suites_via_the_cli(tasks_dir: Path, tmp_path: Path
     assert all(len(v["SLSQP"]["times_ms"]) == 2 for v in exact["raw"].values())
     frameworks = suites["frameworks"]
     ours = {r["framework"]: r for r in frameworks["rows"] if "thesis only" not in r["framework"]}
-    assert len(ours) == 6 and any(k.startswith("pink") for k in ours)
+    if _have("pink", "qpsolvers", "daqp"):  # the bench extra: pink is a column
+        assert len(ours) == 6 and any(k.startswith("pink") for k in ours)
+    else:  # without it, a skip line says how to get it
+        assert len(ours) == 5
+        assert any("pip install .[bench]" in line for line in frameworks["skipped"])
     for row in ours.values():
         _finite_times(row, ["1 constraint (ms)", "2 constraints (ms)"])
         for word in ("1 constraint", "2 constraints"):
@@ -94,8 +105,11 @@ def test_exact_and_frameworks_suites_via_the_cli(tasks_dir: Path, tmp_path: Path
     md = (out / "report.md").read_text()
     assert "## Table 4.5" in md and "## Table 4.8" in md and "shared 2-core machine" in md
     assert "| A. Plane Distance |" in md and "nproc" in md and "Seed 3" in md
-    assert (out / "exact_runtimes.png").stat().st_size > 1000
-    assert (out / "frameworks_runtimes.png").is_file()
+    if _have("matplotlib"):
+        assert (out / "exact_runtimes.png").stat().st_size > 1000
+        assert (out / "frameworks_runtimes.png").is_file()
+    else:
+        assert not list(out.glob("*.png")) and "matplotlib not installed" in md
 
 
 def test_robot_suites_and_missing_scenario_files(tasks_dir: Path, tmp_path: Path) -> None:
@@ -128,7 +142,7 @@ def test_robot_suites_and_missing_scenario_files(tasks_dir: Path, tmp_path: Path
         assert math.isfinite(row["mean (ms)"])
     assert rows[("Tray grasping", "hybrid")]["thesis convergence (%)"] == 100.0
     assert len(conv["skipped"]) == len(TABLE_4_7) - 2
-    assert (tmp_path / "convergence.png").is_file()
+    assert (tmp_path / "convergence.png").is_file() == _have("matplotlib")
     assert meta["samples"] == {"environment": 2, "convergence": 2}
 
 
