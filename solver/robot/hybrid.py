@@ -42,7 +42,7 @@ from cstr.solver.robot.configuration import (
     ConfigurationProblem,
     _retarget,
     _solution,
-    _violation,
+    violation,
 )
 from cstr.solver.robot.configuration import solve as solve_configuration
 from cstr.solver.solution import Solution
@@ -243,7 +243,7 @@ def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solutio
     try:
         ctol = float(params.get("constraint-tol", 1e-6))
         if len(default) == len(cp.goals) and all(
-            _violation(r, s.q) <= ctol for r in cp.rows
+            violation(r, s.q) <= ctol for r in cp.rows
         ):  # the seed meets everything and is the goal's optimum: nothing left to iterate
             solution = _solution(cp, s.q, "hybrid", False, ctol, manifolds=s.manifolds)
         else:

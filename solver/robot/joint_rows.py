@@ -1,0 +1,389 @@
+"""The rows of the configuration-space problem: constraints and goals as functions of ``q``.
+
+Every constraint the configuration-space solver (:mod:`cstr.solver.robot.configuration`)
+hands to NLopt is a :class:`Row`: a :class:`~cstr.solver.robot.terms.Term` on the
+scene's joint vector ``q`` (the robots' joints concatenated), with its slope
+against the violation in metres or radians. This module adapts the sources of
+rows to that shape:
+
+- the geometric constraints between object features (:class:`GeometricRows`):
+  the operational-space model's rows (:class:`cstr.solver.iterative.model.Model`)
+  at the object poses ``q`` gives, chained with the robots' Jacobians
+  (thesis eqs. 3.6-3.7 with analytic Jacobians);
+- collision distances ``d >= d_min`` (eq. 2.3, :class:`CollisionTerm`);
+- terms and objectives on one robot's joints (:class:`OnRobot`,
+  :class:`ObjectiveOnRobot`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from cstr.solver.geometry.rotations import matrix_to_rotvec
+from cstr.solver.iterative.model import Model, _world_side
+from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
+from cstr.solver.problem import Problem
+from cstr.solver.robot.kinematics import Kinematics
+from cstr.solver.robot.scene import Scene
+from cstr.solver.robot.terms import Objective, Term
+
+__all__ = [
+    "Row",
+    "Goal",
+    "OnRobot",
+    "ObjectiveOnRobot",
+    "GeometricRows",
+    "GeometricTerm",
+    "CollisionTerm",
+    "independent",
+    "violation",
+]
+
+_COLLISION_MARGIN = 0.1  # m beyond d_min within which pair distances are computed exactly
+_COLLISION_CUTOFF_PAIRS = 40  # from this many pairs on, far pairs report cheap bounds
+
+
+class Row(NamedTuple):
+    """One constraint as the solver sees it: rows of ``g`` on the scene's joint vector.
+
+    Attributes:
+        name: constraint name.
+        kind: ``geometric`` or ``environment``.
+        index: position in the task's ``constraints`` or ``environment`` list.
+        type: constraint type (``coincident``, ``collision``, ...).
+        priority: 1 is the highest.
+        term: the rows ``lower <= g(q) <= upper``.
+        slope: (size,) row units per metre or radian of violation (for tolerances).
+        unit: ``m``, ``rad`` or the term's own unit, for messages.
+    """
+
+    name: str
+    kind: str
+    index: int
+    type: str
+    priority: int
+    term: Term
+    slope: np.ndarray
+    unit: str = "m"
+
+
+class Goal(NamedTuple):
+    """An objective to minimise, with its priority and where it came from (-1: default)."""
+
+    name: str
+    index: int
+    type: str
+    priority: int
+    objective: Objective
+    follows_start: bool = False  # its reference is the period's start (see advanced())
+
+
+class OnRobot(Term):
+    """A term on one robot's joints, seen on the scene's joint vector."""
+
+    def __init__(self, term: Term, where: slice, n: int) -> None:
+        self.inner, self.where, self.n = term, where, n
+        self.name, self.size = term.name, term.size
+        self.lower, self.upper = term.lower, term.upper
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        """The inner term's rows at this robot's part of ``q``."""
+        return self.inner.value(q[self.where])
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """The inner Jacobian in this robot's columns, zero elsewhere: (size, n)."""
+        J = np.zeros((self.size, self.n))
+        J[:, self.where] = self.inner.jacobian(q[self.where])
+        return J
+
+
+class ObjectiveOnRobot(Objective):
+    """An objective on one robot's joints, seen on the scene's joint vector.
+
+    Args:
+        objective: the objective on the robot's own joint vector.
+        where: the robot's joints in the scene's joint vector.
+        n: length of the scene's joint vector.
+    """
+
+    def __init__(self, objective: Objective, where: slice, n: int) -> None:
+        self.inner, self.where, self.n = objective, where, n
+        self.name = objective.name
+
+    def value(self, q: np.ndarray) -> float:
+        """The objective at scene configuration ``q`` (n,)."""
+        return float(self.inner.value(q[self.where]))
+
+    def gradient(self, q: np.ndarray) -> np.ndarray:
+        """Its gradient (n,) on the scene's joint vector (zero off the robot's joints)."""
+        g = np.zeros(self.n)
+        g[self.where] = self.inner.gradient(q[self.where])
+        return g
+
+
+class GeometricRows:
+    """The geometric constraints' rows as functions of ``q`` (cached per configuration).
+
+    The operational-space model's variables for object ``k`` are the motion of
+    its origin and a rotation vector, both from its start pose; at any ``q``
+    they are computed from the poses the scene gives, so the model's rows and
+    twist Jacobian apply unchanged.
+    """
+
+    def __init__(self, problem: Problem, scene: Scene, kinematics: Sequence[Kinematics]) -> None:
+        self.problem, self.scene, self.kin = problem, scene, kinematics
+        self.model = Model(problem, PARAMETRISATIONS["axis-angles"])
+        self.param = self.model.param
+        K = len(self.model.moving)
+        self.R0 = self.model.R0[:K].copy()
+        self.t0 = np.stack([problem.objects[o].T_world_object[:3, 3] for o in self.model.moving])
+        self._key: bytes | None = None
+        self._G = np.zeros(self.model.n_rows)
+        self._J = np.zeros((self.model.n_rows, scene.n))
+        self._poses: list[np.ndarray] = []
+
+    def _object(self, obj: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """World pose (4, 4) of object ``obj`` and its twist Jacobian (6, n), None if static."""
+        scene = self.scene
+        holder, T_rel = obj, np.eye(4)
+        if obj in scene.attached:
+            holder, T_rel = scene.attached[obj]
+        mount = scene.bound.get(holder)
+        if mount is None:
+            return self.problem.objects[obj].T_world_object, None
+        entry = scene.robots[mount.robot]
+        kin = self.kin[mount.robot]
+        qr = q[entry.slice]
+        T_flange = kin.pose(qr, mount.frame_id)
+        J6 = kin.jacobian(qr, mount.frame_id)
+        T = T_flange @ mount.T_flange_tool @ T_rel
+        lx, ly, lz = (T[:3, 3] - T_flange[:3, 3]).tolist()
+        wx, wy, wz = J6[3], J6[4], J6[5]
+        J = np.zeros((6, scene.n))
+        cols = J[:, entry.slice]
+        cols[:] = J6
+        # v_o = v_f + w x (o - p_f)
+        cols[0] += wy * lz - wz * ly
+        cols[1] += wz * lx - wx * lz
+        cols[2] += wx * ly - wy * lx
+        return T, J
+
+    def update(self, q: np.ndarray) -> None:
+        """Evaluate every row and its Jacobian at ``q`` (once per distinct ``q``).
+
+        The rows come from the model's per-block kernels in plain floats (its
+        scalar plan: each block's ``g`` with the gradients against the
+        constrained side's translation ``JU`` and both sides' directions
+        ``JD``); a side's twist gradient is ``[s JU, L x s JU + JD]`` with
+        ``s = +1`` for the constrained and ``-1`` for the fixed side and ``L``
+        its point's lever from the object's origin. The twists are chained with
+        the objects' Jacobians ``[J_v(o); J_w]`` (6, n).
+        """
+        key = q.tobytes()
+        if key == self._key:
+            return
+        model = self.model
+        K = len(model.moving)
+        states = []
+        J_obj = np.zeros((6 * K, self.scene.n))
+        poses = []
+        for k, obj in enumerate(model.moving):
+            T, J = self._object(obj, q)
+            Rd = T[:3, :3] @ self.R0[k].T
+            a, b, c = Rd.tolist()
+            states.append(((a, b, c), tuple(T[:3, 3].tolist()), None))
+            poses.append(T)
+            if J is not None:
+                J_obj[6 * k : 6 * k + 6] = J
+        M = model.n_rows
+        G = [0.0] * M
+        Jt = [[0.0] * (6 * K) for _ in range(M)]
+        for kernel, r0, fside, cside in model._plan:
+            fs = fside[1] if fside[0] >= K else _world_side(fside, states[fside[0]])
+            cs = cside[1] if cside[0] >= K else _world_side(cside, states[cside[0]])
+            for r, (g, JU, JDf, JDc) in enumerate(kernel(fs, cs), start=r0):
+                G[r] = g
+                row = Jt[r]
+                if cside[0] < K:
+                    _add_twist(row, 6 * cside[0], JU, cs.L, JDc, 1.0)
+                if fside[0] < K:
+                    _add_twist(row, 6 * fside[0], JU, fs.L, JDf, -1.0)
+        self._G = np.array(G)
+        self._J = np.array(Jt) @ J_obj if M else np.zeros((0, self.scene.n))
+        self._poses, self._key = poses, key
+
+    def _x(self) -> np.ndarray:
+        """The model's variables for the poses of the last :meth:`update`."""
+        model = self.model
+        bs = model.block_size
+        x = np.empty(len(model.moving) * bs)
+        for k, T in enumerate(self._poses):
+            x[k * bs : k * bs + 3] = T[:3, 3] - self.t0[k]
+            x[k * bs + 3 : (k + 1) * bs] = self.param.from_rotvec(
+                matrix_to_rotvec(T[:3, :3] @ self.R0[k].T)
+            )
+        return x
+
+    def rows(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """All rows ``g`` (M,) and ``dg/dq`` (M, n) at ``q``."""
+        self.update(q)
+        return self._G, self._J
+
+    def residuals(self, q: np.ndarray) -> np.ndarray:
+        """Each geometric constraint's violation (m or rad) at ``q``."""
+        self.update(q)
+        return self.model.residuals(self._x()).values
+
+    def poses(self, q: np.ndarray) -> dict[int, np.ndarray]:
+        """World poses of every object of the problem at ``q``."""
+        out = {o: spec.T_world_object for o, spec in self.problem.objects.items()}
+        out.update(self.scene.object_poses(q))
+        return out
+
+
+class AllGeometricRows(Term):
+    """Every row of the geometric model (including combined-rotation rows), for NLopt."""
+
+    def __init__(self, rows: GeometricRows) -> None:
+        self.source = rows
+        self.name, self.size = "geometry", rows.model.n_rows
+        self.lower, self.upper = rows.model.lb.copy(), rows.model.ub.copy()
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        return self.source.rows(q)[0]
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        return self.source.rows(q)[1]
+
+
+def independent(
+    geometry: GeometricRows, hard: Sequence[tuple[Row, np.ndarray, np.ndarray]]
+) -> list[tuple[Row, np.ndarray, np.ndarray]]:
+    """Replace the geometric rows of ``hard`` by an independent selection of them.
+
+    SLSQP fails on linearly dependent equality rows (two constraints that both
+    align one axis); :func:`cstr.solver.iterative.reduction.select_rows` keeps
+    an independent set, as the operational-space solver does. Rows it leaves
+    out get open bounds here.
+    """
+    from cstr.solver.iterative.reduction import select_rows
+
+    model = geometry.model
+    geometric = [(r, lb, ub) for r, lb, ub in hard if r.kind == "geometric"]
+    if not geometric:
+        return list(hard)
+    lb_all, ub_all = model.lb.copy(), model.ub.copy()
+    for row, lb, ub in geometric:
+        lb_all[row.term.rows_idx] = lb
+        ub_all[row.term.rows_idx] = ub
+    sel = select_rows(model, [r.index for r, _, _ in geometric], lb_all, ub_all)
+    lb_sel = np.full(model.n_rows, -np.inf)
+    ub_sel = np.full(model.n_rows, np.inf)
+    lb_sel[sel.eq] = ub_sel[sel.eq] = sel.lb[sel.eq]
+    ub_sel[sel.upper] = sel.ub[sel.upper]
+    lb_sel[sel.lower] = sel.lb[sel.lower]
+    term = AllGeometricRows(geometry)
+    slope = np.maximum(model.tol_lb, model.tol_ub)
+    merged = Row("geometry", "geometric", -1, "geometry", 1, term, slope)
+    return [(r, lb, ub) for r, lb, ub in hard if r.kind != "geometric"] + [(merged, lb_sel, ub_sel)]
+
+
+def _add_twist(row: list[float], c0: int, JU: tuple, L: tuple, JD: tuple, sign: float) -> None:
+    """Add one side's twist gradient ``[s JU, L x s JU + JD]`` to a Jacobian row."""
+    ux, uy, uz = sign * JU[0], sign * JU[1], sign * JU[2]
+    row[c0] += ux
+    row[c0 + 1] += uy
+    row[c0 + 2] += uz
+    row[c0 + 3] += L[1] * uz - L[2] * uy + JD[0]
+    row[c0 + 4] += L[2] * ux - L[0] * uz + JD[1]
+    row[c0 + 5] += L[0] * uy - L[1] * ux + JD[2]
+
+
+class GeometricTerm(Term):
+    """The rows of one geometric constraint (a view of :class:`GeometricRows`)."""
+
+    def __init__(self, rows: GeometricRows, index: int, name: str) -> None:
+        self.source = rows
+        self.rows_idx = rows.model.rows_of([index])
+        self.name, self.size = name, len(self.rows_idx)
+        self.lower = rows.model.lb[self.rows_idx].copy()
+        self.upper = rows.model.ub[self.rows_idx].copy()
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        """This constraint's rows of :meth:`GeometricRows.rows`."""
+        return self.source.rows(q)[0][self.rows_idx]
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Their Jacobian against ``q``: (size, n)."""
+        return self.source.rows(q)[1][self.rows_idx]
+
+
+class CollisionTerm(Term):
+    """Distances of a set of pairs, ``d >= d_min`` (eq. 2.3), with their gradient."""
+
+    def __init__(self, collision: Any, minimum: float, name: str, where: slice, n: int) -> None:
+        self.collision, self.where, self.n = collision, where, n
+        self.name = name
+        self.size = len(collision.pairs)
+        self.lower = np.full(self.size, float(minimum))
+        self.upper = np.full(self.size, np.inf)
+        # bounding-sphere bounds pay off for many pairs only (measured: benchmarks/
+        # test_bench_collision.py); a small scene computes every pair exactly
+        many = self.size >= _COLLISION_CUTOFF_PAIRS
+        self.cutoff = float(minimum) + _COLLISION_MARGIN if many else None
+        self._key: bytes | None = None
+
+    def _update(self, q: np.ndarray) -> None:
+        key = q.tobytes()
+        if key != self._key:
+            qr = q[self.where]
+            # pairs whose bounding spheres are farther than this report a lower bound
+            # (inactive rows, zero gradient) instead of coal's exact distance
+            d = self.collision.distances(qr, cutoff=self.cutoff)
+            self._d = d
+            self._J = self.collision.gradient(qr, d)
+            self._key = key
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        """Every pair's signed distance (m; a lower bound beyond the cutoff)."""
+        self._update(q)
+        return self._d.distance
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """The distances' gradient in the robot's columns (zero rows beyond the cutoff)."""
+        self._update(q)
+        J = np.zeros((self.size, self.n))
+        J[:, self.where] = self._J
+        return J
+
+    def forget(self) -> None:
+        """Drop the distances cached for the last configuration (the obstacles moved)."""
+        self._key = None
+
+    def exact(self, q: np.ndarray) -> np.ndarray:
+        """(size,) mask of the pairs computed exactly at ``q`` (the others are bounds)."""
+        self._update(q)
+        return self._d.exact
+
+    def closest(self, q: np.ndarray) -> tuple[float, tuple[str, str] | None]:
+        """The least distance (m, exact over every pair) and its pair at ``q``."""
+        if not self.size:
+            return math.inf, None
+        d = self.collision.distances(q[self.where])
+        i = int(np.argmin(d.distance))
+        return float(d.distance[i]), d.names[i]
+
+
+def violation(
+    row: Row, q: np.ndarray, lb: np.ndarray | None = None, ub: np.ndarray | None = None
+) -> float:
+    """Largest excess of a row over its bounds, in m or rad (row units / slope)."""
+    g = row.term.value(q)
+    lb = row.term.lower if lb is None else lb
+    ub = row.term.upper if ub is None else ub
+    over = np.maximum(np.maximum(lb - g, g - ub), 0.0) / row.slope
+    return float(over.max(initial=0.0))
