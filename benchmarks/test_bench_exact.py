@@ -98,3 +98,74 @@ def test_project_poses_assembly(benchmark) -> None:
     T = make_pose(random_rotations(N, rng), rng.normal(size=(N, 3)))
     benchmark.group = f"project {N} poses"
     benchmark(m.project, T)
+
+
+def _bounded():
+    from cstr.solver.geometry.rotations import perpendicular_basis
+    from cstr.solver.manifolds.bounded import CylinderIntersection, Ellipse, Polytope, ThickCylinder
+
+    rng = np.random.default_rng(5)
+    p, a = rng.normal(size=3), normalize(rng.normal(size=3))
+    Nn = normalize(random_rotations(1, rng)[0] + 0.4 * rng.normal(size=(3, 3)))
+    lo = rng.uniform(-0.5, 0, 3)
+    hi = lo + rng.uniform(0.1, 0.8, 3)
+    e1, e2 = perpendicular_basis(a)
+    none = np.zeros((0, 3))
+    return {
+        "Slab": Polytope(none, p, Nn[:1], lo[:1], hi[:1]),
+        "InfiniteParallelepiped": Polytope(none, p, Nn[:2], lo[:2], hi[:2]),
+        "Parallelepiped": Polytope(none, p, Nn, lo, hi),
+        "Box": Polytope(none, p, np.eye(3), lo, hi),
+        "ThickCylinder": ThickCylinder(p, a, 0.2, 0.5, -0.3, 0.3),
+        "CylinderIntersection": CylinderIntersection(
+            a, np.stack([p, p + 0.1 * e1, p + 0.1 * e2]), [0.1, 0.1, 0.0], [0.4, 0.5, 0.45]
+        ),
+        "Ellipse": Ellipse(p, a, Nn[0], 0.5, 0.3),
+    }
+
+
+@pytest.mark.parametrize("name", list(_bounded()))
+def test_project_points_bounded(benchmark, name: str) -> None:
+    m = _bounded()[name]
+    u = np.random.default_rng(6).normal(size=(N, 3))
+    benchmark.group = f"project {N} points (bounded)"
+    benchmark(m.project, u)
+
+
+def _angle_sets():
+    from cstr.solver.manifolds.angles import AngleSet
+
+    rng = np.random.default_rng(7)
+    w, b = normalize(rng.normal(size=(3, 3))), normalize(rng.normal(size=(3, 3)))
+    R = random_rotations(1, rng)[0]
+    t = [float(np.arccos(np.clip(w[i] @ R @ b[i], -1, 1))) for i in range(3)]
+    return {
+        "TwoAngle": AngleSet([(w[i], b[i], t[i], t[i]) for i in range(2)]),
+        "TwoAngleMinMax": AngleSet([(w[i], b[i], t[i] - 0.2, t[i] + 0.2) for i in range(2)]),
+        "ThreeAngle": AngleSet([(w[i], b[i], t[i], t[i]) for i in range(3)]),
+    }
+
+
+N_SLOW = 1000
+
+
+@pytest.mark.parametrize("name", list(_angle_sets()))
+def test_project_rotations_angle_sets(benchmark, name: str) -> None:
+    """AngleSet projections are searches: 1000 rotations (rate = 1000 / time)."""
+    m = _angle_sets()[name]
+    m.project(random_rotations(2, np.random.default_rng(8)))  # the cached curve grid
+    R = random_rotations(N_SLOW, np.random.default_rng(9))
+    benchmark.group = f"project {N_SLOW} rotations (AngleSet)"
+    benchmark(m.project, R)
+
+
+def test_project_poses_mixed_cup_grasp(benchmark) -> None:
+    """The mixed cup grasp manifold (Table 4.5 D): 100 poses (rate = 100 / time)."""
+    loaded = load_task(TASKS / "cup_grasp.json")
+    problem = build_problem(loaded.task, loaded.path)
+    T0 = problem.objects[1].T_world_object
+    m = object_manifold(1, list(problem.constraints), {0: problem.objects[0].T_world_object}, T0)
+    rng = np.random.default_rng(10)
+    T = make_pose(random_rotations(100, rng), rng.normal(size=(100, 3)) * 0.2)
+    benchmark.group = "project 100 poses (mixed)"
+    benchmark(m.manifold.project, T)
