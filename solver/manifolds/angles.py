@@ -285,6 +285,21 @@ class AngleSet(RotationManifold):
 
         ``R_in`` is (n, 3, 3); every candidate is an (n, 3, 3) array (NaN: none).
         """
+        out: list[np.ndarray] = [] if any(self.equal) else [R_in]
+        for idx, ts in self._face_sets():
+            if len(idx) == 1:
+                out.append(OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(R_in))
+            elif len(idx) == 2:
+                out += self._curve_minima(idx[0], ts[0], idx[1], ts[1], R_in)
+            else:
+                out += [np.broadcast_to(P, R_in.shape) for P in self._triples(idx, ts)]
+        return out
+
+    def _face_sets(self) -> list[tuple[tuple[int, ...], tuple[float, ...]]]:
+        """Every set of at most three parts held at one of their bounds: (parts, angles).
+
+        Equalities are in every set; a band contributes its finite bounds in (0, pi).
+        """
         n = len(self.w)
         eq = [i for i in range(n) if self.equal[i]]
         bands = [i for i in range(n) if not self.equal[i]]
@@ -294,20 +309,12 @@ class AngleSet(RotationManifold):
                 return [float(self.lo[i])]
             return [t for t in (self.lo[i], self.hi[i]) if 0.0 < t < np.pi]
 
-        out: list[np.ndarray] = [] if eq else [R_in]
+        out = []
         for extra in range(0, 4 - len(eq)):
             for S in itertools.combinations(bands, extra):
                 idx = tuple(sorted(eq + list(S)))
-                if not idx:
-                    continue
-                for ts in itertools.product(*(bounds(i) for i in idx)):
-                    if len(idx) == 1:
-                        out.append(OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(R_in))
-                    elif len(idx) == 2:
-                        out += self._curve_minima(idx[0], ts[0], idx[1], ts[1], R_in)
-                    else:
-                        pts = self._triples(idx, ts)
-                        out += [np.broadcast_to(P, R_in.shape) for P in pts]
+                if idx:
+                    out += [(idx, ts) for ts in itertools.product(*(bounds(i) for i in idx))]
         return out
 
     def _project_batch(self, Q: np.ndarray) -> np.ndarray:
@@ -355,28 +362,14 @@ class AngleSet(RotationManifold):
 
     def _candidates_one(self, R_in: np.ndarray) -> list[np.ndarray]:
         """One input's candidates (the per-input path, for three or more parts with bands)."""
-        n = len(self.w)
-        eq = [i for i in range(n) if self.equal[i]]
-        bands = [i for i in range(n) if not self.equal[i]]
-
-        def bounds(i: int) -> list[float]:
-            if self.equal[i]:
-                return [float(self.lo[i])]
-            return [t for t in (self.lo[i], self.hi[i]) if 0.0 < t < np.pi]
-
-        out: list[np.ndarray] = [] if eq else [R_in]
-        for extra in range(0, 4 - len(eq)):
-            for S in itertools.combinations(bands, extra):
-                idx = tuple(sorted(eq + list(S)))
-                if not idx:
-                    continue
-                for ts in itertools.product(*(bounds(i) for i in idx)):
-                    if len(idx) == 1:
-                        out.append(OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(R_in))
-                    elif len(idx) == 2:
-                        out += self._curve_minima_one(idx[0], ts[0], idx[1], ts[1], R_in)
-                    else:
-                        out += self._triple_points(idx, ts)
+        out: list[np.ndarray] = [] if any(self.equal) else [R_in]
+        for idx, ts in self._face_sets():
+            if len(idx) == 1:
+                out.append(OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(R_in))
+            elif len(idx) == 2:
+                out += self._curve_minima_one(idx[0], ts[0], idx[1], ts[1], R_in)
+            else:
+                out += self._triple_points(idx, ts)
         return out
 
     def _project_one(self, R_in: np.ndarray) -> np.ndarray:
