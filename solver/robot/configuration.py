@@ -897,11 +897,3 @@ def _dof(cp: ConfigurationProblem, q: np.ndarray) -> int:
     s = np.linalg.svd(np.concatenate(J), compute_uv=False)
     rank = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
     return cp.scene.n - rank
-
-
-def configuration_reports(solution: Solution) -> Mapping[str, Any]:
-    """Robots' configurations as JSON-ready values (for the result file)."""
-    return {
-        r.name: {"model": r.model, "configuration": r.configuration.tolist()}
-        for r in solution.robots
-    }
