@@ -55,6 +55,21 @@ def _print_tables(reports: list[dict[str, Any]]) -> None:
     help="Stop sampling a scenario after this many seconds (the report gives the n run).",
 )
 @click.option(
+    "--solve-max-time",
+    "solve_max_time",
+    type=float,
+    default=None,
+    help="Time limit (s) of each NLopt run in the joint-space suites (environment, "
+    "convergence), instead of the tasks' own max-time.",
+)
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Run the suites side by side in this many processes (they then share the cores).",
+)
+@click.option(
     "--tasks",
     "tasks_dir",
     type=click.Path(file_okay=False, exists=True),
@@ -67,6 +82,8 @@ def bench(
     seed: int,
     output: str,
     max_time: float | None,
+    solve_max_time: float | None,
+    jobs: int,
     tasks_dir: str | None,
 ) -> None:
     """Run benchmark SUITEs (default: all) and write a report folder.
@@ -86,6 +103,8 @@ def bench(
         )
     if samples is not None and samples < 1:
         raise click.BadParameter("must be at least 1", param_hint="'--samples'")
+    if solve_max_time is not None and not solve_max_time > 0:
+        raise click.BadParameter("must be positive", param_hint="'--solve-max-time'")
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     names = list(suites) or list(DEFAULT_SUITES)
@@ -111,6 +130,8 @@ def bench(
             max_seconds=max_time,
             tasks_dir=tasks_dir,
             progress=progress,
+            solve_max_time=solve_max_time,
+            jobs=jobs,
         )
     _print_tables(reports)
     for line in meta["skipped"]:

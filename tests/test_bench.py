@@ -21,6 +21,7 @@ from cstr.solver.bench import peers
 from cstr.solver.bench.runner import SUITES, run_bench
 from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, find_robot_scenarios
 from cstr.solver.bench.thesis import TABLE_4_5, TABLE_4_6, TABLE_4_7
+from cstr.solver.errors import InputError
 
 
 def _robot_task(collision: bool = False) -> dict[str, Any]:
@@ -144,6 +145,39 @@ def test_robot_suites_and_missing_scenario_files(tasks_dir: Path, tmp_path: Path
     assert len(conv["skipped"]) == len(TABLE_4_7) - 2
     assert (tmp_path / "convergence.png").is_file() == _have("matplotlib")
     assert meta["samples"] == {"environment": 2, "convergence": 2}
+
+
+def test_parallel_suites_match_serial_and_state_the_limits(
+    tasks_dir: Path, tmp_path: Path
+) -> None:
+    def rows(reports: list[dict[str, Any]]) -> list[list[tuple[Any, ...]]]:
+        return [
+            [(r.get("scenario"), r.get("framework"), r.get("convergence (%)")) for r in rep["rows"]]
+            for rep in reports
+        ]
+
+    names = ["convergence", "frameworks"]
+    serial, _ = run_bench(names, tmp_path / "serial", samples=1, seed=2, tasks_dir=tasks_dir)
+    parallel, meta = run_bench(
+        names,
+        tmp_path / "parallel",
+        samples=1,
+        seed=2,
+        tasks_dir=tasks_dir,
+        jobs=2,
+        solve_max_time=0.5,
+    )
+    # same suites in the asked order, same rows and (seeded) convergence outcomes
+    assert [r["suite"] for r in parallel] == names
+    assert rows(parallel) == rows(serial)
+    assert meta["jobs"] == 2 and meta["solve_max_time"] == 0.5
+    assert set(meta["seconds"]) == set(names)
+    md = (tmp_path / "parallel" / "report.md").read_text()
+    assert "limited to 0.5 s" in md and "2 processes side by side" in md
+    with pytest.raises(InputError, match="--jobs"):
+        run_bench(names, tmp_path / "bad", samples=1, jobs=0)
+    with pytest.raises(InputError, match="--solve-max-time"):
+        run_bench(names, tmp_path / "bad", samples=1, solve_max_time=0.0)
 
 
 def test_missing_peers_are_skip_lines(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

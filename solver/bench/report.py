@@ -96,6 +96,13 @@ def write_markdown(
         f"- Seed {meta['seed']}; samples per suite: "
         + ", ".join(f"{k} {v}" for k, v in meta["samples"].items())
     )
+    if meta.get("solve_max_time") is not None:
+        out.append(
+            f"- Each NLopt run of a joint-space solve was limited to {meta['solve_max_time']:g} s "
+            "(the tasks' own max-time otherwise)"
+        )
+    if meta.get("jobs", 1) > 1:
+        out.append(f"- Suites ran in {meta['jobs']} processes side by side")
     if meta.get("max_seconds") is not None:
         out.append(
             f"- Sampling of a scenario stopped after {meta['max_seconds']:g} s "

@@ -75,9 +75,17 @@ def _run_scenario(
     seed: int,
     max_seconds: float | None,
     tick: Callable[[], None],
+    solve_max_time: float | None = None,
 ) -> dict[str, Any]:
-    """Time every solver on the scenario's starts; raw per-sample figures."""
+    """Time every solver on the scenario's starts; raw per-sample figures.
+
+    ``solve_max_time`` (s) replaces the task's ``max-time`` (the time limit of
+    each NLopt run of a solve) when given.
+    """
     task, cp = load_robot_problem(scenario.path)
+    if solve_max_time is not None:
+        params = {**(cp.problem.params or {}), "max-time": float(solve_max_time)}
+        cp = cp._replace(problem=cp.problem._replace(params=params))
     n = samples + WARMUP
     starts = _starts(cp, task, n, seed)
     raw: dict[str, Any] = {
@@ -146,6 +154,7 @@ def _loop(
     on_step: Step | None,
     max_seconds: float | None,
     tasks_dir: str | Path | None,
+    solve_max_time: float | None,
 ) -> tuple[list[tuple[RobotScenario, dict]], list[str]]:
     scenarios, skipped = find_robot_scenarios(table, tasks_dir)
     solvers = _solver_functions(algorithms)
@@ -153,7 +162,12 @@ def _loop(
     results = []
     for index, scenario in enumerate(scenarios):
         results.append(
-            (scenario, _run_scenario(scenario, solvers, samples, seed, max_seconds, progress.step))
+            (
+                scenario,
+                _run_scenario(
+                    scenario, solvers, samples, seed, max_seconds, progress.step, solve_max_time
+                ),
+            )
         )
         progress.done = (index + 1) * samples
         progress.report()
@@ -167,10 +181,13 @@ def run_environment(
     on_step: Step | None = None,
     max_seconds: float | None = None,
     tasks_dir: str | Path | None = None,
+    solve_max_time: float | None = None,
 ) -> dict[str, Any]:
     """Run the Table 4.6 suite (arguments as :func:`cstr.solver.bench.exact_suite.run`)."""
     algorithms = {"SLSQP": "slsqp", "COBYLA": "cobyla", "hybrid": None}
-    results, skipped = _loop("4.6", algorithms, samples, seed, on_step, max_seconds, tasks_dir)
+    results, skipped = _loop(
+        "4.6", algorithms, samples, seed, on_step, max_seconds, tasks_dir, solve_max_time
+    )
     rows, raw = [], {}
     for scenario, result in results:
         r, s = scenario.row, result["solvers"]
@@ -246,10 +263,13 @@ def run_convergence(
     on_step: Step | None = None,
     max_seconds: float | None = None,
     tasks_dir: str | Path | None = None,
+    solve_max_time: float | None = None,
 ) -> dict[str, Any]:
     """Run the Table 4.7 suite (arguments as :func:`cstr.solver.bench.exact_suite.run`)."""
     algorithms = {"iterative": "slsqp", "hybrid": None}
-    results, skipped = _loop("4.7", algorithms, samples, seed, on_step, max_seconds, tasks_dir)
+    results, skipped = _loop(
+        "4.7", algorithms, samples, seed, on_step, max_seconds, tasks_dir, solve_max_time
+    )
     rows, raw = [], {}
     for scenario, result in results:
         r = scenario.row

@@ -32,6 +32,11 @@ class Suite(NamedTuple):
         """The suite's run function (imports its module)."""
         return getattr(importlib.import_module(self.module), self.function)
 
+    @property
+    def joint_space(self) -> bool:
+        """Whether the suite's solves are joint-space ones (``solve_max_time`` applies)."""
+        return self.function in ("run_environment", "run_convergence")
+
 
 SUITES: dict[str, Suite] = {
     "exact": Suite("cstr.solver.bench.exact_suite", "run", "Table 4.5", 200),
@@ -58,6 +63,8 @@ def run_bench(
     tasks_dir: str | Path | None = None,
     progress: Progress | None = None,
     done: Callable[[dict[str, Any]], None] | None = None,
+    solve_max_time: float | None = None,
+    jobs: int = 1,
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Run the suites ``names`` and write ``report.md``, ``report.json`` and plots to ``out``.
 
@@ -71,6 +78,11 @@ def run_bench(
         tasks_dir: the ``tasks/`` folder of the scenario files.
         progress: called as ``progress(suite, done, total)``.
         done: called with each suite's report when it finishes.
+        solve_max_time: time limit (s) of each NLopt run in the joint-space
+            suites (environment, convergence), replacing the tasks' ``max-time``;
+            None: the tasks' own.
+        jobs: suites run side by side in this many worker processes (1: in
+            this process, one after the other). Timings then share the cores.
 
     Returns:
         ``(reports, meta)`` as written to ``report.json``.
@@ -87,6 +99,10 @@ def run_bench(
         raise InputError(f"unknown suite {unknown[0]!r} (suites: {', '.join(SUITES)})")
     if samples is not None and samples < 1:
         raise InputError(f"--samples must be at least 1, got {samples}")
+    if jobs < 1:
+        raise InputError(f"--jobs must be at least 1, got {jobs}")
+    if solve_max_time is not None and not solve_max_time > 0:
+        raise InputError(f"--solve-max-time must be positive, got {solve_max_time}")
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     meta: dict[str, Any] = {
@@ -97,24 +113,126 @@ def run_bench(
         "machine": machine_info(),
         "skipped": [],
     }
+    plans = [
+        _Plan(
+            name,
+            samples if samples is not None else SUITES[name].default_samples,
+            seed,
+            max_seconds,
+            tasks_dir,
+            solve_max_time,
+        )
+        for name in names
+    ]
+    if jobs > 1 and len(plans) > 1:
+        outcomes = _run_parallel(plans, jobs, progress, done)
+        meta["jobs"] = min(jobs, len(plans))
+    else:
+        outcomes = [_run_plan(plan, progress, done) for plan in plans]
     reports = []
-    for name in names:
-        suite = SUITES[name]
-        n = samples if samples is not None else suite.default_samples
-        began = time.perf_counter()
-
-        def step(k: int, total: int, name: str = name) -> None:
-            if progress:
-                progress(name, k, total)
-
-        report = suite.load()(n, seed, on_step=step, max_seconds=max_seconds, tasks_dir=tasks_dir)
-        meta["samples"][name] = n
-        meta["seconds"][name] = time.perf_counter() - began
+    for plan, (report, seconds) in zip(plans, outcomes, strict=True):
+        meta["samples"][plan.name] = plan.samples
+        meta["seconds"][plan.name] = seconds
         reports.append(report)
-        if done:
-            done(report)
+    if solve_max_time is not None:
+        meta["solve_max_time"] = solve_max_time
     _, skipped = write_plots(folder, reports)
     meta["skipped"] += skipped
     write_markdown(folder / "report.md", reports, meta)
     write_json(folder / "report.json", reports, meta)
     return reports, meta
+
+
+class _Plan(NamedTuple):
+    """One suite's run: its name and the arguments of its run function."""
+
+    name: str
+    samples: int
+    seed: int
+    max_seconds: float | None
+    tasks_dir: str | Path | None
+    solve_max_time: float | None
+
+
+def _run_plan(
+    plan: _Plan,
+    progress: Progress | None,
+    done: Callable[[dict[str, Any]], None] | None = None,
+) -> tuple[dict[str, Any], float]:
+    """Run one suite; its report and wall time (s)."""
+    suite = SUITES[plan.name]
+    began = time.perf_counter()
+
+    def step(k: int, total: int) -> None:
+        if progress:
+            progress(plan.name, k, total)
+
+    options: dict[str, Any] = {}
+    if suite.joint_space and plan.solve_max_time is not None:
+        options["solve_max_time"] = plan.solve_max_time
+    report = suite.load()(
+        plan.samples,
+        plan.seed,
+        on_step=step,
+        max_seconds=plan.max_seconds,
+        tasks_dir=plan.tasks_dir,
+        **options,
+    )
+    if done:
+        done(report)
+    return report, time.perf_counter() - began
+
+
+def _worker(plan: _Plan, queue: Any) -> tuple[dict[str, Any], float]:
+    """A worker process's suite run; progress goes through ``queue``."""
+
+    def forward(name: str, k: int, total: int) -> None:
+        queue.put((name, k, total))
+
+    return _run_plan(plan, forward)
+
+
+def _run_parallel(
+    plans: list[_Plan],
+    jobs: int,
+    progress: Progress | None,
+    done: Callable[[dict[str, Any]], None] | None,
+) -> list[tuple[dict[str, Any], float]]:
+    """Run the plans in ``jobs`` worker processes (spawned); results in plan order.
+
+    The longest suites (by default sample count times a rough cost) start
+    first so that the processes finish at about the same time.
+    """
+    import multiprocessing
+    import queue as queues
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    context = multiprocessing.get_context("spawn")
+    manager = context.Manager()
+    channel = manager.Queue()
+    order = sorted(range(len(plans)), key=lambda i: -_COST.get(plans[i].name, 1.0))
+    results: dict[int, tuple[dict[str, Any], float]] = {}
+    try:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            futures = {pool.submit(_worker, plans[i], channel): i for i in order}
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                while True:
+                    try:
+                        name, k, total = channel.get_nowait()
+                    except queues.Empty:
+                        break
+                    if progress:
+                        progress(name, k, total)
+                for future in finished:
+                    results[futures[future]] = future.result()
+                    if done:
+                        done(results[futures[future]][0])
+    finally:
+        manager.shutdown()
+    return [results[i] for i in range(len(plans))]
+
+
+_COST = {"environment": 5.0, "convergence": 3.0, "exact": 2.0, "ik": 1.0, "frameworks": 0.5}
+"""Rough relative wall time of the suites (scheduling order of :func:`_run_parallel`)."""
