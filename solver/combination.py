@@ -438,11 +438,12 @@ def _affine_result(acc: AffineAccumulator) -> TranslationManifold:
     """The manifold of an accumulated intersection: R3, plane, line or point by its rank."""
     if acc.rank == 0:
         return R3()
+    x = (acc.x[0], acc.x[1], acc.x[2])
     if acc.rank == 1:
-        return Plane(acc.point(), acc.normal())
+        return Plane(x, acc.basis[0][0])
     if acc.rank == 2:
-        return Line(acc.point(), acc.free_direction())
-    return Point(acc.point())
+        return Line(x, v3.cross(acc.basis[0][0], acc.basis[1][0]))
+    return Point(x)
 
 
 def intersect_affine(
@@ -735,7 +736,7 @@ def _points_filter_keep(m1: TranslationManifold, m2: TranslationManifold):
 
 def _with_slabs(
     acc: AffineAccumulator,
-    slabs: list[tuple[int, np.ndarray, float, float]],
+    slabs: list[tuple[int, v3.Vec, float, float]],
     parts: Sequence[Tagged],
     redundant: set[int],
     sources: list[str],
@@ -746,11 +747,11 @@ def _with_slabs(
     contradicting); parallel slabs are merged; a slab squeezed to one value
     becomes an equality. The rest bound a :class:`Polytope`.
     """
-    kept: list[tuple[int, np.ndarray, float, float]] = []
+    kept: list[tuple[int, v3.Vec, float, float]] = []
     for i, n, lo, hi in slabs:
         name = parts[i].source
         for j, (k, n2, lo2, hi2) in enumerate(kept):
-            c = float(n @ n2)
+            c = v3.dot(n, n2)
             if abs(abs(c) - 1) <= ANGLE_TOL:  # parallel: intersect the intervals along n2
                 a, b = (lo, hi) if c > 0 else (-hi, -lo)
                 new_lo, new_hi = max(lo2, a), min(hi2, b)
@@ -763,23 +764,25 @@ def _with_slabs(
                 kept[j] = (k, n2, new_lo, max(new_lo, new_hi))
                 break
         else:
-            kept.append((i, np.asarray(n, dtype=float), float(lo), float(hi)))
+            kept.append((i, n, lo, hi))
     open_slabs = []
     for i, n, lo, hi in kept:
         name = parts[i].source
         if hi - lo <= LENGTH_TOL:  # squeezed to a plane
-            status, other = acc.add([(tuple(n.tolist()), (lo + hi) / 2)], name)
+            status, other = acc.add([(n, (lo + hi) / 2)], name)
             if status == "contradicts":
                 raise InconsistentConstraints(other, name, "their positions do not meet")
             continue
         open_slabs.append((i, n, lo, hi))
-    E = np.array([e for e, _ in acc.basis]).reshape(-1, 3)
-    x = acc.point()
+    E = [e for e, _ in acc.basis]
+    x = (acc.x[0], acc.x[1], acc.x[2])
     final_n, final_lo, final_hi = [], [], []
     for i, n, lo, hi in open_slabs:
-        free = n - E.T @ (E @ n) if len(E) else n
-        if np.linalg.norm(free) <= ANGLE_TOL:  # constant on the affine set
-            val = float(n @ x)
+        free = n
+        for e in E:  # n's part along the affine set
+            free = v3.sub(free, v3.scale(v3.dot(e, n), e))
+        if v3.norm(free) <= ANGLE_TOL:  # constant on the affine set
+            val = v3.dot(n, x)
             if not lo - 10 * LENGTH_TOL <= val <= hi + 10 * LENGTH_TOL:
                 raise InconsistentConstraints(
                     acc.basis[-1][1],
@@ -793,7 +796,7 @@ def _with_slabs(
         final_hi.append(hi)
     if not final_n:
         return _affine_result(acc)
-    return Polytope(E, x, np.array(final_n), np.array(final_lo), np.array(final_hi))
+    return Polytope(E, x, final_n, final_lo, final_hi)
 
 
 def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, set[int]]:
@@ -818,15 +821,15 @@ def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, 
     acc = AffineAccumulator()
     sources: list[str] = []
     curved: list[int] = []
-    slabs: list[tuple[int, np.ndarray, float, float]] = []
+    slabs: list[tuple[int, v3.Vec, float, float]] = []
     for i, part in enumerate(parts):
         m = part.item
         if isinstance(m, Polytope):
-            eq = [(tuple(e.tolist()), float(e @ m.p)) for e in m.E]
+            eq = [(e, v3.dot(e, m._p)) for e in m._E]
             status, other = acc.add(eq, part.source) if eq else ("redundant", None)
             if status == "contradicts":
                 raise InconsistentConstraints(other, part.source, "their positions do not meet")
-            slabs += [(i, n, lo, hi) for n, lo, hi in zip(m.N, m.lo, m.hi, strict=True)]
+            slabs += [(i, n, lo, hi) for n, lo, hi in zip(m._N, m._lo, m._hi, strict=True)]
             if status == "reduced":
                 sources.append(part.source)
             continue

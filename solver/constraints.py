@@ -204,8 +204,9 @@ def _offset_plane(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
     lo, hi = bounds(spec, signed=True) if spec.type == "distance" else (0.0, 0.0)
     if lo == hi:
         return Plane(f.point + lo * f.axis, f.axis)
-    off = float(f.axis @ f.point)
-    return Polytope(np.zeros((0, 3)), np.zeros(3), f.axis[None], [lo + off], [hi + off])
+    (nx, ny, nz), (px, py, pz) = f.axis.tolist(), f.point.tolist()
+    off = nx * px + ny * py + nz * pz
+    return Polytope((), (0.0, 0.0, 0.0), [(nx, ny, nz)], [lo + off], [hi + off])
 
 
 def _around_point(f: Feature, spec: ConstraintSpec) -> TranslationManifold:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from functools import cached_property
 
 import numpy as np
@@ -61,6 +62,17 @@ def _flat(a: np.ndarray) -> np.ndarray:
     return out
 
 
+def _float_rows(a: np.ndarray | Sequence[Vec]) -> list[Vec]:
+    """(k, 3) rows as float tuples."""
+    rows = a.reshape(-1, 3).tolist() if isinstance(a, np.ndarray) else a
+    return [(float(x), float(y), float(z)) for x, y, z in rows]
+
+
+def _float_list(a: np.ndarray | Sequence[float]) -> list[float]:
+    """(m,) values as floats."""
+    return [float(x) for x in (a.reshape(-1).tolist() if isinstance(a, np.ndarray) else a)]
+
+
 def finite_or_none(x: float) -> float | None:
     """JSON-ready bound: the number, or None for an infinite one."""
     return float(x) if math.isfinite(x) else None
@@ -79,29 +91,50 @@ class Polytope(TranslationManifold):
 
     def __init__(
         self,
-        eq_normals: np.ndarray,
-        point: np.ndarray,
-        slab_normals: np.ndarray,
-        lo: np.ndarray,
-        hi: np.ndarray,
+        eq_normals: np.ndarray | Sequence[Vec],
+        point: np.ndarray | Vec,
+        slab_normals: np.ndarray | Sequence[Vec],
+        lo: np.ndarray | Sequence[float],
+        hi: np.ndarray | Sequence[float],
     ) -> None:
-        E = _rows(eq_normals)
-        self.E = E
-        self._E = [tuple(e) for e in E.tolist()]
+        # floats first; the arrays (E, N, lo, hi, p) are built on first use, since the
+        # exact solver's single-pose path only needs the floats
+        self._E = _float_rows(eq_normals)
         p = _floats(point)
         x = [0.0, 0.0, 0.0]
         for e in self._E:  # E^T E p: the affine set's point closest to the origin
             d = e[0] * p[0] + e[1] * p[1] + e[2] * p[2]
             x = [x[0] + d * e[0], x[1] + d * e[1], x[2] + d * e[2]]
         self._p = (x[0], x[1], x[2])
-        self.p = _vec(self._p)
-        N = _rows(slab_normals)
-        self.N = N
-        self._N = [tuple(n) for n in N.tolist()]
-        self.lo = _flat(lo)
-        self.hi = _flat(hi)
-        self._lo, self._hi = self.lo.tolist(), self.hi.tolist()
-        self.dof = 3 - len(E)
+        self._N = _float_rows(slab_normals)
+        self._lo = _float_list(lo)
+        self._hi = _float_list(hi)
+        self.dof = 3 - len(self._E)
+
+    @cached_property
+    def E(self) -> np.ndarray:  # noqa: N802 (the established attribute name)
+        """(k, 3) read-only orthonormal equality rows."""
+        return _rows(self._E)
+
+    @cached_property
+    def N(self) -> np.ndarray:  # noqa: N802
+        """(m, 3) read-only unit slab normals."""
+        return _rows(self._N)
+
+    @cached_property
+    def lo(self) -> np.ndarray:
+        """(m,) read-only lower bounds."""
+        return _flat(self._lo)
+
+    @cached_property
+    def hi(self) -> np.ndarray:
+        """(m,) read-only upper bounds."""
+        return _flat(self._hi)
+
+    @cached_property
+    def p(self) -> np.ndarray:
+        """(3,) read-only point of the affine set closest to the origin."""
+        return _vec(self._p)
 
     @cached_property
     def name(self) -> str:  # type: ignore[override]
@@ -238,9 +271,15 @@ class Polytope(TranslationManifold):
         """The polytope moved by ``v`` (bounds shifted along each normal)."""
         w = _floats(v)
         p = self._p
-        shift = np.array([n[0] * w[0] + n[1] * w[1] + n[2] * w[2] for n in self._N])
+        shift = [n[0] * w[0] + n[1] * w[1] + n[2] * w[2] for n in self._N]
         moved = (p[0] + w[0], p[1] + w[1], p[2] + w[2])
-        return Polytope(self.E, moved, self.N, self.lo + shift, self.hi + shift)
+        return Polytope(
+            self._E,
+            moved,
+            self._N,
+            [a + s for a, s in zip(self._lo, shift, strict=True)],
+            [b + s for b, s in zip(self._hi, shift, strict=True)],
+        )
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """A point of the affine set from free coordinates ``s`` (N, dof), projected inside."""
