@@ -53,7 +53,8 @@ def test_random_reachable_poses(robot):
     """>= 99% of FK poses of random configurations solved to 1e-6 m / 1e-6 rad in limits."""
     rng = np.random.default_rng(20261213)
     frame = robot.flanges[0]
-    solver = IKSolver(robot.model, frame, robot.lower, robot.upper)
+    # the numerical solver alone (the closed forms are tested in tests/test_analytic_ik.py)
+    solver = IKSolver(robot.model, frame, robot.lower, robot.upper, analytic=False)
     targets = robot.random_configuration(rng, SAMPLES)
     seeds = robot.random_configuration(rng, SAMPLES)
     solved = 0

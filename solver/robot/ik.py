@@ -34,6 +34,16 @@ Modes (TRAC-IK's "Speed" and "Distance"):
 
 In both modes revolute joints whose range exceeds a full turn are shifted by
 multiples of 2 pi towards the seed (the same pose, a closer configuration).
+
+Closed form first (thesis Section 4.7.3): when the frame's chain is a UR-type
+6R or an SRS 7R arm (:mod:`cstr.solver.robot.analytic_ik`, found from the
+model's geometry) and the target is a full pose, the closed-form solution
+nearest the seed is returned (``solver="analytic"``, one attempt). When the
+closed form shows that no solution exists within the limits (``certain``),
+the solve ends there without a solution and ``q`` is the seed; otherwise
+(an SRS arm with no arm angle inside the limits, round-off near a
+singularity) the numerical solve above runs as before. ``analytic=False``
+gives the numerical solver alone.
 Joint configurations are vectors of size ``model.nq``; the model must have
 ``nq == nv`` (no continuous or free-flyer joints).
 """
@@ -50,6 +60,7 @@ import numpy as np
 import pinocchio as pin
 
 from cstr.solver.errors import InputError, UnknownFrame
+from cstr.solver.robot.analytic_ik import analytic_ik
 from cstr.solver.robot.ik_targets import PoseTarget, as_target
 
 __all__ = [
@@ -96,8 +107,8 @@ class IKResult(NamedTuple):
         rotation_error: Rotation error of ``q`` (rad).
         time: Wall-clock time of the solve (s).
         attempts: Number of local-solver runs (the seed run and the restarts).
-        solver: The local solver that found ``q`` (``"lm"`` or ``"slsqp"``), or
-            ``""`` without a solution.
+        solver: The solver that found ``q`` (``"analytic"``, ``"lm"`` or ``"slsqp"``),
+            or ``""`` without a solution.
     """
 
     q: np.ndarray
@@ -126,6 +137,11 @@ class IKSolver:
         upper: (n,) upper joint limits; the model's by default.
         position_tolerance: Success tolerance on the position error (m).
         rotation_tolerance: Success tolerance on the rotation error (rad).
+        analytic: Try the closed form first where the chain admits one (module
+            docstring); False: the numerical solver alone.
+
+    Attributes:
+        analytic: The :class:`~cstr.solver.robot.analytic_ik.AnalyticIK` in use, or None.
 
     Raises:
         UnknownFrame: ``frame`` is not a frame of ``model``.
@@ -142,6 +158,7 @@ class IKSolver:
         *,
         position_tolerance: float = DEFAULT_POSITION_TOLERANCE,
         rotation_tolerance: float = DEFAULT_ROTATION_TOLERANCE,
+        analytic: bool = True,
     ) -> None:
         if model.nq != model.nv:
             raise InputError(
@@ -180,6 +197,7 @@ class IKSolver:
         self._opt.set_maxeval(_SLSQP_MAX_EVALUATIONS)
         self._opt.set_ftol_abs(0.0)
         self._opt.set_xtol_abs(1e-14)
+        self.analytic = analytic_ik(model, self.frame_id, lo, hi) if analytic else None
 
     @property
     def dof(self) -> int:
@@ -239,6 +257,20 @@ class IKSolver:
             if isinstance(rng, np.random.Generator)
             else np.random.default_rng(0 if rng is None else rng)
         )
+        if self.analytic is not None and target.position and target.rotation == "full":
+            closed = self.analytic.solve(target.T_world_target, q_seed, limit=1)
+            if closed.q.shape[0] or closed.certain:
+                q_out = closed.q[0] if closed.q.shape[0] else q_seed
+                position_error, rotation_error = target.errors(self._fk(q_out))
+                return IKResult(
+                    q=q_out,
+                    success=bool(closed.q.shape[0]),
+                    position_error=position_error,
+                    rotation_error=rotation_error,
+                    time=time.perf_counter() - t_start,
+                    attempts=1,
+                    solver="analytic" if closed.q.shape[0] else "",
+                )
         deadline = t_start + budget
         residual, p_rows, r_rows = target.residual()
         tol_p2 = self.position_tolerance**2
@@ -476,6 +508,7 @@ def solve_ik(
     max_attempts: int | None = None,
     position_tolerance: float = DEFAULT_POSITION_TOLERANCE,
     rotation_tolerance: float = DEFAULT_ROTATION_TOLERANCE,
+    analytic: bool = True,
 ) -> IKResult:
     """Solve the inverse kinematics of one frame once (builds an :class:`IKSolver`).
 
@@ -493,6 +526,7 @@ def solve_ik(
         max_attempts: Optional cap on the local-solver runs.
         position_tolerance: Success tolerance on the position error (m).
         rotation_tolerance: Success tolerance on the rotation error (rad).
+        analytic: Try the closed form first where the chain admits one.
 
     Returns:
         The :class:`IKResult`.
@@ -508,5 +542,6 @@ def solve_ik(
         upper,
         position_tolerance=position_tolerance,
         rotation_tolerance=rotation_tolerance,
+        analytic=analytic,
     )
     return solver.solve(target, seed, budget=budget, mode=mode, rng=rng, max_attempts=max_attempts)
