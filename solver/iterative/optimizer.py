@@ -48,7 +48,7 @@ from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.parametrisation import Parametrisation
 from cstr.solver.iterative.reduction import Selection
 
-__all__ = ["Settings", "Run", "optimise", "STOPPED_EARLY", "ALGORITHMS"]
+__all__ = ["Settings", "Run", "optimise", "row_tolerances", "STOPPED_EARLY", "ALGORITHMS"]
 
 ALGORITHMS = ("slsqp", "cobyla")
 """Back ends, by their ``solver-params.algorithm`` name."""
@@ -123,6 +123,23 @@ _RESULT_NAMES = {
 }
 
 
+def row_tolerances(
+    model: Model, selection: Selection, constraint_tol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """NLopt's tolerances of the selected rows, in the rows' own units (module docstring).
+
+    Returns:
+        ``(eq_tol, ineq_tol)``: (k_eq,) for ``selection.eq`` and (k_ineq,) for
+        ``selection.upper`` then ``selection.lower``.
+    """
+    ctol = _TOL_SHARE * constraint_tol
+    tol_lb, tol_ub = model.tol_lb, model.tol_ub
+    eq = selection.eq
+    eq_tol = ctol * np.minimum(tol_lb[eq], tol_ub[eq])
+    ineq_tol = ctol * np.concatenate([tol_ub[selection.upper], tol_lb[selection.lower]])
+    return eq_tol, ineq_tol
+
+
 def _penalty_row(model: Model, r: int, lb: float, ub: float) -> tuple:
     """``(row, measure, lo, hi, scale)``: the row's bounds in m or rad, for eq. (3.9)."""
     block = model.block_of_row(r)
@@ -166,24 +183,19 @@ class _Problem:
     ) -> None:
         self.model = model
         lb, ub = selection.lb, selection.ub
-        ctol = _TOL_SHARE * settings.constraint_tol
-        tol_lb, tol_ub = model.tol_lb, model.tol_ub
         # equalities g_r - lb_r = 0; inequalities s (g_r - bound) <= 0, s = +1 (upper), -1 (lower)
         self.eq = [int(r) for r in selection.eq]
         self.eq_target = [float(lb[r]) for r in self.eq]
-        self.eq_inv_tol = [1.0 / (ctol * min(tol_lb[r], tol_ub[r])) for r in self.eq]
         self.ineq = [int(r) for r in selection.upper] + [int(r) for r in selection.lower]
         self.sign = [1.0] * len(selection.upper) + [-1.0] * len(selection.lower)
         self.offset = [float(ub[r]) for r in selection.upper] + [
             -float(lb[r]) for r in selection.lower
         ]
-        self.ineq_inv_tol = [1.0 / (ctol * tol_ub[r]) for r in selection.upper] + [
-            1.0 / (ctol * tol_lb[r]) for r in selection.lower
-        ]
+        self.eq_tol, self.ineq_tol = row_tolerances(model, selection, settings.constraint_tol)
+        self.eq_inv_tol = (1.0 / self.eq_tol).tolist()
+        self.ineq_inv_tol = (1.0 / self.ineq_tol).tolist()
         self.n_upper = len(selection.upper)
         self._pick_eq, self._pick_ineq = _picker(self.eq), _picker(self.ineq)
-        self.eq_tol = np.array([1.0 / v for v in self.eq_inv_tol])
-        self.ineq_tol = np.array([1.0 / v for v in self.ineq_inv_tol])
         used = [selection.eq, selection.upper, selection.lower]
         used += [] if penalty is None else [penalty]
         self.active = model.active_instances(np.concatenate(used))

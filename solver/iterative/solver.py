@@ -54,6 +54,7 @@ from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.optimizer import STOPPED_EARLY, Run, Settings, optimise
 from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
 from cstr.solver.iterative.reduction import select_rows
+from cstr.solver.iterative.restoration import has_bands, restore
 from cstr.solver.problem import Problem
 from cstr.solver.solution import ConstraintReport, ObjectSolution, Solution
 
@@ -116,10 +117,22 @@ def _attempt(
     stopped = False
     direct = None
     if len(levels) == 1:
-        direct = optimise(model, select_rows(model, everything), x_start, settings)
+        sel = select_rows(model, everything)
+        start, restored = x_start, None
+        if has_bands(sel):  # SLSQP from a feasible point near the start (restoration.py)
+            restored = restore(model, sel, x_start, ctol)
+            start = restored.x if restored.feasible else x_start
+        direct = optimise(model, sel, start, settings)
         done = _finish(model, direct.x, direct.result in STOPPED_EARLY, direct)
         if done.violation.max(initial=0.0) <= ctol:
             return done
+        if direct.result == "STALLED" and restored is None:  # the same, after all
+            restored = restore(model, sel, x_start, ctol)
+            if restored.feasible:
+                run = optimise(model, sel, restored.x, settings)
+                again = _finish(model, run.x, run.result in STOPPED_EARLY, run)
+                if again.violation.max(initial=0.0) <= ctol:
+                    return again
         # unsatisfied: whether that is infeasibility is for the levels' runs below to tell
     lb, ub = model.lb.copy(), model.ub.copy()
     x = x_start
