@@ -17,7 +17,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from cstr.solver.geometry.rotations import perpendicular_basis
+from cstr.solver.geometry import vec3 as v3
 from cstr.solver.geometry.tolerances import ANGLE_TOL, LENGTH_TOL
 
 __all__ = ["AffineAccumulator", "affine_rows"]
@@ -25,19 +25,20 @@ __all__ = ["AffineAccumulator", "affine_rows"]
 Vec = tuple[float, float, float]
 
 
-def affine_rows(kind: str, point: np.ndarray, axis: np.ndarray | None) -> list[tuple[Vec, float]]:
-    """Equations ``n . x = v`` of a ``point``, ``line`` (axis = direction) or ``plane`` (normal)."""
-    p = point.tolist()
+def affine_rows(
+    kind: str, point: np.ndarray | Vec, axis: np.ndarray | Vec | None
+) -> list[tuple[Vec, float]]:
+    """Equations ``n . x = v`` of a ``point``, ``line`` (axis = direction) or ``plane`` (normal).
+
+    ``point`` and ``axis`` are (3,) arrays or float triples; a line's two rows are
+    the normals of ``rotations.perpendicular_basis`` of its direction.
+    """
+    p0, p1, p2 = v3.vec(point)
     if kind == "point":
-        return [((1.0, 0.0, 0.0), p[0]), ((0.0, 1.0, 0.0), p[1]), ((0.0, 0.0, 1.0), p[2])]
-    if kind == "plane":
-        n = axis.tolist()
-        return [(tuple(n), n[0] * p[0] + n[1] * p[1] + n[2] * p[2])]
-    rows = []
-    for b in perpendicular_basis(axis):
-        n = b.tolist()
-        rows.append((tuple(n), n[0] * p[0] + n[1] * p[1] + n[2] * p[2]))
-    return rows
+        return [((1.0, 0.0, 0.0), p0), ((0.0, 1.0, 0.0), p1), ((0.0, 0.0, 1.0), p2)]
+    n = v3.vec(axis)
+    normals = (n,) if kind == "plane" else v3.perpendicular_basis(n)
+    return [(m, m[0] * p0 + m[1] * p1 + m[2] * p2) for m in normals]
 
 
 class AffineAccumulator:
@@ -67,27 +68,32 @@ class AffineAccumulator:
             ``("contradicts", other)`` with the name of the set it contradicts.
         """
         reduced = False
-        x = self.x
+        x0, x1, x2 = self.x
+        basis = self.basis
         for n, v in rows:
-            r = list(n)
-            for e, _ in self.basis:
-                d = r[0] * e[0] + r[1] * e[1] + r[2] * e[2]
-                r[0] -= d * e[0]
-                r[1] -= d * e[1]
-                r[2] -= d * e[2]
-            norm = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-            gap = v - (n[0] * x[0] + n[1] * x[1] + n[2] * x[2])
+            n0, n1, n2 = n
+            gap = v - (n0 * x0 + n1 * x1 + n2 * x2)
+            if len(basis) == 3:  # a point already: every equation is dependent
+                if abs(gap) > 10 * LENGTH_TOL:
+                    return "contradicts", self._closest_source(n)
+                continue
+            r0, r1, r2 = n0, n1, n2
+            for (e0, e1, e2), _ in basis:
+                d = r0 * e0 + r1 * e1 + r2 * e2
+                r0 -= d * e0
+                r1 -= d * e1
+                r2 -= d * e2
+            norm = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
             if norm <= ANGLE_TOL:
                 if abs(gap) > 10 * LENGTH_TOL:
                     return "contradicts", self._closest_source(n)
                 continue
-            e = (r[0] / norm, r[1] / norm, r[2] / norm)
-            ne = n[0] * e[0] + n[1] * e[1] + n[2] * e[2]
-            step = gap / ne
-            x = [x[0] + step * e[0], x[1] + step * e[1], x[2] + step * e[2]]
-            self.basis.append((e, source))
+            e0, e1, e2 = r0 / norm, r1 / norm, r2 / norm
+            step = gap / (n0 * e0 + n1 * e1 + n2 * e2)
+            x0, x1, x2 = x0 + step * e0, x1 + step * e1, x2 + step * e2
+            basis.append(((e0, e1, e2), source))
             reduced = True
-        self.x = x
+        self.x = [x0, x1, x2]
         return ("reduced" if reduced else "redundant"), None
 
     def _closest_source(self, n: Vec) -> str:

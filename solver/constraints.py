@@ -30,9 +30,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from cstr.solver.affine import affine_rows
 from cstr.solver.errors import UnsupportedCombination
 from cstr.solver.geometry.features import Feature
-from cstr.solver.geometry.rotations import angle_between, perpendicular_basis
+from cstr.solver.geometry.rotations import angle_between
 from cstr.solver.manifolds.bounded import Polytope, Shell, ThickCylinder
 from cstr.solver.manifolds.translation import (
     Circle,
@@ -61,13 +62,19 @@ _HALF_PI = np.pi / 2
 
 
 class AffineSet(NamedTuple):
-    """``{x : N x = N point}`` in one frame; ``normals`` N is (k, 3) orthonormal, k in 1..3.
+    """A ``point``, ``line`` (``axis``: direction) or ``plane`` (``axis``: normal) in one frame.
 
-    A point has 3 normals, a line 2, a plane 1.
+    As equations ``n . x = v`` (:meth:`rows`): a point has 3, a line 2, a plane 1;
+    they are built only when asked for (the exact solver needs one set of each pair).
     """
 
+    kind: str
     point: np.ndarray
-    normals: np.ndarray
+    axis: np.ndarray | None = None
+
+    def rows(self) -> list[tuple[tuple[float, float, float], float]]:
+        """The set's equations ``(n, v)`` with orthonormal ``n`` (float triples)."""
+        return affine_rows(self.kind, self.point, self.axis)
 
 
 class RotationPart(NamedTuple):
@@ -131,20 +138,17 @@ class Decomposition(NamedTuple):
 
 Rule = Callable[[Feature, Feature, ConstraintSpec], Decomposition]
 
-_EYE = np.eye(3)
-_EYE.setflags(write=False)
-
 
 def _point_set(p: np.ndarray) -> AffineSet:
-    return AffineSet(p, _EYE)
+    return AffineSet("point", p)
 
 
 def _line_set(p: np.ndarray, a: np.ndarray) -> AffineSet:
-    return AffineSet(p, np.stack(perpendicular_basis(a)))
+    return AffineSet("line", p, a)
 
 
 def _plane_set(p: np.ndarray, n: np.ndarray) -> AffineSet:
-    return AffineSet(p, n[None, :])
+    return AffineSet("plane", p, n)
 
 
 def bounds(spec: ConstraintSpec, signed: bool = False) -> tuple[float, float]:

@@ -156,9 +156,7 @@ def _anchor(sets: Sequence[AffineSet]) -> tuple[np.ndarray, bool]:
     acc = AffineAccumulator()
     shared = True
     for s in sets:
-        p = s.point.tolist()
-        rows = [(tuple(n), n[0] * p[0] + n[1] * p[1] + n[2] * p[2]) for n in s.normals.tolist()]
-        shared &= acc.add(rows, "")[0] != "contradicts"
+        shared &= acc.add(s.rows(), "")[0] != "contradicts"
     return acc.point(), shared
 
 

@@ -28,6 +28,7 @@ __all__ = [
     "matvec",
     "matmul",
     "any_perpendicular",
+    "perpendicular_basis",
     "axis_angle",
     "minimal_rotation",
     "two_vector_pair_rotation",
@@ -119,6 +120,15 @@ def any_perpendicular(v: Vec) -> Vec:
     else:  # cross with e_z
         c = (y, -x, 0.0)
     return unit(c)
+
+
+def perpendicular_basis(n: Vec) -> tuple[Vec, Vec]:
+    """``(n_perp1, n_perp2)`` of ``rotations.perpendicular_basis`` (same rule) for one ``n``."""
+    x, y, z = n
+    n1 = math.sqrt(x * x + y * y + z * z)
+    u = (x / n1, y / n1, z / n1) if n1 > DEGENERATE_NORM else (0.0, 0.0, 0.0)
+    p1 = any_perpendicular(u)
+    return p1, cross(u, p1)
 
 
 def axis_angle(u: Vec, phi: float) -> Mat:

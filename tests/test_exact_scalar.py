@@ -1,0 +1,79 @@
+"""The exact solver's float (single-pose) kernels against the batched numpy code they mirror."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cstr.solver.affine import AffineAccumulator, affine_rows
+from cstr.solver.geometry import vec3 as v3
+from cstr.solver.geometry.rotations import normalize, perpendicular_basis, random_rotations
+from cstr.solver.manifolds.bounded import Polytope
+
+SEEDS = range(10)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_float_perpendicular_basis_is_the_numpy_one(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = rng.normal(size=3) * rng.uniform(0.1, 3.0)
+    p1, p2 = v3.perpendicular_basis(v3.vec(n))
+    q1, q2 = perpendicular_basis(n)
+    np.testing.assert_allclose(p1, q1, atol=1e-15)
+    np.testing.assert_allclose(p2, q2, atol=1e-15)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("kind", ["point", "line", "plane"])
+def test_affine_rows_describe_the_set(seed: int, kind: str) -> None:
+    """Rows are orthonormal, hold at the set's point and vanish along its free directions."""
+    rng = np.random.default_rng(seed)
+    p, a = rng.normal(size=3), normalize(rng.normal(size=3))
+    rows = affine_rows(kind, p, None if kind == "point" else a)
+    N = np.array([n for n, _ in rows])
+    v = np.array([c for _, c in rows])
+    assert len(rows) == {"point": 3, "line": 2, "plane": 1}[kind]
+    np.testing.assert_allclose(N @ N.T, np.eye(len(rows)), atol=1e-12)
+    np.testing.assert_allclose(N @ p, v, atol=1e-12)
+    if kind == "line":
+        np.testing.assert_allclose(N @ a, 0.0, atol=1e-12)
+    if kind == "plane":
+        np.testing.assert_allclose(N[0], a, atol=1e-15)
+    # float triples give the same rows as arrays
+    same = affine_rows(kind, v3.vec(p), None if kind == "point" else v3.vec(a))
+    assert same == rows
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_accumulator_of_a_point_checks_further_equations(seed: int) -> None:
+    """Once the intersection is a point, a further equation is redundant or contradicts."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=3)
+    acc = AffineAccumulator()
+    assert acc.add(affine_rows("point", x, None), "p")[0] == "reduced"
+    n = normalize(rng.normal(size=3))
+    assert acc.add([(v3.vec(n), float(n @ x))], "on")[0] == "redundant"
+    assert acc.add([(v3.vec(n), float(n @ x) + 1e-3)], "off") == ("contradicts", "p")
+    np.testing.assert_allclose(acc.point(), x, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_polytope_from_floats_equals_polytope_from_arrays(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    E = np.stack(perpendicular_basis(normalize(rng.normal(size=3))))[:1]
+    N = normalize(random_rotations(1, rng)[0] + 0.3 * rng.normal(size=(3, 3)))[:2]
+    p = rng.normal(size=3)
+    lo = rng.uniform(-1.0, 0.0, 2)
+    hi = lo + rng.uniform(0.1, 1.0, 2)
+    a = Polytope(E, p, N, lo, hi)
+    floats = ([v3.vec(e) for e in E], v3.vec(p), [v3.vec(n) for n in N], lo.tolist(), hi.tolist())
+    b = Polytope(*floats)
+    for name in ("E", "N", "lo", "hi", "p"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert not getattr(b, name).flags.writeable
+    u = rng.normal(size=(50, 3))
+    np.testing.assert_array_equal(a.project(u), b.project(u))
+    v = rng.normal(size=3)
+    moved = b.shifted(v)
+    np.testing.assert_allclose(moved.project(u + v), b.project(u) + v, atol=1e-12)
+    assert a.info() == b.info()
