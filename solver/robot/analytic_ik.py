@@ -216,127 +216,156 @@ def _line_distance(point: np.ndarray, p: np.ndarray, h: np.ndarray) -> float:
 
 
 # ------------------------------------------------------------- subproblems
+# Scalar code on 3-tuples of floats: a solve has at most 8 branches, for which
+# Python floats are several times faster than numpy's per-call overhead.
+
+Vec = tuple[float, float, float]
+Mat = tuple[Vec, Vec, Vec]  # rows
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.einsum("...i,...i->...", a, b)
+def _v(a: np.ndarray) -> Vec:
+    x, y, z = (float(c) for c in a)
+    return (x, y, z)
 
 
-_NEXT = [1, 2, 0]
-_PREV = [2, 0, 1]
+def _dot(a: Vec, b: Vec) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross products of (..., 3) arrays (broadcasting; cheaper than ``np.cross`` on small ones)."""
-    a, b = np.asarray(a), np.asarray(b)
-    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+def _cross(a: Vec, b: Vec) -> Vec:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def _rotate(k: np.ndarray, theta: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """``Rot(k, theta) p`` for a unit axis (3,), angles (N,) and vectors (N, 3) or (3,)."""
-    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
-    kp = _dot(p, k)[..., None]
-    return p * c + _cross(k, p) * s + k * kp * (1.0 - c)
+def _sub(a: Vec, b: Vec) -> Vec:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-def _rotmat(k: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotations about the unit axis ``k`` (3,) by ``theta`` (N,) (Rodrigues)."""
-    K = pin.skew(k)
-    K2 = K @ K
-    c, s = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
-    return np.eye(3) + s * K + (1.0 - c) * K2
+def _add(a: Vec, b: Vec) -> Vec:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
-def _sp1(k: np.ndarray, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Subproblem 1: ``theta`` with ``Rot(k, theta) p`` along ``q`` (in the plane normal to k).
+def _scale(a: Vec, s: float) -> Vec:
+    return (a[0] * s, a[1] * s, a[2] * s)
+
+
+def _unit(a: Vec) -> Vec:
+    return _scale(a, 1.0 / math.sqrt(_dot(a, a)))
+
+
+def _rot(k: Vec, theta: float, p: Vec) -> Vec:
+    """``Rot(k, theta) p`` for a unit axis ``k`` (Rodrigues)."""
+    c, s = math.cos(theta), math.sin(theta)
+    t = _dot(k, p) * (1.0 - c)
+    x = _cross(k, p)
+    return (
+        p[0] * c + x[0] * s + k[0] * t,
+        p[1] * c + x[1] * s + k[1] * t,
+        p[2] * c + x[2] * s + k[2] * t,
+    )
+
+
+def _mv(R: Mat, x: Vec) -> Vec:
+    return (_dot(R[0], x), _dot(R[1], x), _dot(R[2], x))
+
+
+def _mtv(R: Mat, x: Vec) -> Vec:
+    """``R^T x``."""
+    a, b, c = R
+    return (
+        a[0] * x[0] + b[0] * x[1] + c[0] * x[2],
+        a[1] * x[0] + b[1] * x[1] + c[1] * x[2],
+        a[2] * x[0] + b[2] * x[1] + c[2] * x[2],
+    )
+
+
+def _mat_rot(k: Vec, theta: float) -> Mat:
+    """The rotation matrix about ``k`` by ``theta`` (rows)."""
+    cols = (_rot(k, theta, (1.0, 0.0, 0.0)), _rot(k, theta, (0.0, 1.0, 0.0)))
+    cols += (_cross(cols[0], cols[1]),)
+    return tuple(zip(*cols, strict=True))  # type: ignore[return-value]
+
+
+def _mtm(A: Mat, B: Mat) -> Mat:
+    """``A^T B``."""
+    cols = tuple(_mtv(A, c) for c in zip(*B, strict=True))
+    return tuple(zip(*cols, strict=True))  # type: ignore[return-value]
+
+
+def _normal(k: Vec) -> Vec:
+    """A unit vector normal to the unit ``k``."""
+    w = _cross(k, (1.0, 0.0, 0.0))
+    if _dot(w, w) < 0.25:
+        w = _cross(k, (0.0, 1.0, 0.0))
+    return _unit(w)
+
+
+def _sp1(k: Vec, p: Vec, q: Vec) -> tuple[float, bool]:
+    """Subproblem 1: ``theta`` with ``Rot(k, theta) p`` along ``q`` in the plane normal to ``k``.
 
     Returns:
-        ``(theta (N,), degenerate (N,))``: degenerate where ``p`` lies on the axis.
+        ``(theta, degenerate)``: degenerate when ``p`` or ``q`` lies on the axis.
     """
-    kp, kq = _dot(p, k), _dot(q, k)
+    kp, kq = _dot(k, p), _dot(k, q)
     y = _dot(_cross(p, q), k)
     x = _dot(p, q) - kp * kq
-    perp2 = _dot(p, p) - kp * kp
-    return np.arctan2(y, x), perp2 <= _DEGENERATE**2
+    small = _DEGENERATE**2
+    degenerate = _dot(p, p) - kp * kp <= small or _dot(q, q) - kq * kq <= small
+    return math.atan2(y, x), degenerate
 
 
-def _sp4(
-    h: np.ndarray, k: np.ndarray, p: np.ndarray, d: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Subproblem 4: ``h . Rot(k, theta) p = d`` (``h``, ``p`` (N, 3) or (3,), ``d`` (N,)).
+def _sp4(h: Vec, k: Vec, p: Vec, d: float) -> tuple[tuple[float, ...], bool]:
+    """Subproblem 4: the roots ``theta`` of ``h . Rot(k, theta) p = d``.
 
     Returns:
-        ``(theta (N, 2), valid (N,), marginal (N,), degenerate (N,))``: the two
-        roots, whether they exist, whether the equation was within the round-off
-        margin of losing or gaining roots, and whether it does not depend on
-        ``theta`` (amplitude zero; no roots returned).
+        ``(roots, marginal)``: zero or two roots (equal at a tangency); marginal
+        when round-off could change their number or the equation does not
+        depend on ``theta``.
     """
-    kp = _dot(p, k)
+    kp = _dot(k, p)
     hk = _dot(h, k)
     A = _dot(h, p) - kp * hk
     B = _dot(h, _cross(k, p))
     C = d - kp * hk
-    r = np.hypot(A, B)
-    degenerate = r <= _DEGENERATE
-    x = C / np.where(degenerate, 1.0, r)
-    valid = (np.abs(x) <= 1.0 + _CLIP) & ~degenerate
-    marginal = (np.abs(np.abs(x) - 1.0) <= _MARGINAL) | degenerate
-    phi = np.arctan2(B, A)
-    a = np.arccos(np.clip(x, -1.0, 1.0))
-    return np.stack([phi + a, phi - a], axis=-1), valid, marginal, degenerate
-
-
-def _wrap(theta: np.ndarray) -> np.ndarray:
-    """Angles mapped into (-pi, pi]."""
-    return np.pi - np.mod(np.pi - theta, _TWO_PI)
+    r = math.hypot(A, B)
+    if r <= _DEGENERATE:
+        return (), True
+    x = C / r
+    marginal = abs(abs(x) - 1.0) <= _MARGINAL
+    if abs(x) > 1.0 + _CLIP:
+        return (), marginal
+    phi = math.atan2(B, A)
+    a = math.acos(max(-1.0, min(1.0, x)))
+    return (phi + a, phi - a), marginal
 
 
 def _split_rotation(
-    h1: np.ndarray, h2: np.ndarray, h3: np.ndarray, R: np.ndarray, q1_free: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``Rot(h1, a) Rot(h2, b) Rot(h3, c) = R`` for (N, 3, 3) rotations: two branches each.
+    h1: Vec, h2: Vec, h3: Vec, R: Mat, a_free: float
+) -> tuple[list[tuple[float, float, float]], bool]:
+    """The angles of ``Rot(h1, a) Rot(h2, b) Rot(h3, c) = R``: up to two triples.
 
-    ``q1_free`` (N,) is used for ``a`` where the first and third axes line up
-    (the sum ``a + c`` is then all that is defined).
+    ``a_free`` is used for ``a`` where the first and third axes line up (only
+    ``a + c`` is then defined).
 
     Returns:
-        ``(a, b, c, valid, marginal)``, each (2N,), the branches of ``b`` stacked
-        as ``[all N first roots, all N second roots]``.
+        ``(triples, marginal)``.
     """
-    N = R.shape[0]
-    d = _dot(h1, R @ h3)
-    b2, valid, marginal, _ = _sp4(h1, h2, h3, d)
-    b = np.concatenate([b2[:, 0], b2[:, 1]])
-    RR = np.concatenate([R, R])
-    valid = np.concatenate([valid, valid])
-    marginal = np.concatenate([marginal, marginal])
-    v = _rotate(h2, b, h3)  # Rot(h2, b) h3, which Rot(h1, a) takes to R h3
-    a, degenerate = _sp1(h1, v, RR @ h3)
-    a = np.where(degenerate, np.concatenate([q1_free, q1_free]), a)
-    # c from the rest: Rot(h3, c) = Rot(h2, -b) Rot(h1, -a) R, applied to a vector normal to h3
-    w = _cross(h3, [1.0, 0.0, 0.0])
-    if np.linalg.norm(w) < 0.5:
-        w = _cross(h3, [0.0, 1.0, 0.0])
-    w = w / np.linalg.norm(w)
-    rest = _rotate(h2, -b, _rotate(h1, -a, RR @ w))
-    c, _ = _sp1(h3, np.broadcast_to(w, rest.shape), rest)
-    _ = N
-    return a, b, c, valid, marginal | degenerate
+    Rh3 = _mv(R, h3)
+    bs, marginal = _sp4(h1, h2, h3, _dot(h1, Rh3))
+    w = _normal(h3)
+    Rw = _mv(R, w)
+    out = []
+    for b in bs:
+        a, degenerate = _sp1(h1, _rot(h2, b, h3), Rh3)
+        if degenerate:
+            a, marginal = a_free, True
+        c, _ = _sp1(h3, w, _rot(h2, -b, _rot(h1, -a, Rw)))
+        out.append((a, b, c))
+    return out, marginal
 
 
-def _screw(h: np.ndarray, p: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) rigid motions: rotation by ``theta`` (N,) about the line (p, h)."""
-    R = _rotmat(h, theta)
-    T = np.zeros((theta.size, 4, 4))
-    T[:, :3, :3] = R
-    T[:, :3, 3] = p - R @ p
-    T[:, 3, 3] = 1.0
-    return T
-
-
-def _apply(T: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Points ``x`` (N, 3) or (3,) moved by (N, 4, 4) or (4, 4) motions."""
-    return (T[..., :3, :3] @ x[..., None])[..., 0] + T[..., :3, 3]
+def _wrap(theta: float) -> float:
+    """``theta`` mapped into (-pi, pi]."""
+    return math.pi - (math.pi - theta) % _TWO_PI
 
 
 # ----------------------------------------------------------------- solvers
@@ -369,7 +398,13 @@ class AnalyticIK:
         self.upper = upper
         self._T_ref_inv = np.linalg.inv(geometry.T_ref)
         j = geometry.joints
-        self._lo, self._hi = lower[j], upper[j]
+        self._lo = [float(x) for x in lower[j]]
+        self._hi = [float(x) for x in upper[j]]
+        self._h = [_v(a) for a in geometry.axes]
+        self._p = [_v(p) for p in geometry.points]
+        locked = upper <= lower
+        self._locked = locked
+        self._lock_values = lower[locked]
 
     def solve(
         self, T_world_frame: np.ndarray, seed: np.ndarray, limit: int | None = None
@@ -377,8 +412,8 @@ class AnalyticIK:
         """The closed-form solutions for a full frame pose within the limits.
 
         ``"ur6"`` returns every solution; ``"srs7"`` those at the seed's arm
-        angle, or, when none of them is within the limits, at the first of
-        :data:`_ARM_ANGLES` arm angles around the circle (nearest first) that has one.
+        angle, or, when none of them is within the limits, those at the first
+        of 35 other arm angles around the circle (nearest first) that has one.
 
         Args:
             T_world_frame: (4, 4) target pose of the frame in the world (m).
@@ -394,49 +429,64 @@ class AnalyticIK:
 
     # shared steps ----------------------------------------------------------
 
+    def _target(self, T_world_frame: np.ndarray) -> tuple[Mat, Vec]:
+        """``G = T T_ref^-1`` (the product of the joint motions) as rows and translation."""
+        G = (np.asarray(T_world_frame, dtype=float) @ self._T_ref_inv).tolist()
+        RG = (tuple(G[0][:3]), tuple(G[1][:3]), tuple(G[2][:3]))
+        return RG, (G[0][3], G[1][3], G[2][3])  # type: ignore[return-value]
+
+    def _into_limits(self, q: list[float], seed: list[float]) -> list[float] | None:
+        """Each angle's 2 pi representative within the limits nearest the seed, or None."""
+        out = []
+        for t, s, lo, hi in zip(q, seed, self._lo, self._hi, strict=True):
+            t = t + _TWO_PI * round((s - t) / _TWO_PI)
+            if not lo - 1e-12 <= t <= hi + 1e-12:
+                step = _TWO_PI if t < s else -_TWO_PI  # the other side of the seed first
+                for c in (t + step, t - step, t + 2 * step, t - 2 * step):
+                    if lo - 1e-12 <= c <= hi + 1e-12:
+                        t = c
+                        break
+                else:
+                    return None
+            out.append(min(max(t, lo), hi))
+        return out
+
     def _finish(
         self,
-        Q: np.ndarray,
-        ok: np.ndarray,
+        branches: list[list[float]],
         seed: np.ndarray,
         T: np.ndarray,
         certain: bool,
         limit: int | None = None,
     ) -> AnalyticSolutions:
-        """Map chain angles (N, m) into the limits, order by distance, verify by FK.
+        """Map chain angles into the limits, order by distance to the seed, verify by FK.
 
         At most ``limit`` solutions are verified and returned (all by default).
         """
         g = self.geometry
         base = np.array(seed, dtype=float)
-        locked = self.upper <= self.lower
-        base[locked] = self.lower[locked]
-        Q = Q[ok]
-        cand = np.repeat(base[None], Q.shape[0], axis=0)
-        cand[:, g.joints] = Q
-        if Q.size == 0:
-            return AnalyticSolutions(np.empty((0, base.size)), certain, cand)
-        s = base[g.joints]
-        shifted = Q[None] + _WRAPS[:, None, None]  # (5, N, m)
-        inside = (shifted >= self._lo - 1e-12) & (shifted <= self._hi + 1e-12)
-        distance = np.where(inside, np.abs(shifted - s), np.inf)
-        pick = np.argmin(distance, axis=0)  # (N, m)
-        Qs = np.take_along_axis(shifted, pick[None], axis=0)[0]
-        keep = np.all(np.isfinite(np.min(distance, axis=0)), axis=1)
-        Qs = np.clip(Qs[keep], self._lo, self._hi)
-        out = np.repeat(base[None], Qs.shape[0], axis=0)
-        out[:, g.joints] = Qs
-        order = np.argsort(np.sum((Qs - s) ** 2, axis=1), kind="stable")
-        verified = []
-        for q in out[order]:
+        base[self._locked] = self._lock_values
+        s = base[g.joints].tolist()
+        n = base.size
+        cand = np.repeat(base[None], len(branches), axis=0)
+        if branches:
+            cand[:, g.joints] = branches
+        inside = [q for q in (self._into_limits(b, s) for b in branches) if q is not None]
+        inside.sort(key=lambda q: sum((a - b) ** 2 for a, b in zip(q, s, strict=True)))
+        verified: list[np.ndarray] = []
+        for q in inside:
             if limit is not None and len(verified) >= limit:
                 break
-            if self._verify(q, T):
-                verified.append(q)
+            full = base.copy()
+            full[g.joints] = q
+            if any(np.abs(full - v).max() <= 1e-9 for v in verified):
+                continue  # a branch repeated at a singularity
+            if self._verify(full, T):
+                verified.append(full)
             else:
                 certain = False  # failed FK by round-off: a numerical IK may find it
-        q = np.array(verified) if verified else np.empty((0, base.size))
-        return AnalyticSolutions(_unique(q), certain, cand)
+        q = np.array(verified) if verified else np.empty((0, n))
+        return AnalyticSolutions(q, certain, cand)
 
     def _verify(self, q: np.ndarray, T: np.ndarray) -> bool:
         pin.framesForwardKinematics(self.model, self.data, q)
@@ -448,17 +498,6 @@ class AnalyticIK:
         return float(phi @ phi) <= VERIFY_TOLERANCE**2
 
 
-def _unique(q: np.ndarray) -> np.ndarray:
-    """Rows of ``q`` without repeats (branches that coincide at a singularity)."""
-    if q.shape[0] < 2:
-        return q
-    keep = [0]
-    for i in range(1, q.shape[0]):
-        if all(np.abs(q[i] - q[j]).max() > 1e-9 for j in keep):
-            keep.append(i)
-    return q[keep]
-
-
 class _UR6(AnalyticIK):
     """UR-type 6R arm: axes 2-4 parallel, axes 5 and 6 meeting."""
 
@@ -467,70 +506,56 @@ class _UR6(AnalyticIK):
     def __init__(self, model, frame_id, geometry, lower, upper, wrist: np.ndarray) -> None:
         super().__init__(model, frame_id, geometry, lower, upper)
         h = geometry.axes
-        self._u = h[1]
-        self._signs = np.sign(h[1:4] @ h[1])  # the parallel axes, each along +u or -u
-        self._W = wrist
+        self._signs = [float(x) for x in np.sign(h[1:4] @ h[1])]  # each along +u or -u
+        self._W = _v(wrist)
+        self._x = _normal(self._h[1])
 
     def solve(self, T_world_frame, seed, limit=None) -> AnalyticSolutions:  # noqa: D102
         T = np.asarray(T_world_frame, dtype=float)
-        g = self.geometry
-        h, P = g.axes, g.points
-        u, W = self._u, self._W
-        s_seed = np.asarray(seed, dtype=float)[g.joints]
-        G = T @ self._T_ref_inv  # exp(xi_1 q_1) ... exp(xi_6 q_6)
-        RG = G[:3, :3]
-        W_d = RG @ W + G[:3, 3]
+        seed = np.asarray(seed, dtype=float)
+        h, P, W = self._h, self._p, self._W
+        u, x = h[1], self._x
+        q6_free = float(seed[self.geometry.joints[5]])
+        RG, tG = self._target(T)
+        W_d = _add(_mv(RG, W), tG)
+        a3 = _sub(P[3], P[2])  # axis-4 point about axis 3
+        b3 = _sub(P[1], P[2])  # axis-2 point about axis 3
+        ab = _dot(a3, a3) + _dot(b3, b3)
+        RGh6 = _mv(RG, h[5])
+        s2, s3, s4 = self._signs
         # joint 1: u . (e1^-1 W_d) = u . W (joints 2-4 keep u-coordinates, 5-6 keep W)
-        q1, ok1, m1, _ = _sp4(u, -h[0], (W_d - P[0])[None], np.array([u @ (W - P[0])]))
-        q1 = q1[0]  # (2,)
-        ok = np.repeat(ok1, 2)
-        marginal = bool(m1[0])
-        R1 = _rotmat(h[0], q1)  # (2, 3, 3)
-        # joint 5: u^T R1^T RG h6 = u^T R5 h6
-        d5 = _dot(u, np.einsum("nji,j->ni", R1, RG @ h[5]))
-        q5, ok5, m5, _ = _sp4(u, h[4], h[5], d5)
-        marginal |= bool(np.any(m5))
-        q1 = np.repeat(q1, 2)
-        R1 = np.repeat(R1, 2, axis=0)
-        q5 = q5.reshape(-1)
-        ok = np.repeat(ok & ok5, 2)
-        R5 = _rotmat(h[4], q5)
-        # joint 6: Rot(h6, q6) RG^T R1 u = R5^T u
-        v = np.einsum("ji,njk,k->ni", RG, R1, u)
-        w = np.einsum("nji,j->ni", R5, u)
-        q6, deg6 = _sp1(h[5], v, w)
-        q6 = np.where(deg6, s_seed[5], q6)
-        marginal |= bool(np.any(deg6 & ok))
-        R6 = _rotmat(h[5], q6)
-        # sum of the parallel rotations: Rot(u, t) = R1^T RG R6^T R5^T
-        R234 = np.transpose(R1, (0, 2, 1)) @ RG @ np.transpose(R6, (0, 2, 1)) @ np.transpose(
-            R5, (0, 2, 1)
-        )
-        x = _cross(u, [1.0, 0.0, 0.0])
-        if np.linalg.norm(x) < 0.5:
-            x = _cross(u, [0.0, 1.0, 0.0])
-        x /= np.linalg.norm(x)
-        t234, _ = _sp1(u, np.broadcast_to(x, (q1.size, 3)), R234 @ x)
-        # a point of axis 4 after joints 2 and 3: e2 e3 p4 = e1^-1 G e6^-1 e5^-1 p4
-        E = _screw(h[0], P[0], -q1) @ G @ _screw(h[5], P[5], -q6) @ _screw(h[4], P[4], -q5)
-        p4_d = _apply(E, P[3])  # (4, 3)
-        # joint 3: |e3 p4 - p2| = |p4_d - p2| (distance subproblem about axis 3)
-        a = P[3] - P[2]
-        b = P[1] - P[2]
-        delta2 = _dot(p4_d - P[1], p4_d - P[1])
-        q3, ok3, m3, _ = _sp4(b, h[2], a, 0.5 * (a @ a + b @ b - delta2))
-        marginal |= bool(np.any(m3 & ok))
-        rep = np.repeat
-        q1, q5, q6, t234, p4_d = (rep(x_, 2, axis=0) for x_ in (q1, q5, q6, t234, p4_d))
-        ok = rep(ok & ok3, 2)
-        q3 = q3.reshape(-1)
-        # joint 2: Rot(h2, q2) (e3 p4 - p2) = p4_d - p2
-        e3p4 = P[2] + _rotate(h[2], q3, a)
-        q2, _ = _sp1(h[1], e3p4 - P[1], p4_d - P[1])
-        sg = self._signs
-        q4 = (t234 - sg[0] * q2 - sg[1] * q3) / sg[2]
-        Q = _wrap(np.stack([q1, q2, q3, q4, q5, q6], axis=1))
-        return self._finish(Q, ok, seed, T, not marginal, limit)
+        q1s, marginal = _sp4(u, _scale(h[0], -1.0), _sub(W_d, P[0]), _dot(u, _sub(W, P[0])))
+        branches = []
+        for q1 in q1s:
+            R1u = _rot(h[0], q1, u)
+            # joint 5: u^T R1^T RG h6 = u^T R5 h6
+            q5s, m = _sp4(u, h[4], h[5], _dot(R1u, RGh6))
+            marginal |= m
+            v = _mtv(RG, R1u)
+            for q5 in q5s:
+                # joint 6: Rot(h6, q6) RG^T R1 u = R5^T u
+                q6, degenerate = _sp1(h[5], v, _rot(h[4], -q5, u))
+                if degenerate:
+                    q6, marginal = q6_free, True
+                # sum of the parallel rotations: Rot(u, t) = R1^T RG R6^T R5^T
+                y = _rot(h[0], -q1, _mv(RG, _rot(h[5], -q6, _rot(h[4], -q5, x))))
+                t234, _ = _sp1(u, x, y)
+                # a point of axis 4 after joints 2 and 3: e2 e3 p4 = e1^-1 G e6^-1 e5^-1 p4
+                p = _add(P[4], _rot(h[4], -q5, _sub(P[3], P[4])))
+                p = _add(P[5], _rot(h[5], -q6, _sub(p, P[5])))
+                p = _add(_mv(RG, p), tG)
+                p4_d = _add(P[0], _rot(h[0], -q1, _sub(p, P[0])))
+                # joint 3: |e3 p4 - p2| = |p4_d - p2|
+                e = _sub(p4_d, P[1])
+                q3s, m = _sp4(b3, h[2], a3, 0.5 * (ab - _dot(e, e)))
+                marginal |= m
+                for q3 in q3s:
+                    # joint 2: Rot(h2, q2) (e3 p4 - p2) = p4_d - p2
+                    e3p4 = _add(P[2], _rot(h[2], q3, a3))
+                    q2, _ = _sp1(h[1], _sub(e3p4, P[1]), e)
+                    q4 = (t234 - s2 * q2 - s3 * q3) / s4
+                    branches.append([_wrap(q) for q in (q1, q2, q3, q4, q5, q6)])
+        return self._finish(branches, seed, T, not marginal, limit)
 
 
 class _SRS7(AnalyticIK):
@@ -542,20 +567,25 @@ class _SRS7(AnalyticIK):
         self, model, frame_id, geometry, lower, upper, shoulder: np.ndarray, wrist: np.ndarray
     ) -> None:
         super().__init__(model, frame_id, geometry, lower, upper)
-        self._S, self._W = shoulder, wrist
+        self._S, self._W = _v(shoulder), _v(wrist)
         h, P = geometry.axes, geometry.points
         d = shoulder - P[3]
-        self._E = P[3] + (d @ h[3]) * h[3]  # elbow point: the axis-4 point nearest the shoulder
+        self._E = _v(P[3] + (d @ h[3]) * h[3])  # elbow point: the axis-4 point nearest S
 
-    def _frame(self, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _frame(self, b: Vec) -> tuple[Vec, Vec]:
         """A reference direction ``r`` normal to the unit ``b`` and ``b x r`` (psi = 0, pi/2)."""
-        h1 = self.geometry.axes[0]
-        r = h1 - (h1 @ b) * b
-        if np.linalg.norm(r) < 1e-6:
-            h2 = self.geometry.axes[1]
-            r = h2 - (h2 @ b) * b
-        r = r / np.linalg.norm(r)
+        h1 = self._h[0]
+        r = _sub(h1, _scale(b, _dot(h1, b)))
+        if _dot(r, r) < 1e-12:
+            h2 = self._h[1]
+            r = _sub(h2, _scale(b, _dot(h2, b)))
+        r = _unit(r)
         return r, _cross(b, r)
+
+    def _wrist_line(self, T: np.ndarray) -> tuple[Mat, Vec, Vec, float]:
+        RG, tG = self._target(T)
+        bvec = _sub(_add(_mv(RG, self._W), tG), self._S)
+        return RG, tG, bvec, math.sqrt(_dot(bvec, bvec))
 
     def arm_angle(self, q: np.ndarray, T_world_frame: np.ndarray | None = None) -> float:
         """The arm angle (rad) of configuration ``q``.
@@ -567,45 +597,50 @@ class _SRS7(AnalyticIK):
 
         Returns:
             The angle about the shoulder-wrist line of ``q``'s elbow point, from the
-            reference direction (module docstring).
+            reference direction (module docstring); 0 when the wrist is at the shoulder.
         """
         g = self.geometry
         q = np.asarray(q, dtype=float)
-        dq = q[g.joints] - g.q_ref[g.joints]
-        R = np.eye(3)
-        for i in range(3):
-            R = R @ _rotmat(g.axes[i], dq[i : i + 1])[0]
-        elbow = R @ (self._E - self._S)
         if T_world_frame is None:
             pin.framesForwardKinematics(self.model, self.data, q)
             T_world_frame = self.data.oMf[self.frame_id].homogeneous
-        G = np.asarray(T_world_frame, dtype=float) @ self._T_ref_inv
-        b = G[:3, :3] @ self._W + G[:3, 3] - self._S
-        b = b / np.linalg.norm(b)
-        r, s = self._frame(b)
-        return math.atan2(float(elbow @ s), float(elbow @ r))
+        _, _, bvec, blen = self._wrist_line(np.asarray(T_world_frame, dtype=float))
+        if blen < _DEGENERATE:
+            return 0.0
+        return self._psi(q[g.joints].tolist(), _scale(bvec, 1.0 / blen))
+
+    def _psi(self, qc: list[float], b: Vec) -> float:
+        h = self._h
+        elbow = _rot(h[0], qc[0], _rot(h[1], qc[1], _rot(h[2], qc[2], _sub(self._E, self._S))))
+        r, rs = self._frame(b)
+        return math.atan2(_dot(elbow, rs), _dot(elbow, r))
 
     def solve(self, T_world_frame, seed, limit=None) -> AnalyticSolutions:  # noqa: D102
         T = np.asarray(T_world_frame, dtype=float)
         seed = np.asarray(seed, dtype=float)
-        psi = self.arm_angle(seed, T)
-        first = self.solve_arm_angles(T, np.array([psi]), seed, limit)
+        _, _, bvec, blen = self._wrist_line(T)
+        psi = 0.0 if blen < _DEGENERATE else self._psi(
+            seed[self.geometry.joints].tolist(), _scale(bvec, 1.0 / blen)
+        )
+        first = self.solve_arm_angles(T, [psi], seed, limit)
         if first.q.shape[0] or first.certain:
             return first
         step = _TWO_PI / _ARM_ANGLES
-        k = np.arange(1, _ARM_ANGLES // 2 + 1)
-        others = psi + np.stack([k * step, -k * step], axis=1).reshape(-1)[: _ARM_ANGLES - 1]
-        rest = self.solve_arm_angles(T, others, seed, limit, first_group_only=True)
+        others = []
+        for k in range(1, _ARM_ANGLES // 2 + 1):
+            others += [psi + k * step, psi - k * step]
+        others = others[: _ARM_ANGLES - 1]
+        rest = self.solve_arm_angles(T, others, seed, limit, first_only=True)
         return AnalyticSolutions(rest.q, False, np.concatenate([first.candidates, rest.candidates]))
 
     def solve_arm_angles(
         self,
         T_world_frame: np.ndarray,
-        psi: np.ndarray,
+        psi: list[float] | np.ndarray,
         seed: np.ndarray,
         limit: int | None = None,
         *,
-        first_group_only: bool = False,
+        first_only: bool = False,
     ) -> AnalyticSolutions:
         """The closed-form solutions at given arm angles.
 
@@ -614,85 +649,60 @@ class _SRS7(AnalyticIK):
             psi: (a,) arm angles (rad).
             seed: (n,) configuration (as in :meth:`solve`).
             limit: Return at most this many solutions.
-            first_group_only: Stop at the first arm angle (in the order of ``psi``)
-                that has a solution.
+            first_only: Stop at the first arm angle (in the order of ``psi``) that
+                has a solution.
 
         Returns:
-            Up to ``8 a`` solutions; ordered by the arm angle's position in ``psi``
-            first, then by their distance to the seed. ``certain`` is True only when
-            the wrist is out of the elbow's reach (no arm angle has a solution).
+            Up to 8 solutions per arm angle, ordered by the arm angle's position in
+            ``psi`` first, then by their distance to the seed. ``certain`` is True
+            only when the wrist is out of the elbow's reach (no arm angle has a
+            solution).
         """
         T = np.asarray(T_world_frame, dtype=float)
         seed = np.asarray(seed, dtype=float)
-        g = self.geometry
-        h, P = g.axes, g.points
+        n = seed.size
+        h, P = self._h, self._p
         S, W, E0 = self._S, self._W, self._E
-        s_seed = seed[g.joints] - g.q_ref[g.joints]
-        G = T @ self._T_ref_inv
-        RG = G[:3, :3]
-        W_d = RG @ W + G[:3, 3]
-        bvec = W_d - S
-        blen = float(np.linalg.norm(bvec))
+        qs = seed[self.geometry.joints].tolist()
+        RG, _, bvec, blen = self._wrist_line(T)
         # joint 4: |e4 W - S| = |W_d - S|
-        a = W - P[3]
-        c = S - P[3]
-        q4, ok4, m4, _ = _sp4(c, h[3], a[None], np.array([0.5 * (a @ a + c @ c - blen**2)]))
-        if not ok4[0] or blen < _DEGENERATE:
-            n = seed.size
-            return AnalyticSolutions(np.empty((0, n)), not m4[0], np.empty((0, n)))
-        q4 = q4[0]  # (2,)
-        bh = bvec / blen
+        a4, c4 = _sub(W, P[3]), _sub(S, P[3])
+        q4s, m4 = _sp4(c4, h[3], a4, 0.5 * (_dot(a4, a4) + _dot(c4, c4) - blen * blen))
+        if not q4s or blen < _DEGENERATE:
+            return AnalyticSolutions(np.empty((0, n)), not m4, np.empty((0, n)))
+        bh = _scale(bvec, 1.0 / blen)
         r, rs = self._frame(bh)
-        A_vec = P[3] + _rotate(h[3], q4, a) - S  # (2, 3): e4 W - S
-        C_vec = E0 - S  # the elbow point is on axis 4: e4 keeps it
-        npsi = psi.size
-        # frames: x along S->wrist, y the elbow's normal component
-        ax = A_vec / np.linalg.norm(A_vec, axis=1, keepdims=True)
-        cy = C_vec - _dot(C_vec, ax)[:, None] * ax
-        cyn = np.linalg.norm(cy, axis=1)
-        stretched = cyn < 1e-9
-        cy = cy / np.where(stretched, 1.0, cyn)[:, None]
-        F_a = np.stack([ax, cy, _cross(ax, cy)], axis=2)  # (2, 3, 3) columns
-        d = np.cos(psi)[:, None] * r + np.sin(psi)[:, None] * rs  # (a, 3)
-        F_b = np.stack([np.broadcast_to(bh, d.shape), d, _cross(bh, d)], axis=2)  # (a, 3, 3)
-        R123 = F_b[:, None] @ np.transpose(F_a, (0, 2, 1))[None]  # (a, 2, 3, 3)
-        R123 = R123.reshape(-1, 3, 3)
-        q4r = np.tile(q4, npsi)
-        N = R123.shape[0]
-        q1, q2, q3, ok_s, m_s = _split_rotation(h[0], h[1], h[2], R123, np.full(N, s_seed[0]))
-        q4r = np.concatenate([q4r, q4r])
-        R4 = _rotmat(h[3], q4r)
-        R1234 = np.concatenate([R123, R123]) @ R4
-        R567 = np.transpose(R1234, (0, 2, 1)) @ RG
-        q5, q6, q7, ok_w, m_w = _split_rotation(
-            h[4], h[5], h[6], R567, np.full(2 * N, s_seed[4])
-        )
-        Q = np.stack(
-            [
-                np.concatenate([q1, q1]),
-                np.concatenate([q2, q2]),
-                np.concatenate([q3, q3]),
-                np.concatenate([q4r, q4r]),
-                q5,
-                q6,
-                q7,
-            ],
-            axis=1,
-        )
-        ok = np.concatenate([ok_s, ok_s]) & ok_w & ~np.tile(np.repeat(stretched, 1), 4 * npsi)
-        Q = _wrap(Q)
-        # order: arm angle first (rows are [wrist branch][shoulder branch][psi][elbow])
-        psi_index = np.tile(np.repeat(np.arange(npsi), 2), 4)
-        return self._finish_ordered(Q, ok, seed, T, psi_index, limit, first_group_only)
-
-    def _finish_ordered(self, Q, ok, seed, T, group, limit, first_only) -> AnalyticSolutions:
-        """:meth:`_finish` per group (arm angle) in order, concatenated."""
+        C = _sub(E0, S)  # the elbow point is on axis 4: e4 keeps it
+        elbows = []
+        for q4 in q4s:
+            A = _unit(_sub(_add(P[3], _rot(h[3], q4, a4)), S))  # e4 W - S
+            cy = _sub(C, _scale(A, _dot(C, A)))
+            ny = math.sqrt(_dot(cy, cy))
+            if ny < 1e-9:
+                continue  # stretched: the elbow point on the shoulder-wrist line
+            cy = _scale(cy, 1.0 / ny)
+            elbows.append((q4, A, cy, _cross(A, cy), _mat_rot(h[3], q4)))
         parts, cands = [], []
         count = 0
-        for k in range(int(group.max()) + 1):
-            sel = group == k
+        for p in psi:
+            d = _add(_scale(r, math.cos(p)), _scale(rs, math.sin(p)))
+            bd = _cross(bh, d)
+            branches = []
+            for q4, A, cy, az, R4 in elbows:
+                # R123 maps (A, cy, A x cy) to (bh, d, bh x d)
+                R123 = tuple(
+                    tuple(bh[i] * A[j] + d[i] * cy[j] + bd[i] * az[j] for j in range(3))
+                    for i in range(3)
+                )
+                shoulder, _ = _split_rotation(h[0], h[1], h[2], R123, qs[0])
+                R1234 = tuple(zip(*(_mv(R123, c) for c in zip(*R4, strict=True)), strict=True))
+                R567 = _mtm(R1234, RG)
+                wrist, _ = _split_rotation(h[4], h[5], h[6], R567, qs[4])
+                for q1, q2, q3 in shoulder:
+                    for q5, q6, q7 in wrist:
+                        branches.append([_wrap(q) for q in (q1, q2, q3, q4, q5, q6, q7)])
             left = None if limit is None else limit - count
-            res = self._finish(Q[sel], ok[sel], seed, T, False, left)
+            res = self._finish(branches, seed, T, False, left)
             parts.append(res.q)
             cands.append(res.candidates)
             count += res.q.shape[0]
