@@ -41,6 +41,7 @@ from cstr.solver.combination import Tagged, combine_rotations, combine_translati
 from cstr.solver.constraints import AffineSet, TranslationPart, decompose
 from cstr.solver.errors import InconsistentConstraints, UnorderableObjects
 from cstr.solver.geometry import vec3 as v3
+from cstr.solver.geometry.features import Feature
 from cstr.solver.geometry.tolerances import ANGLE_TOL, LENGTH_TOL
 from cstr.solver.manifolds.bounded import Polytope, ThickCylinder
 from cstr.solver.manifolds.mixed import CylinderBandFamily
@@ -189,14 +190,17 @@ def _compile(
     terms: list[Tagged] = []
     term_owner: list[int] = []
     anchor_sets: list[AffineSet] = []
+    pose_rows: dict[int, list[list[float]]] = {}
     for spec in specs:
         is_reversed = spec.constrained_object != object_id
         other = spec.constrained_object if is_reversed else spec.fixed_object
-        T_other = poses[other]
+        rows = pose_rows.get(other)
+        if rows is None:
+            rows = pose_rows[other] = poses[other].tolist()
         if is_reversed:
-            f, c = spec.fixed, spec.constrained.transformed(T_other)
+            f, c = spec.fixed, _moved(spec.constrained, rows)
         else:
-            f, c = spec.fixed.transformed(T_other), spec.constrained
+            f, c = _moved(spec.fixed, rows), spec.constrained
         parts = decompose(spec, f, c)
         if parts.mismatch > LENGTH_TOL:
             raise InconsistentConstraints(
@@ -257,6 +261,37 @@ def _compile(
         family,
         v3.vec(anchor),
     )
+
+
+_IDENTITY_ROWS = np.eye(4).tolist()
+
+
+def _moved(f: Feature, T_rows: list[list[float]]) -> Feature:
+    """``f.transformed(T)`` with ``T`` given as nested lists (4 x 4): floats, one array per vector.
+
+    A feature of an object at the identity pose is returned as it is.
+    """
+    if T_rows == _IDENTITY_ROWS:
+        return f
+    (r0, r1, r2, t0), (r3, r4, r5, t1), (r6, r7, r8, t2), _ = T_rows
+    x, y, z = f.point.tolist()
+    point = np.array(
+        (
+            r0 * x + r1 * y + r2 * z + t0,
+            r3 * x + r4 * y + r5 * z + t1,
+            r6 * x + r7 * y + r8 * z + t2,
+        )
+    )
+    axis = None
+    if f.axis is not None:
+        x, y, z = f.axis.tolist()
+        axis = np.array(
+            (r0 * x + r1 * y + r2 * z, r3 * x + r4 * y + r5 * z, r6 * x + r7 * y + r8 * z)
+        )
+    rotation = None
+    if f.rotation is not None:
+        rotation = np.array(T_rows)[:3, :3] @ f.rotation
+    return Feature(f.kind, point, axis, f.radius, f.height, rotation)
 
 
 def _band_family(terms: Sequence[Tagged], anchor: np.ndarray) -> CylinderBandFamily | None:

@@ -77,3 +77,28 @@ def test_polytope_from_floats_equals_polytope_from_arrays(seed: int) -> None:
     moved = b.shifted(v)
     np.testing.assert_allclose(moved.project(u + v), b.project(u) + v, atol=1e-12)
     assert a.info() == b.info()
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_float_feature_transform_is_transformed(seed: int) -> None:
+    from cstr.solver.exact import _moved
+    from cstr.solver.geometry.features import feature
+    from cstr.solver.geometry.rotations import make_pose
+
+    rng = np.random.default_rng(seed)
+    T = make_pose(random_rotations(1, rng)[0], rng.normal(size=3))
+    feats = [
+        feature("point", rng.normal(size=3)),
+        feature("line", rng.normal(size=3), rng.normal(size=3)),
+        feature("cylinder", rng.normal(size=3), rng.normal(size=3), radius=0.2, height=0.1),
+        feature("frame", transformation=make_pose(random_rotations(1, rng)[0], rng.normal(size=3))),
+    ]
+    for f in feats:
+        want, got = f.transformed(T), _moved(f, T.tolist())
+        assert (got.kind, got.radius, got.height) == (want.kind, want.radius, want.height)
+        for name in ("point", "axis", "rotation"):
+            a, b = getattr(want, name), getattr(got, name)
+            assert (a is None) == (b is None)
+            if a is not None:
+                np.testing.assert_allclose(b, a, atol=1e-14)
+        assert _moved(f, np.eye(4).tolist()) is f

@@ -142,7 +142,7 @@ class Polytope(TranslationManifold):
         return self._name()
 
     def _name(self) -> str:
-        k, m = len(self.E), len(self.N)
+        k, m = len(self._E), len(self._N)
         if k == 2:
             return "LineSegment"
         if k == 1:
@@ -152,12 +152,16 @@ class Polytope(TranslationManifold):
         if m == 2:
             return "InfiniteParallelepiped"
         if m == 3:
-            N = self._N
-            orth = all(
-                abs(sum(a * b for a, b in zip(N[i], N[j], strict=True)) - (i == j)) <= 1e-9
-                for i in range(3)
-                for j in range(3)
+            (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._N
+            gram = (
+                a0 * a0 + a1 * a1 + a2 * a2 - 1.0,
+                b0 * b0 + b1 * b1 + b2 * b2 - 1.0,
+                c0 * c0 + c1 * c1 + c2 * c2 - 1.0,
+                a0 * b0 + a1 * b1 + a2 * b2,
+                a0 * c0 + a1 * c1 + a2 * c2,
+                b0 * c0 + b1 * c1 + b2 * c2,
             )
+            orth = max(abs(g) for g in gram) <= 1e-9
             return "Box" if orth else "Parallelepiped"
         return "Polytope"
 
@@ -337,7 +341,7 @@ class Polytope(TranslationManifold):
         }
 
     def _box_params(self) -> dict[str, object]:
-        m = len(self.N)
+        m = len(self._N)
         lo_f, hi_f = self._lo, self._hi
         if m == 3 and self._orthogonal and all(map(math.isfinite, lo_f + hi_f)):
             mid = [(a + b) / 2 for a, b in zip(lo_f, hi_f, strict=True)]
