@@ -68,6 +68,7 @@ _CLIP = 1e-9  # |cos| up to 1 + this is taken as 1
 _DEGENERATE = 1e-9  # amplitudes below this: the angle is free or undefined
 _WRAPS = np.arange(-2, 3) * _TWO_PI  # 2 pi shifts tried when mapping into the limits
 _ARM_ANGLES = 36  # arm angles tried (evenly around the circle) when the seed's fails
+_ARM_COARSE = 3  # ... every third of them first (a feasible arc is usually wider than 30 deg)
 
 
 class ChainGeometry(NamedTuple):
@@ -413,7 +414,8 @@ class AnalyticIK:
 
         ``"ur6"`` returns every solution; ``"srs7"`` those at the seed's arm
         angle, or, when none of them is within the limits, those at the first
-        of 35 other arm angles around the circle (nearest first) that has one.
+        of 35 other arm angles around the circle (every 30 degrees first, nearest
+        first, then the 10-degree steps between) that has one.
 
         Args:
             T_world_frame: (4, 4) target pose of the frame in the world (m).
@@ -625,12 +627,7 @@ class _SRS7(AnalyticIK):
         first = self.solve_arm_angles(T, [psi], seed, limit)
         if first.q.shape[0] or first.certain:
             return first
-        step = _TWO_PI / _ARM_ANGLES
-        others = []
-        for k in range(1, _ARM_ANGLES // 2 + 1):
-            others += [psi + k * step, psi - k * step]
-        others = others[: _ARM_ANGLES - 1]
-        rest = self.solve_arm_angles(T, others, seed, limit, first_only=True)
+        rest = self.solve_arm_angles(T, _arm_angle_sweep(psi), seed, limit, first_only=True)
         return AnalyticSolutions(rest.q, False, np.concatenate([first.candidates, rest.candidates]))
 
     def solve_arm_angles(
@@ -709,6 +706,15 @@ class _SRS7(AnalyticIK):
             if (limit is not None and count >= limit) or (first_only and count):
                 break
         return AnalyticSolutions(np.concatenate(parts), False, np.concatenate(cands))
+
+
+def _arm_angle_sweep(psi: float) -> list[float]:
+    """The other arm angles to try after ``psi``: a coarse ring nearest first, then the rest."""
+    step = _TWO_PI / _ARM_ANGLES
+    ks = sorted(
+        range(1, _ARM_ANGLES), key=lambda k: (k % _ARM_COARSE != 0, min(k, _ARM_ANGLES - k))
+    )
+    return [psi + (k if k <= _ARM_ANGLES // 2 else k - _ARM_ANGLES) * step for k in ks]
 
 
 def analytic_ik(

@@ -117,7 +117,10 @@ class _IK:
                 self._solvers.pop(next(iter(self._solvers)))
             self._solvers[key] = solver
         self.calls += 1
-        result = solver.solve(T_flange, np.clip(q_r, lo, hi), budget=self.budget, rng=self.rng)
+        # a closed form that finds no solution ends the solve: the caller draws another pose
+        result = solver.solve(
+            T_flange, np.clip(q_r, lo, hi), budget=self.budget, rng=self.rng, fallback=False
+        )
         out = q.copy()
         if result.success:
             out[where] = result.q

@@ -41,9 +41,9 @@ model's geometry) and the target is a full pose, the closed-form solution
 nearest the seed is returned (``solver="analytic"``, one attempt). When the
 closed form shows that no solution exists within the limits (``certain``),
 the solve ends there without a solution and ``q`` is the seed; otherwise
-(an SRS arm with no arm angle inside the limits, round-off near a
-singularity) the numerical solve above runs as before. ``analytic=False``
-gives the numerical solver alone.
+(an SRS arm with no tried arm angle inside the limits, round-off near a
+singularity) the numerical solve above runs as before, unless
+``fallback=False``. ``analytic=False`` gives the numerical solver alone.
 Joint configurations are vectors of size ``model.nq``; the model must have
 ``nq == nv`` (no continuous or free-flyer joints).
 """
@@ -213,6 +213,7 @@ class IKSolver:
         mode: Literal["first", "closest"] = "first",
         rng: np.random.Generator | int | None = None,
         max_attempts: int | None = None,
+        fallback: bool = True,
     ) -> IKResult:
         """Solve ``e(q) = 0`` for a target within the joint limits and the time budget.
 
@@ -226,6 +227,10 @@ class IKSolver:
             max_attempts: Optional cap on the local-solver runs (the solve ends at
                 the cap or the budget, whichever comes first); with a large budget
                 it makes a run independent of the machine's speed.
+            fallback: Whether the numerical solver runs when the closed form found
+                no solution but cannot exclude one (module docstring); False ends
+                the solve there (a caller that draws other targets, like the
+                hybrid seed, saves the budget).
 
         Returns:
             The :class:`IKResult`; ``success`` False when no solution was found, ``q``
@@ -259,7 +264,7 @@ class IKSolver:
         )
         if self.analytic is not None and target.position and target.rotation == "full":
             closed = self.analytic.solve(target.T_world_target, q_seed, limit=1)
-            if closed.q.shape[0] or closed.certain:
+            if closed.q.shape[0] or closed.certain or not fallback:
                 q_out = closed.q[0] if closed.q.shape[0] else q_seed
                 position_error, rotation_error = target.errors(self._fk(q_out))
                 return IKResult(
