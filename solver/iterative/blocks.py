@@ -186,6 +186,9 @@ class Block(ABC):
             side the block reads (the scalar path turns only those).
         measure: how a row maps to metres or radians for the penalty of eq. (3.9):
             ``"linear"`` (``g / scale``) or ``"acos"`` (cosines).
+        curved: whether the rows are lengths from a point or an axis, whose level sets
+            curve around it: a band on them is not convex (its lower bound), and its
+            linearisation far away is poor.
     """
 
     rows: int
@@ -193,6 +196,7 @@ class Block(ABC):
     default_bounds: tuple[tuple[float, ...], tuple[float, ...]]
     reads: tuple[int, int] = (3, 3)
     measure: str = "linear"
+    curved: bool = False
 
     @abstractmethod
     def evaluate(self, f: Side, c: Side) -> BlockRows:
@@ -319,6 +323,7 @@ class _Length(Block):
     rows = 1
     unit = "m"
     default_bounds = ((-_INF,), (_INF,))
+    curved = True
 
     @abstractmethod
     def squared(self, f: Side, c: Side) -> BlockRows:

@@ -145,6 +145,10 @@ class Parametrisation(ABC):
         """Rotation vectors (angle in [0, pi]) of the parametrised rotations: (K, 3)."""
         return matrix_to_rotvec(self.evaluate(rho)[0])
 
+    def canonical(self, rho: list[float]) -> list[float]:
+        """The preferred parameters of the same rotation (plain floats; default: ``rho``)."""
+        return rho
+
     def recentred(self, rho: np.ndarray) -> np.ndarray | None:
         """Other parameters of the same rotations, away from the chart's edge, if needed.
 
@@ -242,6 +246,12 @@ class Quaternion(Parametrisation):
             2.0 * (a3 * ex + b3 * ey + c3 * ez) + k * qw,
         ]
 
+    def canonical(self, rho: list[float]) -> list[float]:
+        """``rho`` rescaled to ``|rho| = 2`` (a unit quaternion)."""
+        x, y, z, w = rho
+        k = _Q_SCALE / math.sqrt(x * x + y * y + z * z + w * w)
+        return [k * x, k * y, k * z, k * w]
+
     def from_rotvec(self, r: np.ndarray) -> np.ndarray:
         """``2 (sin(a/2) axis, cos(a/2))``."""
         angle = np.linalg.norm(r, axis=-1)
@@ -323,6 +333,15 @@ class RotationVector(Parametrisation):
         k = 1.0 - 2.0 * math.pi / math.sqrt(t2)
         e = (k * x, k * y, k * z)
         return e[0] * e[0] + e[1] * e[1] + e[2] * e[2], _cost_gradient(Jw, e)
+
+    def canonical(self, rho: list[float]) -> list[float]:
+        """A vector past a half turn replaced by the shorter one of the same rotation."""
+        x, y, z = rho
+        t2 = x * x + y * y + z * z
+        if t2 <= math.pi * math.pi:
+            return rho
+        k = 1.0 - 2.0 * math.pi / math.sqrt(t2)
+        return [k * x, k * y, k * z]
 
     def from_rotvec(self, r: np.ndarray) -> np.ndarray:
         """The rotation vectors themselves."""

@@ -14,9 +14,10 @@ that is violated. A violated row of a band (both bounds finite) aims at
 ``_INSIDE`` of the band's width inside its bound, a one-sided row at its bound
 plus its own tolerance: aiming at the bound itself makes the band's two sides
 take turns being violated (the active set chatters), and the runs take about
-twice as many steps. After each step, quaternions are rescaled to their
-nominal norm and rotation vectors past a half turn shortened (the same
-rotations).
+twice as many steps. After each step, the rotation parameters are put
+in their canonical form (:meth:`~cstr.solver.iterative.parametrisation.Parametrisation.canonical`:
+quaternions at their nominal norm, rotation vectors no longer than a half turn;
+the same rotations).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.optimizer import row_tolerances
 from cstr.solver.iterative.reduction import Selection
 
-__all__ = ["Restored", "has_bands", "restore"]
+__all__ = ["Restored", "has_curved_bands", "restore"]
 
 _INSIDE = 0.5  # a violated band row aims this share of the band's width inside its bound
 _DAMPING = 1e-2  # mu, relative to the mean of diag(A A^T)
@@ -53,12 +54,15 @@ class Restored(NamedTuple):
     feasible: bool
 
 
-def has_bands(selection: Selection) -> bool:
-    """Whether some selected row has two finite bounds (a band: ``lb < g < ub``).
+def has_curved_bands(model: Model, selection: Selection) -> bool:
+    """Whether some selected row is a band (two finite bounds) on a length.
 
-    The solver restores feasibility before its first SLSQP run on such selections.
+    Such bands (:attr:`~cstr.solver.iterative.blocks.Block.curved`) are what makes
+    SLSQP from far away stall (module docstring), so the solver restores feasibility
+    before its first run on them. Bands on offsets and angles it handles directly.
     """
-    return bool(np.intersect1d(selection.upper, selection.lower).size)
+    both = np.intersect1d(selection.upper, selection.lower)
+    return any(model.block_of_row(int(r)).curved for r in both)
 
 
 def restore(
@@ -80,53 +84,60 @@ def restore(
         The least violating point visited, in units of the rows' tolerances.
     """
     lb, ub = selection.lb, selection.ub
-    eq = selection.eq
-    ineq = np.concatenate([selection.upper, selection.lower]).astype(int)
+    eq = selection.eq.tolist()
+    ineq = selection.upper.tolist() + selection.lower.tolist()
     n_up = len(selection.upper)
-    sign = np.ones(len(ineq))
-    sign[n_up:] = -1.0
-    offset = np.concatenate([ub[selection.upper], -lb[selection.lower]])
+    sign = [1.0] * n_up + [-1.0] * len(selection.lower)
+    offset = ub[selection.upper].tolist() + (-lb[selection.lower]).tolist()
     eq_tol, ineq_tol = row_tolerances(model, selection, constraint_tol)
+    eq_inv = (1.0 / eq_tol).tolist()
+    ineq_inv = (1.0 / ineq_tol).tolist()
     width = ub[ineq] - lb[ineq]
-    margin = np.where(np.isfinite(width), _INSIDE * np.where(np.isfinite(width), width, 0.0),
-                      ineq_tol)
-    target = lb[eq]
-    active = model.active_instances(np.concatenate([eq, ineq]))
-    K, bs = len(model.moving), model.block_size
-    quaternion = model.param.size == 4
-    x = np.array(x_start, dtype=float)
+    band = np.isfinite(width)
+    margin = np.where(band, _INSIDE * np.where(band, width, 0.0), ineq_tol).tolist()
+    target = lb[eq].tolist()
+    rows_ineq = list(zip(ineq, sign, offset, ineq_inv, margin, strict=True))
+    rows_eq = list(zip(eq, target, eq_inv, strict=True))
+    active = model.active_instances(np.concatenate([selection.eq, ineq]))
+    bs, nr = model.block_size, model.param.size
+    canonical = model.param.canonical
+    x = np.array(x_start, dtype=float).tolist()
     best_x, best = x, math.inf
     stale = 0
     evaluations = 0
-    for _ in range(_MAX_STEPS + 1):
-        _, _, G, J = model.evaluate_full(x, True, active)
+    while True:
+        _, _, G, J = model.evaluate_lists(np.array(x), True, active)
         evaluations += 1
-        r_eq = G[eq] - target
-        v = sign * G[ineq] - offset
-        viol = max(
-            float(np.max(np.abs(r_eq) / eq_tol, initial=0.0)),
-            float(np.max(v / ineq_tol, initial=0.0)),
-        )
+        A, r = [], []
+        viol = 0.0
+        for i, t, w in rows_eq:
+            e = G[i] - t
+            viol = max(viol, abs(e) * w)
+            A.append(J[i])
+            r.append(e)
+        for i, s, o, w, m in rows_ineq:
+            v = s * G[i] - o
+            if v > 0.0:
+                viol = max(viol, v * w)
+                A.append(J[i] if s > 0 else [-a for a in J[i]])
+                r.append(v + m)
         if viol < best:
-            best_x = x
             stale = 0 if viol < _PROGRESS * best else stale + 1
-            best = viol
+            best_x, best = x, viol
         else:
             stale += 1
         if viol <= 1.0 or stale >= _PATIENCE or evaluations > _MAX_STEPS:
             break
-        hit = v > 0.0
-        A = np.concatenate([J[eq], sign[hit, None] * J[ineq[hit]]])
-        r = np.concatenate([r_eq, v[hit] + margin[hit]])
-        AA = A @ A.T
-        AA[np.diag_indices_from(AA)] += _DAMPING * max(float(np.trace(AA)) / len(AA), 1e-300)
-        X = (x - A.T @ np.linalg.solve(AA, r)).reshape(K, bs)
-        rho = X[:, 3:]
-        if quaternion:  # the same rotations at the nominal norm |2 q| = 2
-            rho *= model.param.identity()[3] / np.linalg.norm(rho, axis=1)[:, None]
-        else:
-            shorter = model.param.recentred(rho)
-            if shorter is not None:
-                X[:, 3:] = shorter
-        x = X.ravel()
-    return Restored(best_x, evaluations, best <= 1.0)
+        step = _least_norm_step(A, r)
+        x = [a - d for a, d in zip(x, step, strict=True)]
+        for k in range(bs - nr, len(x), bs):  # the same rotations, in canonical parameters
+            x[k : k + nr] = canonical(x[k : k + nr])
+    return Restored(np.array(best_x), evaluations, best <= 1.0)
+
+
+def _least_norm_step(A: list[list[float]], r: list[float]) -> list[float]:
+    """``A^T (A A^T + mu I)^-1 r`` (n,) for rows ``A`` (k, n) and residuals ``r`` (k,)."""
+    a = np.array(A)
+    N = a @ a.T
+    N.flat[:: len(N) + 1] += _DAMPING * max(float(N.trace()) / len(N), 1e-300)
+    return (np.linalg.solve(N, np.array(r)) @ a).tolist()

@@ -54,7 +54,7 @@ from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.optimizer import STOPPED_EARLY, Run, Settings, optimise
 from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
 from cstr.solver.iterative.reduction import select_rows
-from cstr.solver.iterative.restoration import has_bands, restore
+from cstr.solver.iterative.restoration import has_curved_bands, restore
 from cstr.solver.problem import Problem
 from cstr.solver.solution import ConstraintReport, ObjectSolution, Solution
 
@@ -119,7 +119,7 @@ def _attempt(
     if len(levels) == 1:
         sel = select_rows(model, everything)
         start, restored = x_start, None
-        if has_bands(sel):  # SLSQP from a feasible point near the start (restoration.py)
+        if has_curved_bands(model, sel):  # SLSQP from a feasible point near the start
             restored = restore(model, sel, x_start, ctol)
             start = restored.x if restored.feasible else x_start
         direct = optimise(model, sel, start, settings)
