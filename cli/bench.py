@@ -28,6 +28,37 @@ def _print_tables(reports: list[dict[str, Any]]) -> None:
             console.print(f"skipped: {line}", highlight=False)
 
 
+def _max_seconds(values: tuple[str, ...], suites: Any) -> float | dict[str, float] | None:
+    """``--max-time`` values: one number for every suite, or ``SUITE=S`` entries."""
+    if not values:
+        return None
+    every: float | None = None
+    per: dict[str, float] = {}
+    for value in values:
+        name, _, number = value.rpartition("=")
+        try:
+            seconds = float(number)
+        except ValueError:
+            raise click.BadParameter(
+                f"expected S or SUITE=S with S in seconds, got {value!r}", param_hint="'--max-time'"
+            ) from None
+        if not seconds > 0:
+            raise click.BadParameter(f"must be positive, got {value!r}", param_hint="'--max-time'")
+        if not name:
+            every = seconds
+        elif name in suites:
+            per[name] = seconds
+        else:
+            raise click.BadParameter(
+                f"unknown suite {name!r} (suites: {', '.join(suites)})", param_hint="'--max-time'"
+            )
+    if not per:
+        return every
+    if every is not None:
+        per = {name: per.get(name, every) for name in suites}
+    return per
+
+
 @click.command()
 @click.argument("suites", nargs=-1, metavar="[SUITE]...")
 @click.option(
@@ -50,9 +81,10 @@ def _print_tables(reports: list[dict[str, Any]]) -> None:
 @click.option(
     "--max-time",
     "max_time",
-    type=float,
-    default=None,
-    help="Stop sampling a scenario after this many seconds (the report gives the n run).",
+    multiple=True,
+    metavar="[SUITE=]S",
+    help="Stop sampling a scenario after S seconds (the report gives the n run); "
+    "SUITE=S limits that suite only (repeatable).",
 )
 @click.option(
     "--solve-max-time",
@@ -81,7 +113,7 @@ def bench(
     samples: int | None,
     seed: int,
     output: str,
-    max_time: float | None,
+    max_time: tuple[str, ...],
     solve_max_time: float | None,
     jobs: int,
     tasks_dir: str | None,
@@ -127,7 +159,7 @@ def bench(
             output,
             samples=samples,
             seed=seed,
-            max_seconds=max_time,
+            max_seconds=_max_seconds(max_time, SUITES),
             tasks_dir=tasks_dir,
             progress=progress,
             solve_max_time=solve_max_time,

@@ -222,6 +222,19 @@ def test_unknown_suite_exits_2_listing_the_suites() -> None:
         assert name in result.output
 
 
+def test_max_time_per_suite_on_the_command_line(tmp_path: Path) -> None:
+    out = tmp_path / "r"
+    args = ["bench", "frameworks", "--samples", "1", "-o", str(out)]
+    result = CliRunner().invoke(main, [*args, "--max-time", "frameworks=30", "--max-time", "5"])
+    assert result.exit_code == 0, result.output
+    meta = json.loads((out / "report.json").read_text())["meta"]
+    assert meta["max_seconds"]["frameworks"] == 30.0 and meta["max_seconds"]["exact"] == 5.0
+    assert "30 s (frameworks)" in (out / "report.md").read_text()
+    for bad in ("nosuite=3", "exact=soon", "-1"):
+        result = CliRunner().invoke(main, [*args, "--max-time", bad])
+        assert result.exit_code == 2 and "--max-time" in result.output, (bad, result.output)
+
+
 def test_scenario_files_match_thesis_rows(tmp_path: Path) -> None:
     robots = tmp_path / "robots"
     robots.mkdir()

@@ -103,9 +103,16 @@ def write_markdown(
         )
     if meta.get("jobs", 1) > 1:
         out.append(f"- Suites ran in {meta['jobs']} processes side by side")
-    if meta.get("max_seconds") is not None:
+    limit = meta.get("max_seconds")
+    if isinstance(limit, dict) and limit:
         out.append(
-            f"- Sampling of a scenario stopped after {meta['max_seconds']:g} s "
+            "- Sampling of a scenario stopped after "
+            + ", ".join(f"{seconds:g} s ({suite})" for suite, seconds in limit.items())
+            + " (the row's n gives the samples run)"
+        )
+    elif limit is not None and not isinstance(limit, dict):
+        out.append(
+            f"- Sampling of a scenario stopped after {limit:g} s "
             "(the row's n gives the samples run)"
         )
     out.append(

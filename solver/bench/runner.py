@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -59,7 +59,7 @@ def run_bench(
     *,
     samples: int | None = None,
     seed: int = 0,
-    max_seconds: float | None = None,
+    max_seconds: float | Mapping[str, float] | None = None,
     tasks_dir: str | Path | None = None,
     progress: Progress | None = None,
     done: Callable[[dict[str, Any]], None] | None = None,
@@ -74,7 +74,8 @@ def run_bench(
         samples: samples per scenario and solver for every suite; each suite's
             default when None.
         seed: seed of every random draw.
-        max_seconds: stop sampling a scenario after this many seconds (None: never).
+        max_seconds: stop sampling a scenario after this many seconds (None: never);
+            a mapping gives it per suite name (suites not in it: never).
         tasks_dir: the ``tasks/`` folder of the scenario files.
         progress: called as ``progress(suite, done, total)``.
         done: called with each suite's report when it finishes.
@@ -109,7 +110,7 @@ def run_bench(
         "seed": seed,
         "samples": {},
         "seconds": {},
-        "max_seconds": max_seconds,
+        "max_seconds": dict(max_seconds) if isinstance(max_seconds, Mapping) else max_seconds,
         "machine": machine_info(),
         "skipped": [],
     }
@@ -118,7 +119,7 @@ def run_bench(
             name,
             samples if samples is not None else SUITES[name].default_samples,
             seed,
-            max_seconds,
+            max_seconds.get(name) if isinstance(max_seconds, Mapping) else max_seconds,
             tasks_dir,
             solve_max_time,
         )
