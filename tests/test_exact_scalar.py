@@ -102,3 +102,33 @@ def test_float_feature_transform_is_transformed(seed: int) -> None:
             if a is not None:
                 np.testing.assert_allclose(b, a, atol=1e-14)
         assert _moved(f, np.eye(4).tolist()) is f
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_lazy_manifold_arrays_match_their_floats(seed: int) -> None:
+    """Point/Line/Plane/Circle/Sphere/Cylinder build their arrays on first use, read-only."""
+    from cstr.solver.manifolds.translation import R3, Circle, Cylinder, Line, Plane, Point, Sphere
+
+    rng = np.random.default_rng(seed)
+    p, a = rng.normal(size=3), rng.normal(size=3)
+    ms = [
+        Point(p),
+        Line(p, a),
+        Plane(p, a),
+        Circle(p, a, 0.3),
+        Sphere(p, 0.4),
+        Cylinder(p, a, 0.2, 0.5),
+        R3(p),
+    ]
+    u = rng.normal(size=(20, 3))
+    for m in ms:
+        for name in ("p", "a", "n", "origin"):
+            if f"_{name}" in vars(m):
+                arr = getattr(m, name)
+                assert not arr.flags.writeable
+                np.testing.assert_array_equal(arr, getattr(m, f"_{name}"))
+                assert getattr(m, name) is arr  # kept after the first use
+        for x in u[:5]:
+            np.testing.assert_allclose(m.project_point(v3.vec(x)), m.project(x), atol=1e-12)
+        np.testing.assert_allclose(m.project(u), [m.project(x) for x in u], atol=1e-12)
+    assert Plane(p, a).params()["normal"] == normalize(a).tolist()

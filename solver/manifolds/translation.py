@@ -49,6 +49,27 @@ def _vec(v: np.ndarray) -> np.ndarray:
     return out
 
 
+class _LazyArray:
+    """A read-only (3,) array attribute built on first use from the float triple ``source``.
+
+    The exact solver builds many manifolds for one pose and reads only their floats;
+    batch code reads the array, which is then kept in the instance (no descriptor cost).
+    """
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: object, owner: type | None = None) -> np.ndarray:
+        if obj is None:
+            return self  # type: ignore[return-value]
+        out = _vec(getattr(obj, self.source))
+        obj.__dict__[self.name] = out
+        return out
+
+
 def _list(v: np.ndarray) -> list[float]:
     return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
 
@@ -177,8 +198,10 @@ class R3(TranslationManifold):
     name = "R3"
     dof = 3
 
+    origin = _LazyArray("_origin")
+
     def __init__(self, origin: np.ndarray | None = None) -> None:
-        self.origin = _vec(np.zeros(3) if origin is None else origin)
+        self._origin = (0.0, 0.0, 0.0) if origin is None else _floats(origin)
 
     def tangent(self, u: np.ndarray) -> np.ndarray:
         """Every direction."""
@@ -211,9 +234,10 @@ class Point(TranslationManifold):
     name = "Point"
     dof = 0
 
+    p = _LazyArray("_p")
+
     def __init__(self, p: np.ndarray) -> None:
         self._p = _floats(p)
-        self.p = _vec(self._p)
 
     def tangent(self, u: np.ndarray) -> np.ndarray:
         """No direction."""
@@ -244,7 +268,7 @@ class Point(TranslationManifold):
 
     def params(self) -> dict[str, object]:
         """The point."""
-        return {"point": _list(self.p)}
+        return {"point": list(self._p)}
 
 
 class Line(TranslationManifold):
@@ -252,6 +276,8 @@ class Line(TranslationManifold):
 
     name = "Line"
     dof = 1
+    a = _LazyArray("_a")
+    p = _LazyArray("_p")
 
     def __init__(self, p: np.ndarray, a: np.ndarray) -> None:
         a = _unit(_floats(a))
@@ -259,8 +285,6 @@ class Line(TranslationManifold):
         s = p[0] * a[0] + p[1] * a[1] + p[2] * a[2]
         self._a = a
         self._p = (p[0] - s * a[0], p[1] - s * a[1], p[2] - s * a[2])  # closest to the origin
-        self.a = _vec(a)
-        self.p = _vec(self._p)
 
     def tangent(self, u: np.ndarray) -> np.ndarray:
         """The line's direction."""
@@ -292,7 +316,7 @@ class Line(TranslationManifold):
 
     def params(self) -> dict[str, object]:
         """Point and direction."""
-        return {"point": _list(self.p), "direction": _list(self.a)}
+        return {"point": list(self._p), "direction": list(self._a)}
 
 
 class Plane(TranslationManifold):
@@ -300,14 +324,15 @@ class Plane(TranslationManifold):
 
     name = "Plane"
     dof = 2
+    n = _LazyArray("_n")
+    p = _LazyArray("_p")
 
     def __init__(self, p: np.ndarray, n: np.ndarray) -> None:
         n = _unit(_floats(n))
         p = _floats(p)
         d = p[0] * n[0] + p[1] * n[1] + p[2] * n[2]
         self._n, self._d = n, d
-        self.n = _vec(n)
-        self.p = _vec((d * n[0], d * n[1], d * n[2]))  # the point closest to the origin
+        self._p = (d * n[0], d * n[1], d * n[2])  # the point closest to the origin
 
     @property
     def axis(self) -> np.ndarray:
@@ -350,7 +375,7 @@ class Plane(TranslationManifold):
 
     def params(self) -> dict[str, object]:
         """Point and normal."""
-        return {"point": _list(self.p), "normal": _list(self.n)}
+        return {"point": list(self._p), "normal": list(self._n)}
 
 
 class Circle(TranslationManifold):
@@ -358,11 +383,11 @@ class Circle(TranslationManifold):
 
     name = "Circle"
     dof = 1
+    p = _LazyArray("_p")
+    n = _LazyArray("_n")
 
     def __init__(self, p: np.ndarray, n: np.ndarray, r: float) -> None:
         self._p, self._n = _floats(p), _unit(_floats(n))
-        self.p = _vec(self._p)
-        self.n = _vec(self._n)
         self.r = float(r)
 
     @property
@@ -412,7 +437,7 @@ class Circle(TranslationManifold):
 
     def params(self) -> dict[str, object]:
         """Centre, normal and radius."""
-        return {"point": _list(self.p), "normal": _list(self.n), "radius": self.r}
+        return {"point": list(self._p), "normal": list(self._n), "radius": self.r}
 
 
 class Sphere(TranslationManifold):
@@ -420,10 +445,10 @@ class Sphere(TranslationManifold):
 
     name = "Sphere"
     dof = 2
+    p = _LazyArray("_p")
 
     def __init__(self, p: np.ndarray, r: float) -> None:
         self._p = _floats(p)
-        self.p = _vec(self._p)
         self.r = float(r)
 
     def project_point(self, u: Vec) -> Vec:
@@ -467,7 +492,7 @@ class Sphere(TranslationManifold):
 
     def params(self) -> dict[str, object]:
         """Centre and radius."""
-        return {"point": _list(self.p), "radius": self.r}
+        return {"point": list(self._p), "radius": self.r}
 
 
 class Cylinder(TranslationManifold):
@@ -478,11 +503,11 @@ class Cylinder(TranslationManifold):
 
     name = "Cylinder"
     dof = 2
+    p = _LazyArray("_p")
+    a = _LazyArray("_a")
 
     def __init__(self, p: np.ndarray, a: np.ndarray, r: float, h: float | None = None) -> None:
         self._p, self._a = _floats(p), _unit(_floats(a))
-        self.p = _vec(self._p)
-        self.a = _vec(self._a)
         self.r = float(r)
         self.h = None if h is None else float(h)
 
@@ -548,8 +573,8 @@ class Cylinder(TranslationManifold):
     def params(self) -> dict[str, object]:
         """Axis point, direction, radius (and height)."""
         out: dict[str, object] = {
-            "point": _list(self.p),
-            "direction": _list(self.a),
+            "point": list(self._p),
+            "direction": list(self._a),
             "radius": self.r,
         }
         if self.h is not None:
