@@ -98,8 +98,9 @@ def test_ur5_all_solutions_against_a_dense_numerical_search(ur5):
         # every numerical solution is a closed-form one, and the search finds them all
         for f in found:
             assert any(_same_angles(f, c, 1e-4) for c in closed)
-        distinct = [c for i, c in enumerate(closed) if not any(
-            _same_angles(c, d) for d in closed[:i])]
+        distinct = [
+            c for i, c in enumerate(closed) if not any(_same_angles(c, d) for d in closed[:i])
+        ]
         assert len(found) == len(distinct)
 
 
@@ -160,8 +161,13 @@ def test_tool_frame_after_the_flange(ur5):
     flange = model.frames[model.getFrameId("tool0")]
     offset = pin.SE3(pin.utils.rpyToMatrix(0.3, -0.2, 1.0), np.array([0.02, -0.05, 0.15]))
     model.addFrame(
-        pin.Frame("tool_test", flange.parentJoint, model.getFrameId("tool0"),
-                  flange.placement * offset, pin.FrameType.OP_FRAME)
+        pin.Frame(
+            "tool_test",
+            flange.parentJoint,
+            model.getFrameId("tool0"),
+            flange.placement * offset,
+            pin.FrameType.OP_FRAME,
+        )
     )
     ik = analytic_ik(model, "tool_test")
     rng = np.random.default_rng(5)

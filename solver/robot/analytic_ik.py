@@ -621,8 +621,10 @@ class _SRS7(AnalyticIK):
         T = np.asarray(T_world_frame, dtype=float)
         seed = np.asarray(seed, dtype=float)
         _, _, bvec, blen = self._wrist_line(T)
-        psi = 0.0 if blen < _DEGENERATE else self._psi(
-            seed[self.geometry.joints].tolist(), _scale(bvec, 1.0 / blen)
+        psi = (
+            0.0
+            if blen < _DEGENERATE
+            else self._psi(seed[self.geometry.joints].tolist(), _scale(bvec, 1.0 / blen))
         )
         first = self.solve_arm_angles(T, [psi], seed, limit)
         if first.q.shape[0] or first.certain:
