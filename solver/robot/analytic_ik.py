@@ -100,13 +100,10 @@ class AnalyticSolutions(NamedTuple):
             (``"ur6"`` away from round-off margins; ``"srs7"`` only when the wrist
             is out of the elbow's reach). False means a numerical IK may still
             find one.
-        candidates: (j, n) solutions of the closed form before the limit and FK
-            checks (for diagnosis and for seeding a numerical refinement).
     """
 
     q: np.ndarray
     certain: bool
-    candidates: np.ndarray
 
 
 # ------------------------------------------------------------------ geometry
@@ -364,11 +361,6 @@ def _split_rotation(
     return out, marginal
 
 
-def _wrap(theta: float) -> float:
-    """``theta`` mapped into (-pi, pi]."""
-    return math.pi - (math.pi - theta) % _TWO_PI
-
-
 # ----------------------------------------------------------------- solvers
 
 
@@ -437,43 +429,41 @@ class AnalyticIK:
         RG = (tuple(G[0][:3]), tuple(G[1][:3]), tuple(G[2][:3]))
         return RG, (G[0][3], G[1][3], G[2][3])  # type: ignore[return-value]
 
-    def _into_limits(self, q: list[float], seed: list[float]) -> list[float] | None:
-        """Each angle's 2 pi representative within the limits nearest the seed, or None."""
-        out = []
-        for t, s, lo, hi in zip(q, seed, self._lo, self._hi, strict=True):
-            t = t + _TWO_PI * round((s - t) / _TWO_PI)
-            if not lo - 1e-12 <= t <= hi + 1e-12:
-                step = _TWO_PI if t < s else -_TWO_PI  # the other side of the seed first
-                for c in (t + step, t - step, t + 2 * step, t - 2 * step):
-                    if lo - 1e-12 <= c <= hi + 1e-12:
-                        t = c
-                        break
-                else:
-                    return None
-            out.append(min(max(t, lo), hi))
-        return out
+    def _in(self, i: int, t: float, s: float) -> float | None:
+        """Joint ``i``'s representative of ``t`` (mod 2 pi) in its limits nearest ``s``, or None."""
+        lo, hi = self._lo[i], self._hi[i]
+        t = t + _TWO_PI * round((s - t) / _TWO_PI)
+        if not lo - 1e-12 <= t <= hi + 1e-12:
+            step = _TWO_PI if t < s else -_TWO_PI  # the other side of the seed first
+            for c in (t + step, t - step, t + 2 * step, t - 2 * step):
+                if lo - 1e-12 <= c <= hi + 1e-12:
+                    t = c
+                    break
+            else:
+                return None
+        return min(max(t, lo), hi)
+
+    def _base(self, seed: np.ndarray) -> np.ndarray:
+        """The seed with the locked joints at their values."""
+        base = np.array(seed, dtype=float)
+        base[self._locked] = self._lock_values
+        return base
 
     def _finish(
         self,
-        branches: list[list[float]],
-        seed: np.ndarray,
+        inside: list[list[float]],
+        base: np.ndarray,
         T: np.ndarray,
         certain: bool,
         limit: int | None = None,
     ) -> AnalyticSolutions:
-        """Map chain angles into the limits, order by distance to the seed, verify by FK.
+        """Order chain solutions (already in the limits) by distance to the seed, verify by FK.
 
         At most ``limit`` solutions are verified and returned (all by default).
         """
         g = self.geometry
-        base = np.array(seed, dtype=float)
-        base[self._locked] = self._lock_values
         s = base[g.joints].tolist()
         n = base.size
-        cand = np.repeat(base[None], len(branches), axis=0)
-        if branches:
-            cand[:, g.joints] = branches
-        inside = [q for q in (self._into_limits(b, s) for b in branches) if q is not None]
         inside.sort(key=lambda q: sum((a - b) ** 2 for a, b in zip(q, s, strict=True)))
         verified: list[np.ndarray] = []
         for q in inside:
@@ -488,7 +478,7 @@ class AnalyticIK:
             else:
                 certain = False  # failed FK by round-off: a numerical IK may find it
         q = np.array(verified) if verified else np.empty((0, n))
-        return AnalyticSolutions(q, certain, cand)
+        return AnalyticSolutions(q, certain)
 
     def _verify(self, q: np.ndarray, T: np.ndarray) -> bool:
         pin.framesForwardKinematics(self.model, self.data, q)
@@ -514,10 +504,11 @@ class _UR6(AnalyticIK):
 
     def solve(self, T_world_frame, seed, limit=None) -> AnalyticSolutions:  # noqa: D102
         T = np.asarray(T_world_frame, dtype=float)
-        seed = np.asarray(seed, dtype=float)
+        base = self._base(seed)
         h, P, W = self._h, self._p, self._W
         u, x = h[1], self._x
-        q6_free = float(seed[self.geometry.joints[5]])
+        sd = base[self.geometry.joints].tolist()
+        into = self._in
         RG, tG = self._target(T)
         W_d = _add(_mv(RG, W), tG)
         a3 = _sub(P[3], P[2])  # axis-4 point about axis 3
@@ -529,16 +520,25 @@ class _UR6(AnalyticIK):
         q1s, marginal = _sp4(u, _scale(h[0], -1.0), _sub(W_d, P[0]), _dot(u, _sub(W, P[0])))
         branches = []
         for q1 in q1s:
+            r1 = into(0, q1, sd[0])
+            if r1 is None:
+                continue
             R1u = _rot(h[0], q1, u)
             # joint 5: u^T R1^T RG h6 = u^T R5 h6
             q5s, m = _sp4(u, h[4], h[5], _dot(R1u, RGh6))
             marginal |= m
             v = _mtv(RG, R1u)
             for q5 in q5s:
+                r5 = into(4, q5, sd[4])
+                if r5 is None:
+                    continue
                 # joint 6: Rot(h6, q6) RG^T R1 u = R5^T u
                 q6, degenerate = _sp1(h[5], v, _rot(h[4], -q5, u))
                 if degenerate:
-                    q6, marginal = q6_free, True
+                    q6, marginal = sd[5], True
+                r6 = into(5, q6, sd[5])
+                if r6 is None:
+                    continue
                 # sum of the parallel rotations: Rot(u, t) = R1^T RG R6^T R5^T
                 y = _rot(h[0], -q1, _mv(RG, _rot(h[5], -q6, _rot(h[4], -q5, x))))
                 t234, _ = _sp1(u, x, y)
@@ -552,12 +552,17 @@ class _UR6(AnalyticIK):
                 q3s, m = _sp4(b3, h[2], a3, 0.5 * (ab - _dot(e, e)))
                 marginal |= m
                 for q3 in q3s:
+                    r3 = into(2, q3, sd[2])
+                    if r3 is None:
+                        continue
                     # joint 2: Rot(h2, q2) (e3 p4 - p2) = p4_d - p2
                     e3p4 = _add(P[2], _rot(h[2], q3, a3))
                     q2, _ = _sp1(h[1], _sub(e3p4, P[1]), e)
-                    q4 = (t234 - s2 * q2 - s3 * q3) / s4
-                    branches.append([_wrap(q) for q in (q1, q2, q3, q4, q5, q6)])
-        return self._finish(branches, seed, T, not marginal, limit)
+                    r2 = into(1, q2, sd[1])
+                    r4 = into(3, (t234 - s2 * q2 - s3 * q3) / s4, sd[3])
+                    if r2 is not None and r4 is not None:
+                        branches.append([r1, r2, r3, r4, r5, r6])
+        return self._finish(branches, base, T, not marginal, limit)
 
 
 class _SRS7(AnalyticIK):
@@ -629,8 +634,7 @@ class _SRS7(AnalyticIK):
         first = self.solve_arm_angles(T, [psi], seed, limit)
         if first.q.shape[0] or first.certain:
             return first
-        rest = self.solve_arm_angles(T, _arm_angle_sweep(psi), seed, limit, first_only=True)
-        return AnalyticSolutions(rest.q, False, np.concatenate([first.candidates, rest.candidates]))
+        return self.solve_arm_angles(T, _arm_angle_sweep(psi), seed, limit, first_only=True)
 
     def solve_arm_angles(
         self,
@@ -658,30 +662,34 @@ class _SRS7(AnalyticIK):
             solution).
         """
         T = np.asarray(T_world_frame, dtype=float)
-        seed = np.asarray(seed, dtype=float)
-        n = seed.size
+        base = self._base(seed)
+        n = base.size
         h, P = self._h, self._p
         S, W, E0 = self._S, self._W, self._E
-        qs = seed[self.geometry.joints].tolist()
+        qs = base[self.geometry.joints].tolist()
+        into = self._in
         RG, _, bvec, blen = self._wrist_line(T)
         # joint 4: |e4 W - S| = |W_d - S|
         a4, c4 = _sub(W, P[3]), _sub(S, P[3])
         q4s, m4 = _sp4(c4, h[3], a4, 0.5 * (_dot(a4, a4) + _dot(c4, c4) - blen * blen))
         if not q4s or blen < _DEGENERATE:
-            return AnalyticSolutions(np.empty((0, n)), not m4, np.empty((0, n)))
+            return AnalyticSolutions(np.empty((0, n)), not m4)
         bh = _scale(bvec, 1.0 / blen)
         r, rs = self._frame(bh)
         C = _sub(E0, S)  # the elbow point is on axis 4: e4 keeps it
         elbows = []
         for q4 in q4s:
+            r4 = into(3, q4, qs[3])
+            if r4 is None:
+                continue
             A = _unit(_sub(_add(P[3], _rot(h[3], q4, a4)), S))  # e4 W - S
             cy = _sub(C, _scale(A, _dot(C, A)))
             ny = math.sqrt(_dot(cy, cy))
             if ny < 1e-9:
                 continue  # stretched: the elbow point on the shoulder-wrist line
             cy = _scale(cy, 1.0 / ny)
-            elbows.append((q4, A, cy, _cross(A, cy), _mat_rot(h[3], q4)))
-        parts, cands = [], []
+            elbows.append((r4, A, cy, _cross(A, cy), _mat_rot(h[3], q4)))
+        parts = []
         count = 0
         for p in psi:
             d = _add(_scale(r, math.cos(p)), _scale(rs, math.sin(p)))
@@ -694,20 +702,32 @@ class _SRS7(AnalyticIK):
                     for i in range(3)
                 )
                 shoulder, _ = _split_rotation(h[0], h[1], h[2], R123, qs[0])
+                shoulder = [
+                    (r1, r2, r3)
+                    for r1, r2, r3 in (
+                        (into(0, a, qs[0]), into(1, b, qs[1]), into(2, c, qs[2]))
+                        for a, b, c in shoulder
+                    )
+                    if r1 is not None and r2 is not None and r3 is not None
+                ]
+                if not shoulder:
+                    continue
                 R1234 = tuple(zip(*(_mv(R123, c) for c in zip(*R4, strict=True)), strict=True))
                 R567 = _mtm(R1234, RG)
                 wrist, _ = _split_rotation(h[4], h[5], h[6], R567, qs[4])
-                for q1, q2, q3 in shoulder:
-                    for q5, q6, q7 in wrist:
-                        branches.append([_wrap(q) for q in (q1, q2, q3, q4, q5, q6, q7)])
+                for a, b, c in wrist:
+                    r5, r6, r7 = into(4, a, qs[4]), into(5, b, qs[5]), into(6, c, qs[6])
+                    if r5 is None or r6 is None or r7 is None:
+                        continue
+                    for r1, r2, r3 in shoulder:
+                        branches.append([r1, r2, r3, q4, r5, r6, r7])
             left = None if limit is None else limit - count
-            res = self._finish(branches, seed, T, False, left)
+            res = self._finish(branches, base, T, False, left)
             parts.append(res.q)
-            cands.append(res.candidates)
             count += res.q.shape[0]
             if (limit is not None and count >= limit) or (first_only and count):
                 break
-        return AnalyticSolutions(np.concatenate(parts), False, np.concatenate(cands))
+        return AnalyticSolutions(np.concatenate(parts), False)
 
 
 def _arm_angle_sweep(psi: float) -> list[float]:
