@@ -374,6 +374,7 @@ def optimise(
     settings: Settings,
     penalty: np.ndarray | None = None,
     stall: bool = True,
+    evaluated: tuple | None = None,
 ) -> Run:
     """Run NLopt once (eq. 3.4).
 
@@ -389,6 +390,8 @@ def optimise(
         penalty: rows whose violation (eq. 3.9, weighted to m/rad) is minimised instead
             of the distance (3.10); None minimises the distance (3.5).
         stall: whether a run that stalls far from feasible is stopped (module docstring).
+        evaluated: :meth:`Model.evaluate_lists` at ``x_start`` (with the Jacobian, on the
+            instances of the selection's rows), if already known; NLopt's first point.
 
     Returns:
         The best point found and why NLopt stopped.
@@ -397,6 +400,9 @@ def optimise(
 
     prob = _Problem(model, selection, penalty, settings)
     prob.stall_evals = _STALL_EVALS if stall else math.inf
+    x = np.array(x_start, dtype=float)
+    if evaluated is not None and penalty is None:
+        prob._key, prob._full, prob._has_jacobian = x.tobytes(), evaluated, True
     algorithm = nlopt.LD_SLSQP if settings.algorithm == "slsqp" else nlopt.LN_COBYLA
     opt = nlopt.opt(algorithm, model.size)
     prob.opt = opt
@@ -422,7 +428,6 @@ def optimise(
         opt.set_maxeval(int(settings.max_evals))
     if settings.algorithm == "cobyla":
         opt.set_initial_step(_COBYLA_STEP)
-    x = np.array(x_start, dtype=float)
     result, evaluations = "FAILURE", 0
     for attempt in range(1 + _RECENTRE):
         prob.edge_x = None

@@ -52,6 +52,8 @@ class Selection(NamedTuple):
         lower: rows with a finite ``lb`` (and ``lb < ub``): ``g >= lb``.
         lb: (M,) lower bounds in force for every row of the model.
         ub: (M,) upper bounds in force.
+        curved_bands: whether some row is in both ``upper`` and ``lower`` (a band) and
+            is a length (:attr:`~cstr.solver.iterative.blocks.Block.curved`).
     """
 
     eq: np.ndarray
@@ -59,6 +61,7 @@ class Selection(NamedTuple):
     lower: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
+    curved_bands: bool = False
 
 
 def kabsch(v: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -237,6 +240,7 @@ def select_rows(
     for rows in extra:
         eq.extend(rows)
     as_int = [np.array(v, dtype=int) for v in (eq, upper, lower)]
-    selection = Selection(*as_int, lb, ub)
+    curved = any(model.block_of_row(r).curved for r in set(upper) & set(lower))
+    selection = Selection(*as_int, lb, ub, curved)
     model.selections[cache_key] = (selection, goals)
     return selection

@@ -31,7 +31,7 @@ from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.optimizer import row_tolerances
 from cstr.solver.iterative.reduction import Selection
 
-__all__ = ["Restored", "has_curved_bands", "restore"]
+__all__ = ["Restored", "restore"]
 
 _INSIDE = 0.5  # a violated band row aims this share of the band's width inside its bound
 _DAMPING = 1e-2  # mu, relative to the mean of diag(A A^T)
@@ -47,22 +47,15 @@ class Restored(NamedTuple):
         x: (n,) the least violating point visited.
         evaluations: row (and Jacobian) evaluations made.
         feasible: whether every selected row is within its tolerance at ``x``.
+        evaluated: :meth:`~cstr.solver.iterative.model.Model.evaluate_lists` at ``x``
+            (with the Jacobian, on the selection's instances), for the SLSQP run that
+            starts there.
     """
 
     x: np.ndarray
     evaluations: int
     feasible: bool
-
-
-def has_curved_bands(model: Model, selection: Selection) -> bool:
-    """Whether some selected row is a band (two finite bounds) on a length.
-
-    Such bands (:attr:`~cstr.solver.iterative.blocks.Block.curved`) are what makes
-    SLSQP from far away stall (module docstring), so the solver restores feasibility
-    before its first run on them. Bands on offsets and angles it handles directly.
-    """
-    both = np.intersect1d(selection.upper, selection.lower)
-    return any(model.block_of_row(int(r)).curved for r in both)
+    evaluated: tuple
 
 
 def restore(
@@ -106,7 +99,8 @@ def restore(
     stale = 0
     evaluations = 0
     while True:
-        _, _, G, J = model.evaluate_lists(np.array(x), True, active)
+        full = model.evaluate_lists(np.array(x), True, active)
+        _, _, G, J = full
         evaluations += 1
         A, r = [], []
         viol = 0.0
@@ -123,7 +117,7 @@ def restore(
                 r.append(v + m)
         if viol < best:
             stale = 0 if viol < _PROGRESS * best else stale + 1
-            best_x, best = x, viol
+            best_x, best, best_full = x, viol, full
         else:
             stale += 1
         if viol <= 1.0 or stale >= _PATIENCE or evaluations > _MAX_STEPS:
@@ -132,7 +126,7 @@ def restore(
         x = [a - d for a, d in zip(x, step, strict=True)]
         for k in range(bs - nr, len(x), bs):  # the same rotations, in canonical parameters
             x[k : k + nr] = canonical(x[k : k + nr])
-    return Restored(np.array(best_x), evaluations, best <= 1.0)
+    return Restored(np.array(best_x), evaluations, best <= 1.0, best_full)
 
 
 def _least_norm_step(A: list[list[float]], r: list[float]) -> list[float]:

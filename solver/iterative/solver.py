@@ -54,7 +54,7 @@ from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.optimizer import STOPPED_EARLY, Run, Settings, optimise
 from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
 from cstr.solver.iterative.reduction import select_rows
-from cstr.solver.iterative.restoration import has_curved_bands, restore
+from cstr.solver.iterative.restoration import restore
 from cstr.solver.problem import Problem
 from cstr.solver.solution import ConstraintReport, ObjectSolution, Solution
 
@@ -118,18 +118,19 @@ def _attempt(
     direct = None
     if len(levels) == 1:
         sel = select_rows(model, everything)
-        start, restored = x_start, None
-        if has_curved_bands(model, sel):  # SLSQP from a feasible point near the start
+        start, known, restored = x_start, None, None
+        if sel.curved_bands:  # SLSQP from a feasible point near the start (restoration.py)
             restored = restore(model, sel, x_start, ctol)
-            start = restored.x if restored.feasible else x_start
-        direct = optimise(model, sel, start, settings)
+            if restored.feasible:
+                start, known = restored.x, restored.evaluated
+        direct = optimise(model, sel, start, settings, evaluated=known)
         done = _finish(model, direct.x, direct.result in STOPPED_EARLY, direct)
         if done.violation.max(initial=0.0) <= ctol:
             return done
         if direct.result == "STALLED" and restored is None:  # the same, after all
             restored = restore(model, sel, x_start, ctol)
             if restored.feasible:
-                run = optimise(model, sel, restored.x, settings)
+                run = optimise(model, sel, restored.x, settings, evaluated=restored.evaluated)
                 again = _finish(model, run.x, run.result in STOPPED_EARLY, run)
                 if again.violation.max(initial=0.0) <= ctol:
                     return again
