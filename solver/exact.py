@@ -208,7 +208,7 @@ def _compile(
             )
         for p in parts.rotation:
             w, b = (p.v_constrained, p.v_fixed) if is_reversed else (p.v_fixed, p.v_constrained)
-            rot_parts.append(Tagged((w, b, p.lo, p.hi), spec.name))
+            rot_parts.append(Tagged((v3.vec(w), v3.vec(b), p.lo, p.hi), spec.name))
             rot_owner.append(spec.index)
         for p in parts.translation:
             # a tangent's shape turns with the line: never rotation-invariant
@@ -241,7 +241,7 @@ def _compile(
     translation, trans_redundant = None, set()
     if invariant or isinstance(rotation, FixedRotation):
         invariant = True
-        R_any = rotation.project(np.eye(3))
+        R_any = rotation.project(_EYE3)
         translation, trans_redundant = combine_translations(translation_parts(R_any))
     family = None if invariant else _band_family(terms, anchor)
     return _Compiled(
@@ -264,6 +264,8 @@ def _compile(
 
 
 _IDENTITY_ROWS = np.eye(4).tolist()
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
 
 
 def _moved(f: Feature, T_rows: list[list[float]]) -> Feature:
@@ -460,8 +462,8 @@ def _residuals(
     t_list = (rows[0][3], rows[1][3], rows[2][3])
     out: dict[int, float] = {}
     for part, idx in zip(rot_parts, rot_owner, strict=True):
-        w, b, lo, hi = part.item
-        ang = v3.angle(v3.vec(w), v3.matvec(R_list, v3.vec(b)))
+        w, b, lo, hi = part.item  # float triples (see _compile)
+        ang = v3.angle(w, v3.matvec(R_list, b))
         err = max(lo - ang, ang - hi, 0.0)
         out[idx] = max(out.get(idx, 0.0), err)
     for tagged, idx in zip(terms, term_owner, strict=True):

@@ -132,3 +132,29 @@ def test_lazy_manifold_arrays_match_their_floats(seed: int) -> None:
             np.testing.assert_allclose(m.project_point(v3.vec(x)), m.project(x), atol=1e-12)
         np.testing.assert_allclose(m.project(u), [m.project(x) for x in u], atol=1e-12)
     assert Plane(p, a).params()["normal"] == normalize(a).tolist()
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_rotation_manifolds_from_floats_project_like_the_batch(seed: int) -> None:
+    """OneParallel/OneAngle/OneAngleMinMax: one rotation (float path) equals the batched one."""
+    from cstr.solver.manifolds.rotation import OneAngle, OneAngleMinMax, OneParallel
+
+    rng = np.random.default_rng(seed)
+    w, b = rng.normal(size=(2, 3))
+    R = random_rotations(6, rng)
+    for m in (OneParallel(w, b), OneAngle(w, b, 0.7), OneAngleMinMax(v3.vec(w), b, 0.3, 0.9)):
+        np.testing.assert_array_equal(m.w, normalize(w))
+        np.testing.assert_array_equal(m.b, normalize(b))
+        assert not m.w.flags.writeable
+        batch = m.project(R)
+        for Ri, Pi in zip(R, batch, strict=True):
+            np.testing.assert_allclose(m.project(Ri), Pi, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_float_two_vector_pair_rotation_maps_the_pairs(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    a, b = normalize(rng.normal(size=(2, 3)))
+    R_true = random_rotations(1, rng)[0]
+    R = v3.two_vector_pair_rotation(v3.vec(a), v3.vec(b), v3.vec(R_true @ a), v3.vec(R_true @ b))
+    np.testing.assert_allclose(R, R_true, atol=1e-12)

@@ -21,6 +21,8 @@ __all__ = [
     "cross",
     "norm",
     "unit",
+    "normalized",
+    "LazyArray",
     "scale",
     "add",
     "sub",
@@ -64,6 +66,37 @@ def unit(a: Vec) -> Vec:
     """``a / |a|`` (the zero vector stays zero)."""
     n = norm(a)
     return (a[0] / n, a[1] / n, a[2] / n) if n > 0 else (0.0, 0.0, 0.0)
+
+
+def normalized(a: Vec) -> Vec:
+    """``a / |a|``, zero below ``DEGENERATE_NORM`` (the rule of ``rotations.normalize``)."""
+    n = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    if n <= DEGENERATE_NORM:
+        return (0.0, 0.0, 0.0)
+    return (a[0] / n, a[1] / n, a[2] / n)
+
+
+class LazyArray:
+    """A read-only array attribute built on first use from the float attribute ``source``.
+
+    Objects built by the thousand for one pose (manifolds of the exact solver) keep
+    their vectors as floats; batch code reads the array, which is then stored in the
+    instance, so later reads cost a plain attribute lookup.
+    """
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: object, owner: type | None = None) -> np.ndarray:
+        if obj is None:
+            return self  # type: ignore[return-value]
+        out = np.array(getattr(obj, self.source), dtype=float)
+        out.setflags(write=False)
+        obj.__dict__[self.name] = out
+        return out
 
 
 def scale(s: float, a: Vec) -> Vec:
@@ -160,6 +193,9 @@ def two_vector_pair_rotation(a: Vec, b: Vec, d: Vec, e: Vec) -> np.ndarray:
     a, d = unit(a), unit(d)
     ba = unit(sub(b, scale(dot(a, b), a)))
     ed = unit(sub(e, scale(dot(d, e), d)))
-    src = np.array([a, ba, cross(a, ba)])  # rows: the source basis
-    dst = np.array([d, ed, cross(d, ed)])
-    return dst.T @ src
+    src = (a, ba, cross(a, ba))  # the source basis
+    dst = (d, ed, cross(d, ed))
+    (d0, d1, d2), (s0, s1, s2) = dst, src  # dst^T src = sum over k of dst_k src_k^T
+    return np.array(
+        [[d0[i] * s0[j] + d1[i] * s1[j] + d2[i] * s2[j] for j in range(3)] for i in range(3)]
+    )

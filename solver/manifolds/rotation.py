@@ -31,7 +31,6 @@ from cstr.solver.geometry.rotations import (
     axis_angle_matrix,
     cross,
     minimal_rotation,
-    normalize,
     random_rotations,
     rotation_angle,
     rotvec_to_matrix,
@@ -169,10 +168,12 @@ class OneParallel(RotationManifold):
 
     name = "OneParallel"
     dof = 1
+    w = v3.LazyArray("_w")
+    b = v3.LazyArray("_b")
 
     def __init__(self, w: np.ndarray, b: np.ndarray) -> None:
-        self.w = _mat(normalize(w))
-        self.b = _mat(normalize(b))
+        self._w = v3.normalized(v3.vec(w))
+        self._b = v3.normalized(v3.vec(b))
 
     @cached_property
     def _base(self) -> np.ndarray:
@@ -187,8 +188,8 @@ class OneParallel(RotationManifold):
         R = np.asarray(R, dtype=float)
         if R.ndim == 2:  # one rotation: floats
             R_list = R.tolist()
-            a = v3.matvec(R_list, v3.vec(self.b))
-            return np.array(v3.matmul(v3.minimal_rotation(a, v3.vec(self.w)), R_list))
+            a = v3.matvec(R_list, self._b)
+            return np.array(v3.matmul(v3.minimal_rotation(a, self._w), R_list))
         return minimal_rotation(R @ self.b, self.w) @ R
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
@@ -198,7 +199,7 @@ class OneParallel(RotationManifold):
 
     def params(self) -> dict[str, object]:
         """The free axis (world frame)."""
-        return {"axes": [_list(self.w)]}
+        return {"axes": [list(self._w)]}
 
 
 class FixedRotation(RotationManifold):
@@ -240,10 +241,12 @@ class OneAngle(RotationManifold):
 
     name = "OneAngle"
     dof = 2
+    w = v3.LazyArray("_w")
+    b = v3.LazyArray("_b")
 
     def __init__(self, w: np.ndarray, b: np.ndarray, theta: float) -> None:
-        self.w = _mat(normalize(w))
-        self.b = _mat(normalize(b))
+        self._w = v3.normalized(v3.vec(w))
+        self._b = v3.normalized(v3.vec(b))
         self.theta = float(theta)
 
     @cached_property
@@ -260,6 +263,8 @@ class OneAngle(RotationManifold):
     def project(self, R: np.ndarray) -> np.ndarray:
         """Turn ``R b`` in the plane of ``(w, R b)`` until its angle to ``w`` is ``theta``."""
         R = np.asarray(R, dtype=float)
+        if R.ndim == 2:
+            return _turn_to_angle_one(R, self._w, self._b, self.theta, self.theta)
         return _turn_to_angle(R, self.w, self.b, self.theta, self.theta)
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
@@ -272,7 +277,7 @@ class OneAngle(RotationManifold):
 
     def params(self) -> dict[str, object]:
         """Fixed axis, body axis and the angle between them."""
-        return {"axis": _list(self.w), "bodyAxis": _list(self.b), "angle": self.theta}
+        return {"axis": list(self._w), "bodyAxis": list(self._b), "angle": self.theta}
 
 
 class OneAngleMinMax(RotationManifold):
@@ -285,10 +290,12 @@ class OneAngleMinMax(RotationManifold):
 
     name = "OneAngleMinMax"
     dof = 3
+    w = v3.LazyArray("_w")
+    b = v3.LazyArray("_b")
 
     def __init__(self, w: np.ndarray, b: np.ndarray, theta_min: float, theta_max: float) -> None:
-        self.w = _mat(normalize(w))
-        self.b = _mat(normalize(b))
+        self._w = v3.normalized(v3.vec(w))
+        self._b = v3.normalized(v3.vec(b))
         self.theta_min, self.theta_max = float(theta_min), float(theta_max)
 
     def tangent(self, R: np.ndarray) -> np.ndarray:
@@ -298,6 +305,8 @@ class OneAngleMinMax(RotationManifold):
     def project(self, R: np.ndarray) -> np.ndarray:
         """Turn ``R b`` towards or away from ``w`` just enough to enter the band."""
         R = np.asarray(R, dtype=float)
+        if R.ndim == 2:
+            return _turn_to_angle_one(R, self._w, self._b, self.theta_min, self.theta_max)
         return _turn_to_angle(R, self.w, self.b, self.theta_min, self.theta_max)
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
@@ -324,8 +333,8 @@ class OneAngleMinMax(RotationManifold):
     def params(self) -> dict[str, object]:
         """Fixed axis, body axis and the band of angles."""
         return {
-            "axis": _list(self.w),
-            "bodyAxis": _list(self.b),
+            "axis": list(self._w),
+            "bodyAxis": list(self._b),
             "angleMin": self.theta_min,
             "angleMax": self.theta_max,
         }

@@ -26,6 +26,7 @@ import numpy as np
 
 from cstr.solver.geometry.rotations import normalize, perpendicular_basis
 from cstr.solver.geometry.tolerances import DEGENERATE_NORM
+from cstr.solver.geometry.vec3 import LazyArray as _LazyArray
 from cstr.solver.geometry.vec3 import Vec
 from cstr.solver.solution import ManifoldInfo
 
@@ -47,27 +48,6 @@ def _vec(v: np.ndarray) -> np.ndarray:
     out = np.array(v, dtype=float)
     out.setflags(write=False)
     return out
-
-
-class _LazyArray:
-    """A read-only (3,) array attribute built on first use from the float triple ``source``.
-
-    The exact solver builds many manifolds for one pose and reads only their floats;
-    batch code reads the array, which is then kept in the instance (no descriptor cost).
-    """
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self.name = name
-
-    def __get__(self, obj: object, owner: type | None = None) -> np.ndarray:
-        if obj is None:
-            return self  # type: ignore[return-value]
-        out = _vec(getattr(obj, self.source))
-        obj.__dict__[self.name] = out
-        return out
 
 
 def _list(v: np.ndarray) -> list[float]:
