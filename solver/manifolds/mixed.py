@@ -21,15 +21,26 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-__all__ = ["CylinderBandFamily", "minimise_on_circle"]
+if TYPE_CHECKING:
+    from cstr.solver.manifolds.rotation import RotationManifold
+
+__all__ = ["CoaxialBands", "CylinderBandFamily", "minimise_on_circle"]
 
 _SLACK = 1e-12  # m: slack on the annulus bounds when testing candidates (as CylinderIntersection)
 _GRID = 72  # uniform phi values of the first pass (5 degree spacing)
 _ZOOM = 65  # phi values per zoom round (each round narrows the bracket 32 times)
 _PHI_TOL = 1e-8  # rad: stop zooming when the bracket half-width is below this
+_SYM_TOL = 1e-12  # m and matrix entries: the coaxial symmetry test (CoaxialBands.detect)
+_FAST_GRID = 64  # CoaxialBands: grid values of the turning angle (5.6 degree spacing)
+_BASINS = 3  # CoaxialBands: grid local minima refined per pose
+_REFINE_MAX = 60  # CoaxialBands: regula falsi steps at most (stops at _PHI_TOL)
+_COST_TOL = 1e-10  # m: a cell that cannot beat the best by more than this is not searched
+_BISECT_LEVELS = 40  # CoaxialBands certificate: bisection levels at most
+_BISECT_CELLS = 256  # CoaxialBands certificate: cells kept per level at most
 
 
 class CylinderBandFamily:
@@ -85,6 +96,14 @@ class CylinderBandFamily:
         # squared bounds with the slack of CylinderIntersection (|d| within r +- 1e-12)
         self._lo2 = np.maximum(self.r_min - _SLACK, 0.0) ** 2
         self._hi2 = (self.r_max + _SLACK) ** 2
+
+    def coaxial(self, rotation: RotationManifold, weight: float) -> CoaxialBands | None:
+        """:meth:`CoaxialBands.detect` for this family and ``rotation``, built once per pair."""
+        cache = self.__dict__.setdefault("_coaxial_cache", {})
+        key = (id(rotation), float(weight))
+        if key not in cache:  # the manifold is kept with its entry, so its id stays unique
+            cache[key] = (rotation, CoaxialBands.detect(self, rotation.rotation_at, weight))
+        return cache[key][1]
 
     def project(self, R: np.ndarray, u0: np.ndarray) -> np.ndarray:
         """Nearest point of ``M_u(R)`` to ``u0`` (3,) for each rotation ``R`` (B, 3, 3): (B, 3).
@@ -205,3 +224,522 @@ def minimise_on_circle(
             best = (val[k], phi[k], R[k], u[k])
         half *= 2 / (_ZOOM - 1)
     return best[2], best[3]
+
+
+class CoaxialBands:
+    """Mixed projection when the free rotation turns about the bands' common axis.
+
+    Holds when every band's axis is the same line (in the plane normal to
+    ``a``, one centre ``c``) and the member rotations are ``R(t) = Rot_a(t)
+    R_0``: turning the object by ``t`` about ``a`` then turns its whole anchor
+    set about that line, ``M_u(R(t)) = Rot_a(t) M_u(R_0)`` (the axial bounds
+    ``a . R v`` do not change). The distance from ``u0`` to ``M_u(R(t))`` is
+    that from ``Rot_a(-t) u0`` to the fixed set ``M_u(R_0)``: an axial part
+    ``delta`` (clamping ``a . u0``) and a planar part ``d(t)``, the distance from
+    a point turning on a circle of radius ``rho = |u0 - c|`` (in the plane) to
+    a fixed intersection of annuli ``S``. The cost of thesis Fig. 4.5's mixed
+    projection (weight ``w`` m/rad) is then
+
+        ``f(t) = w theta(t) + sqrt(delta^2 + d(t)^2)``,
+        ``cos theta(t) = alpha + beta cos(t - t0)``
+
+    (``theta`` the geodesic angle to the input rotation, in closed form from
+    ``trace(Rot_a(t) R_0 R0^T)``). Its global minimum is among:
+
+    - ``t0`` itself when ``Rot_a(-t0) u0`` is in ``S`` (the rotation's own
+      projection admits the anchor: nothing else can cost less);
+    - the points where the circle of radius ``rho`` enters ``S`` (crossings with
+      the boundary circles that lie in ``S``; there ``d = 0``, exact);
+    - the stationary points of ``f`` outside ``S``: a grid of 64 values of
+      ``t`` (centred on ``t0``) brackets every local minimum of ``f`` whose
+      basin is wider than the grid step, and each of the three lowest is
+      refined by regula falsi (Illinois) on ``f'`` in closed form
+      (``d d' = P x  y* - P y x*`` with ``x*`` the nearest point of ``S``).
+
+    ``d`` is the distance to the boundary arcs of ``S`` (each boundary circle
+    cut at its crossings with the others, the pieces inside every other
+    annulus kept), computed once per manifold. A grid cell whose lower bound
+    (``w theta`` at its end nearer ``t0`` plus ``d`` less ``rho`` times half the
+    step, ``d`` being ``rho``-Lipschitz in ``t``) is below the best cost found
+    and lies outside the refined brackets is refined on a finer grid: the search
+    is certified to the grid's resolution, not only plausible.
+
+    Build with :meth:`detect`, which returns None when the symmetry does not
+    hold (then the caller keeps the general search :func:`minimise_on_circle`).
+    """
+
+    def __init__(
+        self, family: CylinderBandFamily, R_zero: np.ndarray, weight: float
+    ) -> None:
+        e1, e2, a = family._frame
+        self.frame = np.stack([e1, e2, a])  # (3, 3) rows e1, e2, a
+        self.weight = float(weight)
+        self.R_zero = np.array(R_zero, dtype=float)
+        self.centre = (float(family._px[0]), float(family._py[0]))
+        V = self.R_zero @ family.offsets.T  # (3, k) the offsets at R_0
+        self._mx, self._my = e1 @ V, e2 @ V  # (k,) annulus centres relative to c
+        shift = a @ self.R_zero @ family.axial_v.T
+        self.s_lo = float(np.max(family.axial_lo + shift))
+        self.s_hi = float(np.min(family.axial_hi + shift))
+        self._lo2, self._hi2 = family._lo2, family._hi2
+        self._skew = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+        ci = family._circle_of
+        self._cx, self._cy, self._cr = self._mx[ci], self._my[ci], family._radius
+        self._arcs = self._boundary_arcs()
+        self._arc_half = np.arccos(np.clip(self._arcs[5], -1.0, 1.0))
+        self._reach = float(np.max(np.hypot(*self._arcs[:2]) + self._arcs[2], initial=0.0))
+        self._arcs_1 = [tuple(row) for row in np.stack(self._arcs, axis=1).tolist()]
+        self._annuli_1 = list(
+            zip(
+                self._mx.tolist(), self._my.tolist(), self._lo2.tolist(), self._hi2.tolist(),
+                strict=True,
+            )
+        )
+        self.empty = self.s_lo > self.s_hi + _SLACK or (
+            len(self._cr) > 0 and len(self._arcs[0]) == 0
+        )
+
+    @classmethod
+    def detect(
+        cls,
+        family: CylinderBandFamily,
+        rotation_at: Callable[[np.ndarray], np.ndarray],
+        weight: float,
+    ) -> CoaxialBands | None:
+        """The coaxial projection if the symmetry holds (to 1e-12), else None.
+
+        Args:
+            family: the anchor's sets.
+            rotation_at: ``phi`` (B, 1) -> (B, 3, 3), a one-parameter rotation manifold.
+            weight: metres per radian.
+        """
+        spread = max(np.ptp(family._px), np.ptp(family._py))
+        if spread > _SYM_TOL:
+            return None
+        R_zero = rotation_at(np.zeros((1, 1)))[0]
+        phi = np.array([0.7, -2.3])
+        R = rotation_at(phi[:, None])
+        turned = _rot_about(family.a, phi) @ R_zero
+        if not (np.abs(R - turned).max() <= _SYM_TOL):
+            turned = _rot_about(family.a, -phi) @ R_zero
+            if not (np.abs(R - turned).max() <= _SYM_TOL):
+                return None
+        out = cls(family, R_zero, weight)
+        if len(out._cr) > 0 and len(out._arcs[0]) == 0:
+            return None  # S empty or a single point: leave it to the general search
+        return out
+
+    def _inside(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """Mask (...) of planar points (relative to ``c``) inside every annulus of ``S``."""
+        inside = np.ones(np.shape(px), dtype=bool)
+        for mx, my, lo2, hi2 in zip(self._mx, self._my, self._lo2, self._hi2, strict=True):
+            gx, gy = px - mx, py - my
+            dd = gx * gx + gy * gy
+            inside &= (dd >= lo2) & (dd <= hi2)
+        return inside
+
+    def _boundary_arcs(self) -> tuple[np.ndarray, ...]:
+        """Arcs of the boundary circles lying in ``S``: (n,) arrays.
+
+        Returns ``(cx, cy, r, mid_x, mid_y, cos_half, p1x, p1y, p2x, p2y)``: centre,
+        radius, unit direction of the arc's middle, cosine of its half-span and its
+        two end points (a whole circle has half-span pi).
+        """
+        cx, cy, cr = self._cx, self._cy, self._cr
+        rows = []
+        for j in range(len(cr)):
+            cuts = []
+            for i in range(len(cr)):
+                dx, dy = cx[i] - cx[j], cy[i] - cy[j]
+                dist = math.hypot(dx, dy)
+                r1, r2 = cr[j], cr[i]
+                if dist <= 1e-12 or dist > r1 + r2 or dist < abs(r1 - r2):
+                    continue
+                along = (dist * dist + r1 * r1 - r2 * r2) / (2 * dist)
+                half = math.acos(max(-1.0, min(1.0, along / r1)))
+                base = math.atan2(dy, dx)
+                cuts += [base - half, base + half]
+            if not cuts:
+                pieces = [(0.0, math.pi)]
+            else:
+                cuts = sorted(c % (2 * math.pi) for c in cuts)
+                ends = cuts[1:] + [cuts[0] + 2 * math.pi]
+                pieces = [((s + e) / 2, (e - s) / 2) for s, e in zip(cuts, ends, strict=True)]
+            for mid, half in pieces:
+                x, y = cx[j] + cr[j] * math.cos(mid), cy[j] + cr[j] * math.sin(mid)
+                if half > 0 and self._inside(np.array(x), np.array(y)):
+                    rows.append(
+                        (
+                            cx[j],
+                            cy[j],
+                            cr[j],
+                            math.cos(mid),
+                            math.sin(mid),
+                            math.cos(half),
+                            cx[j] + cr[j] * math.cos(mid - half),
+                            cy[j] + cr[j] * math.sin(mid - half),
+                            cx[j] + cr[j] * math.cos(mid + half),
+                            cy[j] + cr[j] * math.sin(mid + half),
+                        )
+                    )
+        cols = np.array(rows, dtype=float).reshape(-1, 10).T
+        return tuple(np.ascontiguousarray(c) for c in cols)
+
+    def _distance(
+        self, px: np.ndarray, py: np.ndarray, nearest: bool = False
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Distance (...) of planar points to ``S``, and optionally the nearest points."""
+        inside = self._inside(px, py)
+        if len(self._cr) == 0:  # S is the whole plane
+            return np.zeros(np.shape(px)), px, py
+        cx, cy, r, mx, my, ch, p1x, p1y, p2x, p2y = self._arcs
+        X, Y = px[..., None], py[..., None]
+        gx, gy = X - cx, Y - cy
+        n = np.sqrt(gx * gx + gy * gy)
+        along = gx * mx + gy * my >= n * ch  # the radial foot is on the arc
+        ax, ay = X - p1x, Y - p1y
+        bx, by = X - p2x, Y - p2y
+        da, db = np.sqrt(ax * ax + ay * ay), np.sqrt(bx * bx + by * by)
+        dist = np.where(along, np.abs(n - r), np.minimum(da, db))
+        k = np.argmin(dist, axis=-1)[..., None]
+        d = np.take_along_axis(dist, k, -1)[..., 0]
+        d = np.where(inside, 0.0, d)
+        if not nearest:
+            return d, None, None
+        safe = np.where(n > 1e-300, n, 1.0)
+        fx = np.where(n > 1e-300, cx + r * gx / safe, cx + r * mx)
+        fy = np.where(n > 1e-300, cy + r * gy / safe, cy + r * my)
+        first = da <= db
+        ex, ey = np.where(first, p1x, p2x), np.where(first, p1y, p2y)
+        qx = np.take_along_axis(np.where(along, fx, ex), k, -1)[..., 0]
+        qy = np.take_along_axis(np.where(along, fy, ey), k, -1)[..., 0]
+        return d, np.where(inside, px, qx), np.where(inside, py, qy)
+
+    def project(
+        self, R0: np.ndarray, u0: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Nearest poses: rotations (B, 3, 3) and anchors (B, 3) -> ``(R, u, ok)``.
+
+        ``ok`` (B,) is False where no member rotation leaves room (``R``, ``u`` NaN).
+        """
+        R0 = np.asarray(R0, dtype=float).reshape(-1, 3, 3)
+        u0 = np.asarray(u0, dtype=float).reshape(-1, 3)
+        B = len(R0)
+        if self.empty:
+            return np.full((B, 3, 3), np.nan), np.full((B, 3), np.nan), np.zeros(B, bool)
+        e1, e2, a = self.frame
+        M = self.R_zero @ np.swapaxes(R0, 1, 2)  # (B, 3, 3)
+        ama = np.einsum("i,bij,j->b", a, M, a)
+        kc = np.trace(M, axis1=1, axis2=2) - ama
+        ls = np.einsum("ij,bji->b", self._skew, M)
+        t0 = np.arctan2(ls, kc)
+        alpha, beta = 0.5 * (ama - 1.0), 0.5 * np.hypot(kc, ls)
+        U = u0 @ self.frame.T  # (B, 3) along e1, e2, a
+        qx, qy, s0 = U[:, 0] - self.centre[0], U[:, 1] - self.centre[1], U[:, 2]
+        s = np.clip(s0, self.s_lo, self.s_hi)
+        delta = np.abs(s0 - s)
+        t_best = t0.copy()
+        c0, s0_ = np.cos(t0), np.sin(t0)
+        done = self._inside(c0 * qx + s0_ * qy, c0 * qy - s0_ * qx)  # t0 admits the anchor
+        todo = np.flatnonzero(~done)
+        if len(todo):
+            t_best[todo] = self._search(
+                t0[todo], alpha[todo], beta[todo], qx[todo], qy[todo], delta[todo]
+            )
+        c, sn = np.cos(t_best), np.sin(t_best)
+        _, x, y = self._distance(c * qx + sn * qy, c * qy - sn * qx, nearest=True)
+        ux, uy = c * x - sn * y + self.centre[0], sn * x + c * y + self.centre[1]
+        u = ux[:, None] * e1 + uy[:, None] * e2 + s[:, None] * a
+        R = _rot_about(a, t_best) @ self.R_zero
+        return R, u, np.ones(B, dtype=bool)
+
+    def _cost(self, t, t0, alpha, beta, qx, qy, delta, slope=False):
+        """``(f, d, f')`` at ``t`` (...), parameters broadcast; ``f'`` is None without slope."""
+        dt = t - t0
+        cth = np.clip(alpha + beta * np.cos(dt), -1.0, 1.0)
+        c, sn = np.cos(t), np.sin(t)
+        px, py = c * qx + sn * qy, c * qy - sn * qx
+        d, x, y = self._distance(px, py, nearest=slope)
+        root = np.sqrt(delta * delta + d * d)
+        f = self.weight * np.arccos(cth) + root
+        if not slope:
+            return f, d, None
+        dth = beta * np.sin(dt) / np.sqrt(np.maximum(1.0 - cth * cth, 1e-300))
+        dd = px * y - py * x
+        return f, d, self.weight * dth + dd / np.where(root > 0, root, 1.0)
+
+    def _bound(self, ta, tb, da, db, args):
+        """Lower bound of ``f`` on the cells ``[ta, tb]`` (...), ``d`` given at both ends.
+
+        ``w theta`` at the cell's point nearest ``t0`` plus a bound on ``d`` built
+        from each boundary arc: the point ``P(t)`` stays within ``rho`` times the
+        half-width of the cell's middle point, which bounds the directions it is
+        seen under from the arc's centre; if none is within the arc's span, only
+        its end points can be nearest (their distances along the cell are
+        unimodal in ``t``, minimised exactly), else the distance to the whole
+        circle (also exact). Zero if an end of the cell is inside ``S``.
+        """
+        t0, alpha, beta, qx, qy, delta = args
+        cth = np.clip(alpha + beta * np.cos(_gap(ta, tb, t0)), -1.0, 1.0)
+        rot = self.weight * np.arccos(cth)
+        if len(self._cr) == 0:
+            return rot + delta
+        cx, cy, r, mx, my, ch, p1x, p1y, p2x, p2y = self._arcs
+        half = self._arc_half
+        rho = np.sqrt(qx * qx + qy * qy)[..., None]
+        psi = np.arctan2(qy, qx)[..., None]
+        A, Bt = ta[..., None], tb[..., None]
+        tm = 0.5 * (A + Bt)
+        eps = rho * 0.5 * (Bt - A)
+        c, sn = np.cos(tm), np.sin(tm)
+        qxx, qyy = qx[..., None], qy[..., None]
+        gx, gy = c * qxx + sn * qyy - cx, c * qyy - sn * qxx - cy
+        gm = np.sqrt(gx * gx + gy * gy)
+        seen = np.arccos(np.clip((gx * mx + gy * my) / np.where(gm > 0, gm, 1.0), -1.0, 1.0))
+        widen = np.arcsin(np.clip(eps / np.where(gm > 0, gm, 1.0), 0.0, 1.0))
+        radial = (seen <= half + widen) | (eps >= gm)
+        D = np.sqrt(cx * cx + cy * cy)
+        tau = psi - np.arctan2(cy, cx)  # P(t) nearest the circle's centre at t = tau
+        g_lo = _chord(rho, D, _gap(A, Bt, tau))
+        g_hi = _chord(rho, D, np.pi - _gap(A, Bt, tau + np.pi))
+        to_circle = np.maximum(np.maximum(g_lo - r, r - g_hi), 0.0)
+        ends = []
+        for ex, ey in ((p1x, p1y), (p2x, p2y)):
+            E = np.sqrt(ex * ex + ey * ey)
+            ends.append(_chord(rho, E, _gap(A, Bt, psi - np.arctan2(ey, ex))))
+        arc = np.where(radial, to_circle, np.minimum(ends[0], ends[1]))
+        # d d' = -P' . x* and |P'| = rho, |x*| <= r_S: d^2 is (2 rho r_S)-Lipschitz in t
+        sq = 0.5 * (da * da + db * db) - rho[..., 0] * self._reach * (tb - ta)
+        d_lb = np.maximum(np.min(arc, axis=-1), np.sqrt(np.maximum(sq, 0.0)))
+        d_lb = np.where((da <= 0) | (db <= 0), 0.0, d_lb)
+        return rot + np.sqrt(delta * delta + d_lb * d_lb)
+
+    def _search(self, t0, alpha, beta, qx, qy, delta) -> np.ndarray:
+        """Global minimiser (B,) of ``f`` for poses whose ``t0`` leaves the anchor outside."""
+        w = self.weight
+        n = len(t0)
+        col = lambda v: v[:, None]  # noqa: E731
+        args = tuple(col(v) for v in (t0, alpha, beta, qx, qy, delta))
+        rho = col(np.hypot(qx, qy))
+        # 1. entry points of the circle |P| = rho into S (d = 0 there): cost w theta + delta
+        cand_t, cand_f = [], []
+        if len(self._cr):
+            cx, cy, cr = self._cx, self._cy, self._cr
+            D = np.hypot(cx, cy)  # (m,)
+            ok = (D > 1e-12) & (D <= rho + cr) & (D >= np.abs(rho - cr))
+            Dn = np.where(D > 1e-12, D, 1.0)
+            along = (Dn * Dn + rho * rho - cr * cr) / (2 * Dn)
+            h = np.sqrt(np.maximum(rho * rho - along * along, 0.0))
+            ex, ey = cx / Dn, cy / Dn
+            mx, my = along * ex, along * ey
+            px = np.concatenate([mx - h * ey, mx + h * ey], axis=1)
+            py = np.concatenate([my + h * ex, my - h * ex], axis=1)
+            ok = np.concatenate([ok, ok], axis=1) & self._inside(px, py)
+            tc = np.arctan2(col(qy), col(qx)) - np.arctan2(py, px)
+            cth = np.clip(col(alpha) + col(beta) * np.cos(tc - col(t0)), -1.0, 1.0)
+            cand_t.append(tc)
+            cand_f.append(np.where(ok, w * np.arccos(cth) + col(delta), np.inf))
+        # 2. a grid centred on t0; brackets around its lowest local minima, refined
+        k = np.arange(_FAST_GRID) - _FAST_GRID // 2
+        step = 2 * np.pi / _FAST_GRID
+        tg = col(t0) + k * step
+        fg, dg, gg = self._cost(tg, *args, slope=True)
+        local = (fg <= np.roll(fg, 1, axis=1)) & (fg <= np.roll(fg, -1, axis=1))
+        order = np.argsort(np.where(local, fg, np.inf), axis=1)[:, :_BASINS]
+        rows = np.arange(n)[:, None]
+        glo = gg[rows, (order - 1) % _FAST_GRID]
+        ghi = gg[rows, (order + 1) % _FAST_GRID]
+        mid = tg[rows, order]
+        refined = local[rows, order] & (glo < 0) & (ghi > 0)
+        cand_t += [tg]
+        cand_f += [fg]
+        if n == 1:  # one pose: scalar regula falsi, floats only
+            params = tuple(float(v[0]) for v in (t0, alpha, beta, qx, qy, delta))
+            t_ref, f_ref = [], []
+            for j in np.flatnonzero(refined[0]).tolist():
+                m = float(mid[0, j])
+                t_j, f_j = self._illinois_1(
+                    m - step, m + step, float(glo[0, j]), float(ghi[0, j]), params
+                )
+                t_ref.append(t_j)
+                f_ref.append(f_j)
+            cand_t.append(np.array([t_ref]).reshape(1, -1))
+            cand_f.append(np.array([f_ref]).reshape(1, -1))
+        else:
+            cand_t.append(mid.copy())
+            cand_f.append(np.full(mid.shape, np.inf))
+            self._illinois(mid, step, glo, ghi, refined, args, cand_t[-1], cand_f[-1])
+        T, F = np.concatenate(cand_t, axis=1), np.concatenate(cand_f, axis=1)
+        best = np.argmin(F, axis=1)
+        t_best, f_best = T[np.arange(n), best], F[np.arange(n), best]
+        # 3. certificate: a grid cell (between grid values c and c + 1) that no refined
+        #    bracket covers and whose lower bound is below the best cost is searched by
+        #    branch and bound (all such cells of all poses at once; rare)
+        cover = np.zeros(fg.shape, dtype=bool)
+        for b in range(order.shape[1]):
+            for off in (-2, -1, 0, 1):
+                cover[rows[:, 0], (order[:, b] + off) % _FAST_GRID] |= refined[:, b]
+        tb = np.concatenate([tg[:, 1:], tg[:, :1] + 2 * np.pi], axis=1)
+        db = np.roll(dg, -1, axis=1)
+        lipschitz = np.maximum(0.5 * (dg + db - rho * step), 0.0)  # d is rho-Lipschitz in t
+        sq = 0.5 * (dg * dg + db * db) - rho * self._reach * step  # and d^2 2 rho r_S-Lipschitz
+        lipschitz = np.maximum(lipschitz, np.sqrt(np.maximum(sq, 0.0)))
+        near = np.minimum(np.abs(k), np.abs(k + 1)) * step  # the cell's end nearer t0
+        cth = np.clip(args[1] + args[2] * np.cos(near), -1.0, 1.0)
+        cheap = w * np.arccos(cth) + np.sqrt(args[5] ** 2 + lipschitz**2)
+        pose, cell = np.nonzero(~cover & (cheap < f_best[:, None] - _COST_TOL))
+        if len(pose):
+            one = tuple(v[pose, 0] for v in args)
+            a, b = tg[pose, cell], tb[pose, cell]
+            da, db = dg[pose, cell], db[pose, cell]
+            keep = self._bound(a, b, da, db, one) < f_best[pose] - _COST_TOL
+            if keep.any():
+                self._branch_and_bound(
+                    pose[keep], a[keep], b[keep], da[keep], db[keep], args, t_best, f_best
+                )
+        return t_best
+
+    def _illinois(self, mid, step, glo, ghi, active, args, out_t, out_f) -> None:
+        """Regula falsi (Illinois) on ``f'`` in ``[mid - step, mid + step]`` where ``active``.
+
+        ``glo < 0 < ghi`` are the slopes at the ends; the lowest value met and its
+        ``t`` are written to ``out_f``, ``out_t`` (same shape as ``mid``).
+        """
+        ia, ja = np.nonzero(active)
+        lo, hi = mid[ia, ja] - step, mid[ia, ja] + step
+        glo, ghi = glo[ia, ja], ghi[ia, ja]
+        side = np.zeros(len(ia))  # +1: lo moved last, -1: hi moved last
+        t_prev = np.full(len(ia), np.inf)
+        for _ in range(_REFINE_MAX):
+            if len(ia) == 0:
+                return
+            one = tuple(v[ia, 0] for v in args)
+            tm = np.clip(hi - ghi * (hi - lo) / (ghi - glo), lo, hi)
+            fm, _, gm = self._cost(tm, *one, slope=True)
+            better = fm < out_f[ia, ja]
+            out_t[ia[better], ja[better]] = tm[better]
+            out_f[ia[better], ja[better]] = fm[better]
+            go_hi = gm > 0  # the minimum is in [lo, tm]
+            ghi = np.where(go_hi, gm, np.where(side == 1, ghi / 2, ghi))
+            glo = np.where(~go_hi, gm, np.where(side == -1, glo / 2, glo))
+            hi, lo = np.where(go_hi, tm, hi), np.where(go_hi, lo, tm)
+            side = np.where(go_hi, -1.0, 1.0)
+            keep = (np.abs(tm - t_prev) > _PHI_TOL) & (hi - lo > _PHI_TOL) & (gm != 0)
+            ia, ja, lo, hi, glo, ghi = ia[keep], ja[keep], lo[keep], hi[keep], glo[keep], ghi[keep]
+            side, t_prev = side[keep], tm[keep]
+
+    def _illinois_1(self, lo, hi, glo, ghi, params) -> tuple[float, float]:
+        """:meth:`_illinois` for one bracket of one pose, in floats: ``(t, f)`` best met."""
+        t_best, f_best = math.nan, math.inf
+        side, t_prev = 0, math.inf
+        for _ in range(_REFINE_MAX):
+            tm = min(max(hi - ghi * (hi - lo) / (ghi - glo), lo), hi)
+            fm, gm = self._cost_1(tm, *params)
+            if fm < f_best:
+                t_best, f_best = tm, fm
+            if gm > 0:
+                hi, ghi = tm, gm
+                if side == -1:
+                    glo /= 2
+                side = -1
+            else:
+                lo, glo = tm, gm
+                if side == 1:
+                    ghi /= 2
+                side = 1
+            if abs(tm - t_prev) <= _PHI_TOL or hi - lo <= _PHI_TOL or gm == 0:
+                break
+            t_prev = tm
+        return t_best, f_best
+
+    def _cost_1(self, t, t0, alpha, beta, qx, qy, delta) -> tuple[float, float]:
+        """``(f, f')`` at one ``t`` for one pose, in floats (as :meth:`_cost`)."""
+        cth = min(max(alpha + beta * math.cos(t - t0), -1.0), 1.0)
+        c, sn = math.cos(t), math.sin(t)
+        px, py = c * qx + sn * qy, c * qy - sn * qx
+        x, y = self._nearest_1(px, py)
+        gx, gy = px - x, py - y
+        root = math.sqrt(delta * delta + gx * gx + gy * gy)
+        f = self.weight * math.acos(cth) + root
+        dth = beta * math.sin(t - t0) / math.sqrt(max(1.0 - cth * cth, 1e-300))
+        return f, self.weight * dth + (px * y - py * x) / (root if root > 0 else 1.0)
+
+    def _nearest_1(self, px: float, py: float) -> tuple[float, float]:
+        """Nearest point of ``S`` to one planar point, in floats (as :meth:`_distance`)."""
+        inside = True
+        for mx, my, lo2, hi2 in self._annuli_1:
+            dd = (px - mx) ** 2 + (py - my) ** 2
+            if dd < lo2 or dd > hi2:
+                inside = False
+                break
+        if inside or not self._arcs_1:
+            return px, py
+        best, bx, by = math.inf, px, py
+        for cx, cy, r, mx, my, ch, p1x, p1y, p2x, p2y in self._arcs_1:
+            gx, gy = px - cx, py - cy
+            n = math.sqrt(gx * gx + gy * gy)
+            if gx * mx + gy * my >= n * ch:
+                d = abs(n - r)
+                if d < best:
+                    best = d
+                    bx, by = (cx + r * gx / n, cy + r * gy / n) if n > 1e-300 else (
+                        cx + r * mx,
+                        cy + r * my,
+                    )
+            else:
+                da = math.hypot(px - p1x, py - p1y)
+                db = math.hypot(px - p2x, py - p2y)
+                if da <= db and da < best:
+                    best, bx, by = da, p1x, p1y
+                elif db < da and db < best:
+                    best, bx, by = db, p2x, p2y
+        return bx, by
+
+    def _branch_and_bound(self, pose, a, b, da, db, args, t_best, f_best) -> None:
+        """Bisect cells ``[a, b]`` (m,) of poses ``pose`` (m,); improve ``t_best, f_best``."""
+        for _ in range(_BISECT_LEVELS):
+            one = tuple(v[pose, 0] for v in args)
+            m = 0.5 * (a + b)
+            fm, dm, _ = self._cost(m, *one)
+            better = fm < f_best[pose]
+            if better.any():
+                order = np.argsort(fm)  # per pose, the lowest value wins
+                for j in order[better[order]]:
+                    if fm[j] < f_best[pose[j]]:
+                        t_best[pose[j]], f_best[pose[j]] = m[j], fm[j]
+            pose = np.concatenate([pose, pose])
+            a, b = np.concatenate([a, m]), np.concatenate([m, b])
+            da, db = np.concatenate([da, dm]), np.concatenate([dm, db])
+            one = tuple(v[pose, 0] for v in args)
+            lb = self._bound(a, b, da, db, one)
+            keep = np.flatnonzero(lb < f_best[pose] - _COST_TOL)
+            if len(keep) == 0:
+                return
+            if len(keep) > _BISECT_CELLS:  # keep the most promising cells
+                keep = keep[np.argsort(lb[keep])[:_BISECT_CELLS]]
+            pose, a, b, da, db = pose[keep], a[keep], b[keep], da[keep], db[keep]
+
+
+def _gap(ta: np.ndarray, tb: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Angular distance (...) in [0, pi] from ``t`` to the cells ``[ta, tb]`` (width < pi)."""
+    lo, hi = _wrap(ta - t), _wrap(tb - t)
+    inside = (lo <= 0) & (hi >= 0) & (hi - lo < np.pi)
+    return np.where(inside, 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+
+
+def _chord(rho: np.ndarray, D: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Distance between points at radii ``rho`` and ``D`` ``angle`` apart (law of cosines)."""
+    return np.sqrt(np.maximum(rho * rho + D * D - 2 * rho * D * np.cos(angle), 0.0))
+
+
+def _wrap(x: np.ndarray) -> np.ndarray:
+    """Angles (...) wrapped to [-pi, pi)."""
+    return (x + np.pi) % (2 * np.pi) - np.pi
+
+
+def _rot_about(a: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Rotations (B, 3, 3) by angles ``t`` (B,) about the unit axis ``a`` (3,)."""
+    from cstr.solver.geometry.rotations import axis_angle_matrix
+
+    t = np.asarray(t, dtype=float).reshape(-1)
+    return axis_angle_matrix(np.broadcast_to(a, (len(t), 3)), t)

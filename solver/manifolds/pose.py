@@ -37,7 +37,7 @@ import numpy as np
 
 from cstr.solver.geometry.rotations import make_pose
 from cstr.solver.geometry.tolerances import MIXED_ROTATION_WEIGHT
-from cstr.solver.manifolds.mixed import minimise_on_circle
+from cstr.solver.manifolds.mixed import CoaxialBands, CylinderBandFamily, minimise_on_circle
 from cstr.solver.manifolds.rotation import RotationManifold
 from cstr.solver.manifolds.translation import TranslationManifold
 
@@ -137,9 +137,15 @@ class PoseManifold:
         """
         R, t, pair = as_pose(T)
         u = R @ self.anchor + t
+        coaxial = None if self.rotation_invariant else self._coaxial()
         if self.rotation_invariant:
             R_new = self.rotation.project(R)
             u_new = self.translation.project(u)
+        elif coaxial is not None:  # every pose at once (CoaxialBands)
+            R_flat, u_flat, ok = coaxial.project(R.reshape(-1, 3, 3), u.reshape(-1, 3))
+            if not ok.all():
+                raise _empty()
+            R_new, u_new = R_flat.reshape(R.shape), u_flat.reshape(u.shape)
         else:
             flat = [
                 self._project_mixed(Ri, ui)
@@ -149,6 +155,18 @@ class PoseManifold:
             u_new = np.stack([f[1] for f in flat]).reshape(u.shape)
         t_new = u_new - R_new @ self.anchor
         return (R_new, t_new) if pair else make_pose(R_new, t_new)
+
+    def _coaxial(self) -> CoaxialBands | None:
+        """The coaxial shortcut of the mixed projection, if ``anchors_at`` allows it.
+
+        Applies when ``anchors_at`` is :meth:`CylinderBandFamily.project` and the
+        rotation manifold turns about the bands' common axis
+        (:meth:`CoaxialBands.detect`); built once per family and rotation manifold.
+        """
+        family = getattr(self._anchors_at, "__self__", None)
+        if self.rotation.dof != 1 or not isinstance(family, CylinderBandFamily):
+            return None
+        return family.coaxial(self.rotation, self.weight)
 
     def _cost(self, R: np.ndarray, R0: np.ndarray, u0: np.ndarray) -> tuple[float, np.ndarray]:
         """Weighted distance from (R0, u0) to the best pose with rotation R, and its anchor."""
@@ -180,6 +198,12 @@ class PoseManifold:
         from cstr.solver.geometry.rotations import rotvec_to_matrix
 
         rot = self.rotation
+        coaxial = self._coaxial()
+        if coaxial is not None:
+            R, u, ok = coaxial.project(R0[None], u0[None])
+            if not ok[0]:
+                raise _empty()
+            return R[0], u[0]
         if rot.dof == 1 and self._anchors_at is not None:
             found = minimise_on_circle(
                 lambda phi: rot.rotation_at(phi[:, None]),
