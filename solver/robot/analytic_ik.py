@@ -253,12 +253,13 @@ def _unit(a: Vec) -> Vec:
 def _rot(k: Vec, theta: float, p: Vec) -> Vec:
     """``Rot(k, theta) p`` for a unit axis ``k`` (Rodrigues)."""
     c, s = math.cos(theta), math.sin(theta)
-    t = _dot(k, p) * (1.0 - c)
-    x = _cross(k, p)
+    kx, ky, kz = k
+    px, py, pz = p
+    t = (kx * px + ky * py + kz * pz) * (1.0 - c)
     return (
-        p[0] * c + x[0] * s + k[0] * t,
-        p[1] * c + x[1] * s + k[1] * t,
-        p[2] * c + x[2] * s + k[2] * t,
+        px * c + (ky * pz - kz * py) * s + kx * t,
+        py * c + (kz * px - kx * pz) * s + ky * t,
+        pz * c + (kx * py - ky * px) * s + kz * t,
     )
 
 
@@ -303,11 +304,17 @@ def _sp1(k: Vec, p: Vec, q: Vec) -> tuple[float, bool]:
     Returns:
         ``(theta, degenerate)``: degenerate when ``p`` or ``q`` lies on the axis.
     """
-    kp, kq = _dot(k, p), _dot(k, q)
-    y = _dot(_cross(p, q), k)
-    x = _dot(p, q) - kp * kq
+    kx, ky, kz = k
+    px, py, pz = p
+    qx, qy, qz = q
+    kp = kx * px + ky * py + kz * pz
+    kq = kx * qx + ky * qy + kz * qz
+    y = (py * qz - pz * qy) * kx + (pz * qx - px * qz) * ky + (px * qy - py * qx) * kz
+    x = px * qx + py * qy + pz * qz - kp * kq
     small = _DEGENERATE**2
-    degenerate = _dot(p, p) - kp * kp <= small or _dot(q, q) - kq * kq <= small
+    degenerate = px * px + py * py + pz * pz - kp * kp <= small or (
+        qx * qx + qy * qy + qz * qz - kq * kq <= small
+    )
     return math.atan2(y, x), degenerate
 
 
