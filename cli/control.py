@@ -164,6 +164,12 @@ def _write(path: Path, run: ControlRun, loaded: LoadedTask, data: Mapping[str, A
     default=None,
     help="Time limit of each NLopt run of a tick in s (default: half the period).",
 )
+@click.option(
+    "--lookahead/--no-lookahead",
+    default=None,
+    help="Read the obstacles' timelines ahead and move early to a clear part of the "
+    "solution set (default: when the task leaves at most one joint DoF).",
+)
 @output_option("the run", ".json (every tick) or .mcap (Foxglove)")
 @allow_outside_files_option
 def control(
@@ -173,6 +179,7 @@ def control(
     solver: str | None,
     seed: int | None,
     max_time: float | None,
+    lookahead: bool | None,
     outputs: tuple[Path, ...],
     allow_outside_files: bool,
 ) -> None:
@@ -198,7 +205,7 @@ def control(
     echo_warnings(str(task_file), loaded.warnings)
     if not loaded.task.robots:
         raise InputError(f"{task_file}: cstr control needs a task with robots (key 'robots')")
-    run = run_controller(loaded, rate, duration, solver, seed, max_time)
+    run = run_controller(loaded, rate, duration, solver, seed, max_time, lookahead)
     data = run_to_dict(run, task_file)
     for path in outputs:
         _write(path, run, loaded, data)

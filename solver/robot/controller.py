@@ -26,8 +26,14 @@ commanded motion is always executable.
 - each NLopt run of a tick is limited to ``max_time`` (default
   :data:`MAX_TIME_SHARE` of the period; ``solver-params.max-time`` when the
   task sets it), without restarts;
+- with few DoF in the task's solution set (or when asked), the look-ahead of
+  :mod:`cstr.solver.robot.lookahead` reads the obstacles' timelines ahead of
+  ``t`` and, when the configuration would lose its clearance, sets a target
+  configuration on a clear part of the solution set (hybrid seeds,
+  Algorithm 4) as the highest goal of the following ticks;
 - the solve time of a tick is measured with ``time.perf_counter`` around the
-  solve call only.
+  tick's solve and look-ahead (everything the tick computes before its
+  command is known), not around the recording.
 
 When the start configuration violates a priority-1 constraint at ``t = 0``,
 one untimed solve without velocity limits (and without the reference) moves
@@ -50,10 +56,12 @@ from cstr.solver.robot.configuration import (
     ConfigurationProblem,
     Goal,
     ObjectiveOnRobot,
+    _dof,
     build_configuration_problem,
 )
 from cstr.solver.robot.configuration import solve as solve_configuration
 from cstr.solver.robot.kinematics import Kinematics
+from cstr.solver.robot.lookahead import Lookahead, LookaheadStats
 from cstr.solver.robot.objectives import SmallestCartesianMotion
 from cstr.solver.robot.scene import Scene, build_scene, frame_ref
 from cstr.solver.robot.timeline import PoseTimeline
@@ -64,6 +72,8 @@ __all__ = [
     "DEFAULT_RATE",
     "DEFAULT_DURATION",
     "MAX_TIME_SHARE",
+    "LOOKAHEAD_SHARE",
+    "LOOKAHEAD_MAX_DOF",
     "CONTROL_SOLVERS",
     "RowInfo",
     "ControlReport",
@@ -80,6 +90,10 @@ DEFAULT_DURATION = 1.0
 """Run length (s) of a task without timelines, reference and ``duration``."""
 MAX_TIME_SHARE = 0.5
 """Default time limit of each NLopt run of a tick, as a share of the period."""
+LOOKAHEAD_SHARE = 0.6
+"""Share of the period after which a tick's look-ahead draws no more seeds."""
+LOOKAHEAD_MAX_DOF = 1
+"""Joint DoF of the task's solution set up to which the look-ahead runs by default."""
 CONTROL_SOLVERS = ("quaternions", "axis-angles", "hybrid")
 """Solvers a tick may run."""
 
@@ -492,6 +506,37 @@ def _settle(ctl: Controller, q: np.ndarray, solve: Callable) -> tuple[np.ndarray
     return _configuration(ctl.scene, solve(free)), True
 
 
+def _lookahead(ctl: Controller, seed: int | None) -> Lookahead | None:
+    """The look-ahead of a controller with moving obstacles and collision rows, else None."""
+    if not ctl.obstacles or not any(r.type == "collision" for r in ctl.cp.rows):
+        return None
+    name = ctl.solver if ctl.solver != "hybrid" else "quaternions"
+
+    def solve_from(cp: ConfigurationProblem, q0: np.ndarray) -> Solution:
+        return solve_configuration(cp, solver=name, seed=seed, initial=q0, details=False)
+
+    rng = np.random.default_rng(0 if seed is None else seed)
+    return Lookahead(ctl.cp, ctl.obstacles, ctl.velocity_limits, solve_from, rng)
+
+
+def _tick_budget(ctl: Controller) -> float:
+    """Time (s) from a tick's start after which the look-ahead draws no more seeds.
+
+    :data:`LOOKAHEAD_SHARE` of the period, or the NLopt time limit of a tick when larger
+    (a caller that gives every run a generous limit gets every seed).
+    """
+    max_time = float((ctl.cp.problem.params or {}).get("max-time", 0.0))
+    return max(LOOKAHEAD_SHARE / ctl.rate, max_time)
+
+
+def _lookahead_note(stats: LookaheadStats) -> str:
+    return (
+        f"look-ahead: threatened at {stats.threatened_ticks} ticks, {stats.candidates} "
+        f"manifold seeds over {stats.search_ticks} ticks, {stats.targets} targets set "
+        f"({stats.dropped} dropped), {stats.reseeded_ticks} ticks re-seeded towards the target"
+    )
+
+
 def run_controller(
     loaded: Any,
     rate: float | None = None,
@@ -499,6 +544,7 @@ def run_controller(
     solver: str | None = None,
     seed: int | None = None,
     max_time: float | None = None,
+    lookahead: bool | None = None,
 ) -> ControlRun:
     """Run the controller on a loaded task and record every tick (module docstring).
 
@@ -509,6 +555,12 @@ def run_controller(
         solver: the tick's solver, see :func:`build_controller`.
         seed: seed of the solver's random choices.
         max_time: time limit (s) of each NLopt run of a tick, see :func:`build_controller`.
+        lookahead: read the obstacles' timelines ahead and move to a clear part of
+            the solution set in time (:class:`cstr.solver.robot.lookahead.Lookahead`);
+            False runs the purely reactive tick; None (default) looks ahead when the
+            solution set at the first tick has at most :data:`LOOKAHEAD_MAX_DOF` joint
+            DoF (with more, the reactive step can go around an obstacle; with one it
+            can only move along a curve, and the side it takes may be a dead end).
 
     Returns:
         The recorded run and its report.
@@ -544,6 +596,15 @@ def run_controller(
     statuses: list[str] = []
     solve_times = np.zeros(count)
     cp = ctl.cp
+    if lookahead is None:
+        dof = _dof(ctl.cp.advanced(q_prev, _poses_at(ctl, 0.0)), q_prev)
+        lookahead = dof <= LOOKAHEAD_MAX_DOF
+        if lookahead and ctl.obstacles:
+            notes.append(f"look-ahead on: the solution set has {dof} joint DoF at the start")
+    ahead = _lookahead(ctl, seed) if lookahead else None
+    if ahead is not None:
+        ahead.warm_up(q_prev)
+    budget = _tick_budget(ctl)
     for k, t in enumerate(times):
         poses = _poses_at(ctl, float(t))
         if ctl.reference is not None:
@@ -552,9 +613,13 @@ def run_controller(
             ctl.reference.move(ref_poses[k])
         cp = cp.advanced(q_prev, poses)
         tic = time.perf_counter()
-        solution = ctl.solve(cp)
-        solve_times[k] = time.perf_counter() - tic
+        tick_cp = ahead.goals(cp) if ahead is not None else cp
+        solution = ctl.solve(tick_cp)
         q = _configuration(scene, solution)
+        if ahead is not None:
+            q, solution = ahead.reseed(tick_cp, q_prev, q, solution)
+            ahead.plan(cp, q, float(t), tic + budget)
+        solve_times[k] = time.perf_counter() - tic
         qs[k] = q
         statuses.append(solution.status)
         residuals[k], satisfied[k] = _row_values(cp, solution)
@@ -566,6 +631,8 @@ def run_controller(
         if ref_error is not None and ctl.reference is not None:
             ref_error[k] = ctl.reference.error(q)
         q_prev = q
+    if ahead is not None and ahead.stats().threatened_ticks:
+        notes.append(_lookahead_note(ahead.stats()))
     rows = tuple(RowInfo(r.name, r.kind, r.index, r.type, r.priority, r.unit) for r in ctl.cp.rows)
     dmin = dist.min(axis=1, initial=math.inf)
     names = tuple(r.name for r in collision_rows)
