@@ -50,7 +50,6 @@ from cstr.solver.solution import Solution
 __all__ = ["Seed", "seed", "solve", "solve_exact_ik"]
 
 _SAMPLE_EXTENT = 1.0  # m: direct samples of unbounded manifolds lie within this of the anchor
-_JOINT_USED = 1e-12  # a Jacobian column above this moves the frame
 _ON_MANIFOLD = 1e-9  # a current pose this close to its projection is on the manifold already
 
 
@@ -88,12 +87,47 @@ def _driver(cp: ConfigurationProblem, obj: int) -> tuple[Any, np.ndarray] | None
 
 _SOLVERS: dict[tuple, Any] = {}  # IK solvers by (model, frame, bounds); kept small
 _SOLVERS_SIZE = 16
+_MOVES: dict[tuple[int, int], np.ndarray] = {}  # (id(model), frame) -> joints that move the frame
+
+
+class _LazyRng:
+    """A random generator made on first use.
+
+    ``default_rng`` costs about 40 us to seed, and a seed found by closed-form
+    IK without samples draws nothing.
+    """
+
+    def __init__(self, rng: np.random.Generator | int | None) -> None:
+        self._rng = rng if isinstance(rng, np.random.Generator) else None
+        self._seed = None if self._rng is not None else rng
+
+    def __call__(self) -> np.random.Generator:
+        if self._rng is None:
+            self._rng = np.random.default_rng(self._seed)
+        return self._rng
+
+
+def _moving_joints(robot: Any, frame_id: int) -> np.ndarray:
+    """(n_robot,) mask of the joints between the root and a frame (they move it)."""
+    key = (id(robot.model), frame_id)
+    mask = _MOVES.get(key)
+    if mask is None:
+        model = robot.model
+        mask = np.zeros(model.nv, dtype=bool)
+        j = model.frames[frame_id].parentJoint
+        while j > 0:
+            joint = model.joints[j]
+            mask[joint.idx_v : joint.idx_v + joint.nv] = True
+            j = model.parents[j]
+        mask.setflags(write=False)
+        _MOVES[key] = mask
+    return mask
 
 
 class _IK:
     """Inverse kinematics of each mount's flange, one solver per (model, frame, bounds)."""
 
-    def __init__(self, cp: ConfigurationProblem, budget: float, rng: np.random.Generator) -> None:
+    def __init__(self, cp: ConfigurationProblem, budget: float, rng: _LazyRng) -> None:
         self.cp, self.budget, self.rng = cp, budget, rng
         self._solvers = _SOLVERS
         self.calls = 0
@@ -118,8 +152,9 @@ class _IK:
             self._solvers[key] = solver
         self.calls += 1
         # a closed form that finds no solution ends the solve: the caller draws another pose
+        rng = self.rng() if solver.analytic is None else None  # only the numerical IK draws
         result = solver.solve(
-            T_flange, np.clip(q_r, lo, hi), budget=self.budget, rng=self.rng, fallback=False
+            T_flange, np.clip(q_r, lo, hi), budget=self.budget, rng=rng, fallback=False
         )
         out = q.copy()
         if result.success:
@@ -133,7 +168,7 @@ def seed(
     *,
     samples: int = 100,
     budget: float = 0.005,
-    rng: np.random.Generator | None = None,
+    rng: np.random.Generator | int | None = None,
 ) -> Seed:
     """Algorithm 4: a configuration whose robot-moved objects lie on their manifolds.
 
@@ -142,11 +177,12 @@ def seed(
         q_start: (n,) the current configuration.
         samples: direct samples per object when the projection is out of reach.
         budget: time budget (s) of each inverse-kinematics solve.
-        rng: random generator of the samples and of the IK restarts.
+        rng: random generator of the samples and of the IK restarts, or its seed
+            (made when first needed; None: fresh entropy).
     """
     from cstr.solver.exact import _compiled_for, object_manifold, solve_order
 
-    rng = np.random.default_rng() if rng is None else rng
+    rng = _LazyRng(rng)
     problem, scene = cp.problem, cp.scene
     q = np.asarray(q_start, dtype=float).copy()
     unreached: dict[int, str] = {}
@@ -184,7 +220,7 @@ def seed(
             q_new, ok = ik(mount, om.T_solved @ T_obj_flange, q, locked)
         tries = 0
         while not ok and tries < samples:
-            T = om.manifold.sample(1, rng, _SAMPLE_EXTENT)[0]
+            T = om.manifold.sample(1, rng(), _SAMPLE_EXTENT)[0]
             q_new, ok = ik(mount, T @ T_obj_flange, q, locked)
             tries += 1
         drawn += tries
@@ -197,10 +233,7 @@ def seed(
         q = q_new
         reached.append(obj)
         entry = scene.robots[mount.robot]
-        J = entry.robot.jacobian(q[entry.slice], mount.frame_id)
-        used = np.zeros(scene.n, dtype=bool)
-        used[entry.slice] = np.abs(J).max(axis=0) > _JOINT_USED
-        locked |= used
+        locked[entry.slice] |= _moving_joints(entry.robot, mount.frame_id)
     return Seed(q, tuple(reached), unreached, drawn, ik.calls, manifolds)
 
 
@@ -213,7 +246,7 @@ def _seed_from_params(
         q_start,
         samples=int(params.get("samples", 100)),
         budget=float(params.get("ik-budget", 0.005)),
-        rng=np.random.default_rng(seed_value),
+        rng=seed_value,
     )
 
 

@@ -257,11 +257,6 @@ class IKSolver:
             if q_seed.shape != (n,) or not np.all(np.isfinite(q_seed)):
                 raise InputError(f"IK seed must be {n} finite values, got {q_seed.size}")
             q_seed = np.clip(q_seed, lo, hi)
-        rng = (
-            rng
-            if isinstance(rng, np.random.Generator)
-            else np.random.default_rng(0 if rng is None else rng)
-        )
         if self.analytic is not None and target.position and target.rotation == "full":
             closed = self.analytic.solve(target.T_world_target, q_seed, limit=1)
             if closed.q.shape[0] or closed.certain or not fallback:
@@ -276,6 +271,11 @@ class IKSolver:
                     attempts=1,
                     solver="analytic" if closed.q.shape[0] else "",
                 )
+        rng = (
+            rng
+            if isinstance(rng, np.random.Generator)
+            else np.random.default_rng(0 if rng is None else rng)
+        )
         deadline = t_start + budget
         residual, p_rows, r_rows = target.residual()
         tol_p2 = self.position_tolerance**2
