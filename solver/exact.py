@@ -219,15 +219,26 @@ def _compile(
     rotation, rot_redundant = combine_rotations(rot_parts)
     anchor, shared = _anchor(anchor_sets)
 
+    ax, ay, az = anchor.tolist()
+    r_minus_q = [(ax - x, ay - y, az - z) for x, y, z in (t.item.part.q.tolist() for t in terms)]
+
     def translation_parts(R: np.ndarray) -> list[Tagged]:
+        (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R.tolist()
         out = []
-        for tagged in terms:
+        for tagged, (dx, dy, dz) in zip(terms, r_minus_q, strict=True):
             term: _TransTerm = tagged.item
-            q = term.part.q
+            part = term.part
+            shape = part.shape if part.shape_of is None else term.shape_at(R)
             if term.reversed:  # u = q - R (x - r), x on the body shape
-                m = term.shape_at(R).mapped(-R, q + R @ anchor)
+                m = shape.mapped(-R, part.q + R @ anchor)
             else:  # u = x + R (r - q), x on the world shape
-                m = term.shape_at(R).shifted(R @ (anchor - q))
+                m = shape.shifted(
+                    (
+                        r0 * dx + r1 * dy + r2 * dz,
+                        r3 * dx + r4 * dy + r5 * dz,
+                        r6 * dx + r7 * dy + r8 * dz,
+                    )
+                )
             out.append(Tagged(m, tagged.source))
         return out
 
@@ -468,7 +479,8 @@ def _residuals(
         out[idx] = max(out.get(idx, 0.0), err)
     for tagged, idx in zip(terms, term_owner, strict=True):
         term: _TransTerm = tagged.item
-        shape, q = term.shape_at(R), term.part.q
+        part = term.part
+        shape, q = (part.shape if part.shape_of is None else term.shape_at(R)), part.q
         if term.reversed:
             err = float(shape.mapped(R, t).distance(q))
         else:
@@ -485,6 +497,8 @@ def _fully_redundant(
     term_redundant: set[int],
 ) -> frozenset[int]:
     """Constraints all of whose parts were found redundant."""
+    if not rot_redundant and not term_redundant:
+        return frozenset()
     out = set()
     for idx in indices:
         mine = [k in rot_redundant for k, o in enumerate(rot_owner) if o == idx]
@@ -497,8 +511,8 @@ def _fully_redundant(
 def _nullspace(m: PoseManifold) -> Nullspace:
     t_info = m.translation.info()
     params = dict(t_info.params)
-    params["anchor"] = [float(x) for x in m.anchor]
-    t_info = t_info._replace(params=params)
+    params["anchor"] = m.anchor.tolist()
+    t_info = ManifoldInfo(t_info.name, t_info.dof, params)
     if m.rotation_invariant:
         return Nullspace(m.dof, m.rotation.info(), t_info)
     r_info = m.rotation.info()

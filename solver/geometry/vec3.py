@@ -42,7 +42,9 @@ Vec = tuple[float, float, float]
 
 
 def vec(v: np.ndarray | Vec) -> Vec:
-    """A float tuple from a (3,) array or sequence."""
+    """A float tuple from a (3,) array or sequence (a tuple is taken as it is)."""
+    if type(v) is tuple:
+        return v
     x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
     return (float(x), float(y), float(z))
 

@@ -100,16 +100,19 @@ class Polytope(TranslationManifold):
         # floats first; the arrays (E, N, lo, hi, p) are built on first use, since the
         # exact solver's single-pose path only needs the floats
         self._E = _float_rows(eq_normals)
-        p = _floats(point)
-        x = [0.0, 0.0, 0.0]
-        for e in self._E:  # E^T E p: the affine set's point closest to the origin
-            d = e[0] * p[0] + e[1] * p[1] + e[2] * p[2]
-            x = [x[0] + d * e[0], x[1] + d * e[1], x[2] + d * e[2]]
-        self._p = (x[0], x[1], x[2])
+        self._p = self._closest(_floats(point))
         self._N = _float_rows(slab_normals)
         self._lo = _float_list(lo)
         self._hi = _float_list(hi)
         self.dof = 3 - len(self._E)
+
+    def _closest(self, p: Vec) -> Vec:
+        """``E^T E p``: the affine set's point closest to the origin, from any point ``p`` on it."""
+        x0 = x1 = x2 = 0.0
+        for e0, e1, e2 in self._E:
+            d = e0 * p[0] + e1 * p[1] + e2 * p[2]
+            x0, x1, x2 = x0 + d * e0, x1 + d * e1, x2 + d * e2
+        return (x0, x1, x2)
 
     @cached_property
     def E(self) -> np.ndarray:  # noqa: N802 (the established attribute name)
@@ -273,17 +276,18 @@ class Polytope(TranslationManifold):
 
     def shifted(self, v: np.ndarray) -> Polytope:
         """The polytope moved by ``v`` (bounds shifted along each normal)."""
-        w = _floats(v)
+        w0, w1, w2 = _floats(v)
         p = self._p
-        shift = [n[0] * w[0] + n[1] * w[1] + n[2] * w[2] for n in self._N]
-        moved = (p[0] + w[0], p[1] + w[1], p[2] + w[2])
-        return Polytope(
-            self._E,
-            moved,
-            self._N,
-            [a + s for a, s in zip(self._lo, shift, strict=True)],
-            [b + s for b, s in zip(self._hi, shift, strict=True)],
-        )
+        out = type(self).__new__(type(self))  # same normals: no conversion, cached checks kept
+        out._E, out._N, out.dof = self._E, self._N, self.dof
+        out._p = out._closest((p[0] + w0, p[1] + w1, p[2] + w2))
+        shift = [n0 * w0 + n1 * w1 + n2 * w2 for n0, n1, n2 in self._N]
+        out._lo = [a + s for a, s in zip(self._lo, shift, strict=True)]
+        out._hi = [b + s for b, s in zip(self._hi, shift, strict=True)]
+        for key in ("name", "_orthogonal"):
+            if key in self.__dict__:
+                out.__dict__[key] = self.__dict__[key]
+        return out
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """A point of the affine set from free coordinates ``s`` (N, dof), projected inside."""
