@@ -348,3 +348,127 @@ def test_solve_scene_draws_the_robot(tmp_path: Path) -> None:
     assert [T["translation"][a] for a in "xyz"] == pytest.approx(
         [r[3] for r in gripper[:3]], abs=1e-6
     )
+
+
+# --- every collision scenario: clearance, task and joint speeds, checked independently -----
+
+ROBOT_TASKS = CONTROL_TASKS.parent / "robots"
+COLLISION_SCENARIOS = sorted(
+    [CONTROL_TASKS / p.name for p in CONTROL_TASKS.glob("*.json")]
+    + list(ROBOT_TASKS.glob("table46_*collision*.json"))
+)
+SHORT_RATE = 20.0  # Hz: the whole timeline in few ticks; the velocity box scales with the period
+GEOMETRY_TOL = 1e-6  # m or rad: the tasks' constraint-tol
+
+
+def _fresh_collisions(loaded: Any) -> list[tuple[Any, slice, float]]:
+    """(fresh RobotCollision with the tools attached, joints, d_min) per collision entry."""
+    from cstr.solver.robot.shapes import obstacle_geometry
+
+    task, scene = loaded.task, loaded.scene
+    out = []
+    for env in task.environment:
+        if env.type != "collision":
+            continue
+        entry = scene.robots[scene.robot_index(env.robot)]
+        robot = load_robot(entry.model_name, entry.robot.T_world_base)
+        obstacles = []
+        for o in task.obstacles:
+            if env.obstacles is not None and o.name not in env.obstacles:
+                continue
+            dims = {"box": lambda o: tuple(o.size), "sphere": lambda o: (o.radius,)}.get(
+                o.shape, lambda o: (o.radius, o.length)
+            )(o)
+            obstacles.append(Obstacle(o.name, o.shape, dims, np.asarray(o.transformation)))
+        check = RobotCollision(robot.model, robot.collision_model, obstacles)
+        for mount in entry.mounts:
+            for s, (shape, dims, T_shape) in enumerate(
+                mount.tool.collision_shapes if mount.tool else ()
+            ):
+                geometry = obstacle_geometry(Obstacle("tool", shape, tuple(dims), np.eye(4)))
+                T = mount.T_flange_tool @ np.asarray(T_shape, dtype=float)
+                check.attach(mount.flange, geometry, T, f"tool{mount.object_id}_{s}")
+        out.append((check, entry.slice, float(env.min)))
+    return out
+
+
+def _check_run(loaded: Any, run: Any) -> list[float]:
+    """Assert the task and the speeds at every tick; the least distance per entry (m)."""
+    from test_scenarios import _residuals  # fresh FK of every object, world residuals
+
+    timelines = {
+        o.name: PoseTimeline.from_keys(o.timeline) for o in loaded.task.obstacles if o.timeline
+    }
+    checks = _fresh_collisions(loaded)
+    least = [np.inf] * len(checks)
+    for k, t in enumerate(run.times):
+        q = run.configurations[k]
+        for priority, res in _residuals(loaded, q):
+            if priority == 1:
+                assert res <= GEOMETRY_TOL, (k, res)
+        for c, (check, where, _) in enumerate(checks):
+            for name, tl in timelines.items():
+                check.move_obstacle(name, tl.pose(float(t)))
+            least[c] = min(least[c], check.min_distance(q[where]))
+        for entry in loaded.scene.robots:
+            assert entry.robot.within_limits(q[entry.slice], 1e-9)
+    v_max = np.concatenate([load_robot(e.model_name).velocity for e in loaded.scene.robots])
+    speed = np.abs(np.diff(np.vstack([run.initial, run.configurations]), axis=0)) * run.report.rate
+    assert np.all(speed <= v_max * (1 + 1e-9) + 1e-12)
+    return least
+
+
+@pytest.mark.parametrize("path", COLLISION_SCENARIOS, ids=lambda p: p.stem)
+def test_collision_scenario_keeps_clear_and_holds_the_task(path: Path) -> None:
+    loaded = load_task(path)
+    run = run_controller(loaded, rate=SHORT_RATE, max_time=MAX_TIME)
+    least = _check_run(loaded, run)
+    for d, (_, _, d_min) in zip(least, _fresh_collisions(loaded), strict=True):
+        assert d >= d_min - DIST_TOL
+    assert run.report.violated_ticks[1] == 0 and set(run.statuses) == {"solved"}
+    # the report's least distance is the fresh query's (over the recorded ticks)
+    assert run.report.min_distance == pytest.approx(min(least), abs=1e-6)
+
+
+def test_reactive_run_of_the_cylinder_grasp_reports_its_infeasible_ticks() -> None:
+    """Without look-ahead the 1-DoF grasp dodges to the dead-end side and says so."""
+    path = ROBOT_TASKS / "table46_cylinder_collision.json"
+    loaded = load_task(path)
+    run = run_controller(loaded, rate=SHORT_RATE, max_time=MAX_TIME, lookahead=False)
+    ((check, where, d_min),) = _fresh_collisions(loaded)
+    ball = PoseTimeline.from_keys(loaded.task.obstacles[0].timeline)
+    fresh = []
+    for k, t in enumerate(run.times):
+        check.move_obstacle("ball", ball.pose(float(t)))
+        fresh.append(check.min_distance(run.configurations[k][where]))
+    fresh = np.array(fresh)
+    too_close = fresh < d_min - DIST_TOL
+    assert too_close.any()  # the reactive step alone cannot keep the ball away
+    report = run.report
+    assert report.min_distance == pytest.approx(fresh.min(), abs=1e-6)
+    # every tick closer than d_min is reported violated and not solved
+    violated = ~run.satisfied.all(axis=1)
+    assert np.all(violated[too_close])
+    assert report.violated_ticks[1] == int(violated.sum()) >= int(too_close.sum())
+    assert report.worst_violation[1] >= d_min - fresh.min() - 1e-6
+    assert sum(n for s, n in report.statuses.items() if s != "solved") == report.violated_ticks[1]
+    # with the default (look-ahead for a 1-DoF task) the same run keeps clear
+    assert any(
+        "look-ahead" in note
+        for note in run_controller(
+            loaded, rate=SHORT_RATE, duration=0.1, max_time=MAX_TIME
+        ).report.notes
+    )
+
+
+def test_report_counts_misses_and_solve_times_of_the_recorded_ticks() -> None:
+    loaded = load_task(MOVING)
+    run = run_controller(loaded, duration=0.3, max_time=MAX_TIME)
+    r = run.report
+    times = run.solve_times
+    assert r.ticks == len(times) == 31
+    assert r.deadline_misses == int(np.sum(times > 0.01))
+    assert r.median_solve_time == pytest.approx(float(np.median(times)))
+    assert r.worst_solve_time == pytest.approx(float(times.max()))
+    assert r.median_solve_time <= r.p95_solve_time <= r.worst_solve_time
+    assert r.min_distance == pytest.approx(float(run.min_distance.min()))
