@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -41,6 +42,9 @@ _REFINE_MAX = 60  # CoaxialBands: regula falsi steps at most (stops at _PHI_TOL)
 _COST_TOL = 1e-10  # m: a cell that cannot beat the best by more than this is not searched
 _BISECT_LEVELS = 40  # CoaxialBands certificate: bisection levels at most
 _BISECT_CELLS = 256  # CoaxialBands certificate: cells kept per level at most
+_SCALAR_POSES = 8  # CoaxialBands: batches up to this size go pose by pose in floats
+_PIECE_STEP = 0.3  # rad: CoaxialBands, one pose: sample spacing along a piece's interval
+_SAME_POINT = 1e-7  # m: arc end points closer than this are one vertex
 
 
 class CylinderBandFamily:
@@ -289,6 +293,23 @@ class CoaxialBands:
         self._arc_half = np.arccos(np.clip(self._arcs[5], -1.0, 1.0))
         self._reach = float(np.max(np.hypot(*self._arcs[:2]) + self._arcs[2], initial=0.0))
         self._arcs_1 = [tuple(row) for row in np.stack(self._arcs, axis=1).tolist()]
+        a_l, z = a.tolist(), self.R_zero.T.tolist()  # z[k]: column k of R_0
+        self._za = [z[k][0] * a_l[0] + z[k][1] * a_l[1] + z[k][2] * a_l[2] for k in range(3)]
+        self._axz = [np.cross(a, self.R_zero[:, k]).tolist() for k in range(3)]
+        self._rz = self.R_zero.tolist()
+        self._frame_1 = self.frame.tolist()
+        self._circles_1 = list(zip(self._cx.tolist(), self._cy.tolist(), self._cr.tolist(),
+                                   strict=True))
+        ends: list[tuple[float, float]] = []  # arc end points, each once (crossings repeat)
+        for row in self._arcs_1:
+            for ex, ey in ((row[6], row[7]), (row[8], row[9])):
+                if all(math.hypot(ex - fx, ey - fy) > _SAME_POINT for fx, fy in ends):
+                    ends.append((ex, ey))
+        self._vertices_1 = [(math.hypot(x, y), math.atan2(y, x)) for x, y in ends]
+        self._radial_1 = [
+            (math.hypot(row[0], row[1]), math.atan2(row[1], row[0]), row[2], row)
+            for row in self._arcs_1
+        ]
         self._annuli_1 = list(
             zip(
                 self._mx.tolist(), self._my.tolist(), self._lo2.tolist(), self._hi2.tolist(),
@@ -425,6 +446,13 @@ class CoaxialBands:
         R0 = np.asarray(R0, dtype=float).reshape(-1, 3, 3)
         u0 = np.asarray(u0, dtype=float).reshape(-1, 3)
         B = len(R0)
+        if B <= _SCALAR_POSES and not self.empty:
+            out = [self.project_one(R, u) for R, u in zip(R0.tolist(), u0.tolist(), strict=True)]
+            return (
+                np.array([o[0] for o in out]).reshape(B, 3, 3),
+                np.array([o[1] for o in out]).reshape(B, 3),
+                np.ones(B, dtype=bool),
+            )
         if self.empty:
             return np.full((B, 3, 3), np.nan), np.full((B, 3), np.nan), np.zeros(B, bool)
         e1, e2, a = self.frame
@@ -453,6 +481,219 @@ class CoaxialBands:
         R = _rot_about(a, t_best) @ self.R_zero
         return R, u, np.ones(B, dtype=bool)
 
+    def project_one(self, R0: list, u0: list) -> tuple[list, list]:
+        """One pose in floats: ``R0`` 3x3 and ``u0`` 3 nested lists -> ``(R, u)`` lists.
+
+        The same minimum as :meth:`project`, found piece by piece instead of on a
+        grid: outside ``S`` the distance ``d`` is the smallest of the distances to
+        the arcs' end points (always attained in ``S``) and to each arc's circle
+        where the radial foot falls on the arc. For an end point ``e`` both terms
+        of ``f`` are symmetric about their minima (``t0`` and the ``t`` that turns
+        ``P`` toward ``e``) and monotone between, so its minimum lies on the
+        shorter arc between them; a circle's piece is searched over the whole turn
+        and kept where its foot is on the arc (at the end of that range the foot
+        is an end point, already covered). Pieces whose lower bound (``w theta(t0)``
+        plus the closest approach of the circle of ``P`` to the piece) cannot beat
+        the best value so far are skipped. Empty ``S``: call :meth:`project`.
+        """
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R0
+        (z00, z01, z02), (z10, z11, z12), (z20, z21, z22) = self._rz
+        (e1x, e1y, e1z), (e2x, e2y, e2z), (ax, ay, az) = self._frame_1
+        # trace(R_0 R0^T), a . R_0 R0^T a and trace([a]x R_0 R0^T): cos theta(t) in closed form
+        tr = (
+            z00 * r00 + z01 * r01 + z02 * r02 + z10 * r10 + z11 * r11 + z12 * r12
+            + z20 * r20 + z21 * r21 + z22 * r22
+        )
+        ra = (r00 * ax + r10 * ay + r20 * az, r01 * ax + r11 * ay + r21 * az,
+              r02 * ax + r12 * ay + r22 * az)  # R0^T a
+        za = self._za
+        ama = za[0] * ra[0] + za[1] * ra[1] + za[2] * ra[2]
+        ls = 0.0
+        for k, (cx_, cy_, cz_) in enumerate(self._axz):  # sum_k R0 col k . (a x R_0 col k)
+            ls += (R0[0][k] * cx_ + R0[1][k] * cy_ + R0[2][k] * cz_)
+        kc = tr - ama
+        t0 = math.atan2(ls, kc)
+        alpha, beta = 0.5 * (ama - 1.0), 0.5 * math.hypot(kc, ls)
+        ux, uy, uz = u0
+        qx = ux * e1x + uy * e1y + uz * e1z - self.centre[0]
+        qy = ux * e2x + uy * e2y + uz * e2z - self.centre[1]
+        s0 = ux * ax + uy * ay + uz * az
+        s = min(max(s0, self.s_lo), self.s_hi)
+        delta = abs(s0 - s)
+        rho, psi = math.hypot(qx, qy), math.atan2(qy, qx)
+        t_best = t0
+        c, sn = math.cos(t0), math.sin(t0)
+        px, py = c * qx + sn * qy, c * qy - sn * qx
+        x, y = self._nearest_1(px, py)
+        if x != px or y != py:  # t0 leaves the anchor outside S: search
+            t_best = self._search_1(t0, alpha, beta, qx, qy, delta, rho, psi, px - x, py - y)
+            c, sn = math.cos(t_best), math.sin(t_best)
+            x, y = self._nearest_1(c * qx + sn * qy, c * qy - sn * qx)
+        gx, gy = c * x - sn * y + self.centre[0], sn * x + c * y + self.centre[1]
+        u = [gx * e1x + gy * e2x + s * ax, gx * e1y + gy * e2y + s * ay,
+             gx * e1z + gy * e2z + s * az]
+        # R = Rot_a(t) R_0 (Rodrigues), in floats
+        v = 1.0 - c
+        rot = (
+            (c + ax * ax * v, ax * ay * v - az * sn, ax * az * v + ay * sn),
+            (ay * ax * v + az * sn, c + ay * ay * v, ay * az * v - ax * sn),
+            (az * ax * v - ay * sn, az * ay * v + ax * sn, c + az * az * v),
+        )
+        R = [[row[0] * z[0] + row[1] * z[1] + row[2] * z[2] for z in zip(*self._rz, strict=True)]
+             for row in rot]
+        return R, u
+
+    def _search_1(self, t0, alpha, beta, qx, qy, delta, rho, psi, gx0, gy0) -> float:
+        """Global minimiser of ``f`` for one pose whose ``t0`` leaves ``P`` outside ``S``."""
+        w = self.weight
+        acos, cos, sin, sqrt = math.acos, math.cos, math.sin, math.sqrt
+        th0 = acos(min(max(alpha + beta, -1.0), 1.0))
+        t_best = t0
+        f_best = w * th0 + sqrt(delta * delta + gx0 * gx0 + gy0 * gy0)
+
+        def theta(t: float) -> float:
+            return acos(min(max(alpha + beta * cos(t - t0), -1.0), 1.0))
+
+        # entries of the circle of P into S: d = 0 there
+        for cx, cy, r in self._circles_1:
+            D = math.hypot(cx, cy)
+            if D <= 1e-12 or D > rho + r or D < abs(rho - r):
+                continue
+            along = (D * D + rho * rho - r * r) / (2 * D)
+            h = sqrt(max(rho * rho - along * along, 0.0))
+            ex, ey = cx / D, cy / D
+            for px, py in ((along * ex - h * ey, along * ey + h * ex),
+                           (along * ex + h * ey, along * ey - h * ex)):
+                if self._inside_1(px, py):
+                    t = psi - math.atan2(py, px)
+                    f = w * theta(t) + delta
+                    if f < f_best:
+                        t_best, f_best = t, f
+        # end points of the arcs: the shorter arc between t0 and tau_e
+        # lower bounds: w theta rises and the distance to e falls from t0 to tau_e, so
+        # on each third of that arc both are bounded by their values at its ends
+        pieces = []
+        for E, phi_e in self._vertices_1:
+            tau = psi - phi_e
+            span = _wrap_1(tau - t0)
+            cuts = [t0 + span * i / 3 for i in range(4)]
+            rot = [w * theta(t) for t in cuts]
+            far = [sqrt(delta * delta + max(rho * rho + E * E - 2 * rho * E * cos(t - tau), 0.0))
+                   for t in cuts]
+            lb = min(rot[i] + far[i + 1] for i in range(3))
+            pieces.append((lb, 0, E, tau, 0.0, None))
+        for D, phi_m, r, row in self._radial_1:
+            gap = max(abs(rho - D) - r, r - rho - D, 0.0)
+            pieces.append((w * th0 + sqrt(delta * delta + gap * gap), 1, D, psi - phi_m, r, row))
+        pieces.sort(key=lambda p: p[0])
+        for lb, kind, D, tau, r, row in pieces:
+            if lb >= f_best - _COST_TOL:
+                break
+            rD = rho * D
+            base = rho * rho + D * D
+
+            def piece(t: float, rD=rD, base=base, tau=tau, r=r, kind=kind) -> tuple[float, float]:
+                dt = t - t0
+                cth = min(max(alpha + beta * cos(dt), -1.0), 1.0)
+                sth = sqrt(max(1.0 - cth * cth, 1e-300))
+                g2 = max(base - 2 * rD * cos(t - tau), 0.0)
+                g = sqrt(g2)
+                if kind == 0:  # distance to an end point
+                    h = g
+                    root = sqrt(delta * delta + g2)
+                    slope = rD * sin(t - tau)
+                else:  # distance to the circle: (g - r) g'
+                    h = g - r
+                    root = sqrt(delta * delta + h * h)
+                    slope = h * rD * sin(t - tau) / (g if g > 0 else 1.0)
+                dth = min(max(beta * sin(dt) / sth, -1.0), 1.0)  # |theta'| <= 1
+                rot = w * acos(cth)
+                return rot + root, w * dth + slope / (root if root > 0 else 1.0), rot, root, h
+
+            if kind == 0:
+                spans = [(t0, t0 + _wrap_1(tau - t0))]
+                on_arc = None
+            else:
+                spans = self._feet_on_arc_1(rho, psi, row)
+                on_arc = partial(self._on_arc_1, qx=qx, qy=qy, row=row)
+            for ta, tb in spans:
+                if kind == 1 and self._span_bound(ta, tb, t0, theta, rho, D, tau, r, delta) >= (
+                    f_best - _COST_TOL
+                ):
+                    continue
+                m = max(2, math.ceil(abs(tb - ta) / _PIECE_STEP))
+                grid = [ta + (tb - ta) * i / m for i in range(m + 1)]
+                t, f = _min_on_grid(piece, grid, on_arc, f_best - _COST_TOL, (t0, tau))
+                if f < f_best:
+                    t_best, f_best = t, f
+        return t_best
+
+    def _feet_on_arc_1(self, rho: float, psi: float, row: list) -> list[tuple[float, float]]:
+        """Intervals of ``t`` where the radial foot of ``P(t)`` on arc ``row``'s circle is on it.
+
+        ``P`` runs on the circle of radius ``rho``; the foot is on the arc while ``P``
+        is inside the wedge from the circle's centre spanned by the arc, so the
+        intervals end where ``P`` crosses the wedge's two rays (closed form).
+        """
+        cx, cy, _, mx, my, ch = row[:6]
+        half = math.acos(min(max(ch, -1.0), 1.0))
+        if half >= math.pi - 1e-12:
+            return [(psi - math.pi, psi + math.pi)]
+        mid = math.atan2(my, mx)
+        cuts = []
+        for ang in (mid - half, mid + half):
+            dx, dy = math.cos(ang), math.sin(ang)
+            b = cx * dx + cy * dy
+            disc = b * b - (cx * cx + cy * cy) + rho * rho
+            if disc < 0:
+                continue
+            for sgn in (-1.0, 1.0):
+                along = -b + sgn * math.sqrt(disc)
+                if along >= 0:
+                    cuts.append(math.atan2(cy + along * dy, cx + along * dx) % (2 * math.pi))
+        cuts.sort()
+        if not cuts:  # the circle of P is wholly inside or outside the wedge
+            return [(psi - math.pi, psi + math.pi)] if self._in_wedge(rho, 0.0, row) else []
+        out = []
+        ends = cuts[1:] + [cuts[0] + 2 * math.pi]
+        for a, b in zip(cuts, ends, strict=True):
+            if b - a > 1e-15 and self._in_wedge(rho, 0.5 * (a + b), row):
+                out.append((psi - b, psi - a))  # P's angle is psi - t
+        return out
+
+    def _span_bound(self, ta, tb, t0, theta, rho, D, tau, r, delta) -> float:
+        """Lower bound of a circle's piece on ``[ta, tb]``: each term at its least there."""
+        if abs(tb - ta) >= math.pi:  # (the piece's own bound already holds)
+            return -math.inf
+        near = t0 if _gap_1(ta, tb, t0) == 0 else (ta if abs(_wrap_1(ta - t0)) <=
+                                                    abs(_wrap_1(tb - t0)) else tb)
+        lo = _gap_1(ta, tb, tau)  # the distance to the centre is least nearest tau
+        hi = math.pi - _gap_1(ta, tb, tau + math.pi)
+        g_lo = math.sqrt(max(rho * rho + D * D - 2 * rho * D * math.cos(lo), 0.0))
+        g_hi = math.sqrt(max(rho * rho + D * D - 2 * rho * D * math.cos(hi), 0.0))
+        h = max(g_lo - r, r - g_hi, 0.0)
+        return self.weight * theta(near) + math.sqrt(delta * delta + h * h)
+
+    @staticmethod
+    def _in_wedge(rho: float, omega: float, row: list) -> bool:
+        """Whether the point at radius ``rho``, angle ``omega`` sees arc ``row`` radially."""
+        gx, gy = rho * math.cos(omega) - row[0], rho * math.sin(omega) - row[1]
+        return gx * row[3] + gy * row[4] >= math.hypot(gx, gy) * row[5]
+
+    def _on_arc_1(self, t: float, qx: float, qy: float, row: list) -> bool:
+        """Whether the radial foot of ``P(t)`` on the arc ``row``'s circle is on the arc."""
+        c, sn = math.cos(t), math.sin(t)
+        gx, gy = c * qx + sn * qy - row[0], c * qy - sn * qx - row[1]
+        return gx * row[3] + gy * row[4] >= math.hypot(gx, gy) * row[5]
+
+    def _inside_1(self, px: float, py: float) -> bool:
+        """:meth:`_inside` for one point, in floats."""
+        for mx, my, lo2, hi2 in self._annuli_1:
+            dd = (px - mx) ** 2 + (py - my) ** 2
+            if dd < lo2 or dd > hi2:
+                return False
+        return True
+
     def _cost(self, t, t0, alpha, beta, qx, qy, delta, slope=False):
         """``(f, d, f')`` at ``t`` (...), parameters broadcast; ``f'`` is None without slope."""
         dt = t - t0
@@ -464,7 +705,7 @@ class CoaxialBands:
         f = self.weight * np.arccos(cth) + root
         if not slope:
             return f, d, None
-        dth = beta * np.sin(dt) / np.sqrt(np.maximum(1.0 - cth * cth, 1e-300))
+        dth = np.clip(beta * np.sin(dt) / np.sqrt(np.maximum(1.0 - cth * cth, 1e-300)), -1, 1)
         dd = px * y - py * x
         return f, d, self.weight * dth + dd / np.where(root > 0, root, 1.0)
 
@@ -558,8 +799,12 @@ class CoaxialBands:
             t_ref, f_ref = [], []
             for j in np.flatnonzero(refined[0]).tolist():
                 m = float(mid[0, j])
-                t_j, f_j = self._illinois_1(
-                    m - step, m + step, float(glo[0, j]), float(ghi[0, j]), params
+                t_j, f_j = _illinois_1(
+                    lambda t: self._cost_1(t, *params),
+                    m - step,
+                    m + step,
+                    float(glo[0, j]),
+                    float(ghi[0, j]),
                 )
                 t_ref.append(t_j)
                 f_ref.append(f_j)
@@ -628,30 +873,6 @@ class CoaxialBands:
             ia, ja, lo, hi, glo, ghi = ia[keep], ja[keep], lo[keep], hi[keep], glo[keep], ghi[keep]
             side, t_prev = side[keep], tm[keep]
 
-    def _illinois_1(self, lo, hi, glo, ghi, params) -> tuple[float, float]:
-        """:meth:`_illinois` for one bracket of one pose, in floats: ``(t, f)`` best met."""
-        t_best, f_best = math.nan, math.inf
-        side, t_prev = 0, math.inf
-        for _ in range(_REFINE_MAX):
-            tm = min(max(hi - ghi * (hi - lo) / (ghi - glo), lo), hi)
-            fm, gm = self._cost_1(tm, *params)
-            if fm < f_best:
-                t_best, f_best = tm, fm
-            if gm > 0:
-                hi, ghi = tm, gm
-                if side == -1:
-                    glo /= 2
-                side = -1
-            else:
-                lo, glo = tm, gm
-                if side == 1:
-                    ghi /= 2
-                side = 1
-            if abs(tm - t_prev) <= _PHI_TOL or hi - lo <= _PHI_TOL or gm == 0:
-                break
-            t_prev = tm
-        return t_best, f_best
-
     def _cost_1(self, t, t0, alpha, beta, qx, qy, delta) -> tuple[float, float]:
         """``(f, f')`` at one ``t`` for one pose, in floats (as :meth:`_cost`)."""
         cth = min(max(alpha + beta * math.cos(t - t0), -1.0), 1.0)
@@ -662,6 +883,7 @@ class CoaxialBands:
         root = math.sqrt(delta * delta + gx * gx + gy * gy)
         f = self.weight * math.acos(cth) + root
         dth = beta * math.sin(t - t0) / math.sqrt(max(1.0 - cth * cth, 1e-300))
+        dth = min(max(dth, -1.0), 1.0)  # |theta'| <= 1 (a unit-speed turn)
         return f, self.weight * dth + (px * y - py * x) / (root if root > 0 else 1.0)
 
     def _nearest_1(self, px: float, py: float) -> tuple[float, float]:
@@ -718,6 +940,87 @@ class CoaxialBands:
             if len(keep) > _BISECT_CELLS:  # keep the most promising cells
                 keep = keep[np.argsort(lb[keep])[:_BISECT_CELLS]]
             pose, a, b, da, db = pose[keep], a[keep], b[keep], da[keep], db[keep]
+
+
+def _wrap_1(x: float) -> float:
+    """One angle wrapped to [-pi, pi)."""
+    return (x + math.pi) % (2 * math.pi) - math.pi
+
+
+def _min_on_grid(
+    fun: Callable[[float], tuple[float, float, float, float, float]],
+    grid: list[float],
+    valid: Callable[[float], bool] | None,
+    ceiling: float,
+    centres: tuple[float, float],
+) -> tuple[float, float]:
+    """Lowest value of a piece ``fun`` over ``grid``, local minima refined.
+
+    ``fun(t)`` gives ``(value, slope, w theta, root, h)``: the value is the sum of
+    ``w theta`` and ``root = sqrt(delta^2 + h^2)``, ``theta`` symmetric about
+    ``centres[0]`` and ``h`` a distance to a point (``h > 0``) or a signed distance
+    to a circle, both functions of the distance to ``centres[1]``: on a cell
+    holding neither centre nor an antipode each is monotone, so the smaller end
+    values bound them (``root`` by 0 when ``h`` changes sign in the cell). Every
+    cell whose slopes go from negative (at its lower ``t``) to positive holds a
+    local minimum and is refined by regula falsi (Illinois) on the slope unless
+    that bound is not below ``ceiling``. Only values at ``t`` where ``valid``
+    holds count. Returns ``(nan, inf)`` if none does.
+    """
+    vals = [fun(t) for t in grid]
+    t_best, f_best = math.nan, math.inf
+    for t, v in zip(grid, vals, strict=True):
+        if v[0] < f_best and (valid is None or valid(t)):
+            t_best, f_best = t, v[0]
+    for i in range(len(grid) - 1):
+        ta, va, tb, vb = grid[i], vals[i], grid[i + 1], vals[i + 1]
+        if tb < ta:
+            ta, va, tb, vb = tb, vb, ta, va
+        if not (va[1] < 0 < vb[1]):
+            continue
+        plain = all(_gap_1(ta, tb, c) > 0 and _gap_1(ta, tb, c + math.pi) > 0 for c in centres)
+        root = min(va[3], vb[3]) if va[4] * vb[4] > 0 else 0.0
+        if plain and min(va[2], vb[2]) + root >= min(ceiling, f_best):
+            continue
+        t, f = _illinois_1(fun, ta, tb, va[1], vb[1])
+        if f < f_best and (valid is None or valid(t)):
+            t_best, f_best = t, f
+    return t_best, f_best
+
+
+def _gap_1(ta: float, tb: float, t: float) -> float:
+    """Angular distance from ``t`` to the cell ``[ta, tb]`` (width < pi): 0 if inside."""
+    lo, hi = _wrap_1(ta - t), _wrap_1(tb - t)
+    if lo <= 0 <= hi and hi - lo < math.pi:
+        return 0.0
+    return min(abs(lo), abs(hi))
+
+
+def _illinois_1(
+    fun: Callable[[float], tuple[float, float]], lo: float, hi: float, glo: float, ghi: float
+) -> tuple[float, float]:
+    """Regula falsi (Illinois) for a zero of the slope in ``[lo, hi]``: ``(t, value)`` best met."""
+    t_best, f_best = lo, math.inf
+    side, t_prev = 0, math.inf
+    for _ in range(_REFINE_MAX):
+        tm = min(max(hi - ghi * (hi - lo) / (ghi - glo), lo), hi)
+        fm, gm = fun(tm)[:2]
+        if fm < f_best:
+            t_best, f_best = tm, fm
+        if gm > 0:
+            hi, ghi = tm, gm
+            if side == -1:
+                glo /= 2
+            side = -1
+        else:
+            lo, glo = tm, gm
+            if side == 1:
+                ghi /= 2
+            side = 1
+        if abs(tm - t_prev) <= _PHI_TOL or hi - lo <= _PHI_TOL or gm == 0:
+            break
+        t_prev = tm
+    return t_best, f_best
 
 
 def _gap(ta: np.ndarray, tb: np.ndarray, t: np.ndarray) -> np.ndarray:
