@@ -171,7 +171,8 @@ def test_joint_velocity_entry_scales_the_step() -> None:
     data = json.loads(MOVING.read_text())
     data["environment"].append({"type": "jointVelocity", "period": 0.5, "scale": 0.25})
     scaled = loaded._replace(task=validate_task(data))
-    run = run_controller(scaled, duration=1.2, max_time=MAX_TIME)
+    # the box bounds hold whatever NLopt reaches: a short time limit keeps the test fast
+    run = run_controller(scaled, duration=1.2, max_time=0.01)
     v_max = 0.25 * load_robot("ur5").velocity  # per control period, not the entry's 0.5 s
     np.testing.assert_allclose(run.velocity_limits, v_max)
     steps = np.abs(np.diff(np.vstack([run.initial, run.configurations]), axis=0)) * 100.0

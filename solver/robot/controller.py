@@ -617,7 +617,7 @@ def run_controller(
         solution = ctl.solve(tick_cp)
         q = _configuration(scene, solution)
         if ahead is not None:
-            q, solution = ahead.reseed(tick_cp, q_prev, q, solution)
+            q, solution = ahead.reseed(tick_cp, q_prev, q, solution, tic + 0.5 * budget)
             ahead.plan(cp, q, float(t), tic + budget)
         solve_times[k] = time.perf_counter() - tic
         qs[k] = q

@@ -12,32 +12,41 @@ where the obstacles will be and move in time.
 :class:`Lookahead` does three things each tick, after the tick's solve:
 
 1. *Threat*: the clearance ``d - d_min`` of the current configuration
-   against the obstacles at ``t + h`` for ``h`` in ``0, step, ..., horizon``
-   (the timelines, linear interpolation). Below ``margin`` the configuration
-   is threatened: standing still it would violate a collision constraint.
+   against the moving obstacles at ``t + h`` for ``h`` in ``0, step, ...,
+   horizon`` (the timelines, linear interpolation). Each tick computes the
+   clearance now and at one of the later times in turn, so the others are a
+   few ticks old. When some later clearance is below ``margin`` and below
+   the clearance now, the configuration is threatened: standing still it
+   would come too close.
 2. *Search*: candidates on the task manifold, drawn with the hybrid seed
    (Algorithm 4, :func:`cstr.solver.robot.hybrid.seed`: project the tool
    pose of a start configuration onto the object's nullspace manifold, then
    inverse kinematics) from starts near the current configuration and
-   uniform in the joint limits, a fixed number per tick. A candidate counts
-   when it keeps the other priority-1 constraints and its clearance stays at
-   least ``target_margin`` over the horizon; of those the one reached
-   soonest at the joint velocity limits (largest ``|dq_j| / v_j``) becomes the
-   target.
+   uniform in the joint limits, at most ``samples`` per tick and only while
+   the tick's time lasts (after a tick without a target the search waits
+   :data:`BACKOFF` ticks). Revolute joints of more than a full turn are
+   moved by whole turns towards the current configuration. A candidate counts
+   when it keeps the other constraints of the top level, its clearance stays
+   at least ``target_margin`` at every time up to ``2 horizon`` ahead
+   (static obstacles and self-collision pairs included), and the joints can
+   reach it within ``horizon`` at their velocity limits; of those the one
+   reached soonest (largest ``|dq_j| / v_j``) becomes the target.
 3. *Target*: a goal ``1/2 |q - q_target|^2`` (eq. 3.8 with a fixed
-   reference) above every goal of the task; the tick solve still keeps every
-   constraint and the velocity box, so the arm moves along the solution set
-   towards the target at most at its joint speed limits. When the warm-started
-   solve makes no progress (a singular crossing between two branches of the
-   solution set stalls SLSQP), the tick is solved again from the point of the
-   velocity box nearest the target, and that result is kept when it holds
-   every constraint and is nearer the target (:meth:`Lookahead.reseed`).
+   reference) at the level of the task's highest goal; the tick solve still
+   keeps every constraint and the velocity box, so the arm moves along the
+   solution set towards the target at most at its joint speed limits. When
+   the warm-started solve makes no progress (a singular crossing between two
+   branches of the solution set stalls SLSQP), the tick is solved again from
+   the point of the velocity box nearest the target, and that result is kept
+   when it holds every top-level constraint and is nearer the target
+   (:meth:`Lookahead.reseed`).
 
-The target is dropped when it is reached and the threat is gone, when its
-own clearance over the moving horizon falls below ``target_margin``, or
-after :data:`STALL_TICKS` ticks without progress (then the search starts
-again). Every figure here is per tick: the work is bounded by
-``samples`` seeds and stops once the tick's time budget is spent.
+On the way to a target there is no threat check and no search. The target
+is dropped when it is reached and no threat is left, when its own clearance
+(checked every few ticks, up to ``2 horizon`` ahead) falls below ``margin``,
+or after :data:`STALL_TICKS` ticks without progress (a target on a branch
+of the solution set the arm cannot reach while it keeps the task); then the
+search starts again.
 """
 
 from __future__ import annotations
@@ -61,6 +70,7 @@ __all__ = [
     "TARGET_MARGIN",
     "SAMPLES",
     "STALL_TICKS",
+    "BACKOFF",
     "LookaheadStats",
     "Lookahead",
 ]
@@ -77,6 +87,8 @@ SAMPLES = 4
 """Hybrid seeds drawn per tick while searching."""
 STALL_TICKS = 25
 """Ticks without progress towards a target before it is dropped."""
+BACKOFF = 10
+"""Ticks without a search after a search tick that found no target."""
 _REACHED = 1e-3  # rad or m: a target this close (every joint) is reached
 _PROGRESS = 1e-5  # rad or m: less approach than this in a tick is no progress
 _RECHECK = 10  # ticks between re-checks of the target's clearance over the moving horizon
@@ -84,7 +96,6 @@ _NEAR_SIGMA = 0.5  # rad or m: spread of the starts drawn around the current con
 _IK_BUDGET = 0.002  # s per inverse-kinematics solve of a seed
 _SEED_SAMPLES = 3  # direct manifold samples per seed when the projection is out of reach
 _POSE_CACHE = 4096  # cached look-ahead times before the cache is emptied
-_BACKOFF = 10  # ticks without a search after a search tick that found no target
 
 
 class LookaheadStats(NamedTuple):
@@ -167,7 +178,9 @@ class Lookahead:
         lo, hi = cp.limits
         self.lower, self.upper = lo, hi
         self._full = cp._replace(lower=lo.copy(), upper=hi.copy())  # seeds use the joint limits
-        level = min([g.priority for g in cp.goals], default=1) - 1
+        # at the level of the task's highest goal: one NLopt run per tick fewer than a level
+        # of its own, and the pull towards the target dominates the small tool-motion goals
+        level = min([g.priority for g in cp.goals], default=1)
         self.objective = ClosestConfiguration(np.zeros(cp.scene.n), name="lookahead_target")
         self.goal = Goal("lookahead_target", -1, "closestConfiguration", level, self.objective)
         self.target: np.ndarray | None = None
@@ -248,9 +261,7 @@ class Lookahead:
         return out
 
     @staticmethod
-    def _least(
-        out: np.ndarray, qs: np.ndarray, row: Any, pairs: np.ndarray, reach: float
-    ) -> None:
+    def _least(out: np.ndarray, qs: np.ndarray, row: Any, pairs: np.ndarray, reach: float) -> None:
         """Lower ``out`` (N,) to each configuration's least ``d - d_min`` over ``pairs``."""
         term = row.term
         need = float(term.lower.min(initial=math.inf))
@@ -266,9 +277,13 @@ class Lookahead:
         q_prev: np.ndarray,
         q: np.ndarray,
         solution: Solution,
+        deadline: float = math.inf,
     ) -> tuple[np.ndarray, Solution]:
-        """The tick's result, re-solved from the box point nearest the target when stalled."""
-        if self.target is None:
+        """The tick's result, re-solved from the box point nearest the target when stalled.
+
+        No second solve starts after ``deadline`` (a ``time.perf_counter()`` value).
+        """
+        if self.target is None or time.perf_counter() >= deadline:
             return q, solution
         gap = float(np.max(np.abs(q - self.target)))
         before = float(np.max(np.abs(q_prev - self.target)))
@@ -294,6 +309,9 @@ class Lookahead:
         """
         if not self.collision_rows or not self.timelines:
             return
+        if self.target is not None and float(np.max(np.abs(q - self.target))) > _REACHED:
+            self._approach(q, t)  # on the way to a target: no threat check, no search
+            return
         # the clearance now and at one look-ahead time per tick (in turn): the others are
         # the values of the last ticks, a few hundredths of a second old
         self._turn = self._turn % (len(self.offsets) - 1) + 1 if len(self.offsets) > 1 else 0
@@ -303,25 +321,29 @@ class Lookahead:
         # threatened: the obstacles' next poses bring it below the margin, closer than now
         threat = float(ahead.min()) < min(self.margin, float(ahead[0]) - _PROGRESS)
         self._counts["threatened_ticks"] += int(threat)
-        if self.target is not None:
-            gap = float(np.max(np.abs(q - self.target)))
-            self._stalled = 0 if self._last_gap - gap > _PROGRESS else self._stalled + 1
-            self._last_gap = gap
-            self._since_check += 1
-            if gap <= _REACHED and not threat:
-                self.target = None  # reached, and the obstacles' next poses leave it clear
-            elif self._stalled >= STALL_TICKS:
-                self._drop()
-            elif self._since_check >= _RECHECK:
-                self._since_check = 0
-                ahead = self.clearance(self.target, t, self.target_offsets)
-                if float(ahead.min()) < self.margin:
-                    self._drop()
+        if self.target is not None and not threat:
+            self.target = None  # reached, and the obstacles' next poses leave it clear
+        elif self.target is not None:
+            self._approach(q, t)
         if threat and self.target is None:
             if self._wait > 0:
                 self._wait -= 1
             else:
                 self._search(q, t, deadline, int(np.argmin(ahead)))
+
+    def _approach(self, q: np.ndarray, t: float) -> None:
+        """Count the progress towards the target; drop it when stalled or no longer clear."""
+        assert self.target is not None
+        gap = float(np.max(np.abs(q - self.target)))
+        self._stalled = 0 if self._last_gap - gap > _PROGRESS else self._stalled + 1
+        self._last_gap = gap
+        self._since_check += 1
+        if self._stalled >= STALL_TICKS:
+            self._drop()
+        elif self._since_check >= _RECHECK:
+            self._since_check = 0
+            if float(self.clearance(self.target, t, self.target_offsets).min()) < self.margin:
+                self._drop()
 
     def _cost(self, seconds: float) -> None:
         self._seed_cost = seconds if not self._seed_cost else 0.7 * self._seed_cost + 0.3 * seconds
@@ -332,11 +354,9 @@ class Lookahead:
 
         rng = np.random.default_rng(0)
         seed(self._full, q, samples=1, budget=_IK_BUDGET, rng=rng)
-        tic = time.perf_counter()
         start = rng.uniform(self.lower, self.upper)
         s = seed(self._full, start, samples=1, budget=_IK_BUDGET, rng=rng)
         self.clearance(s.q, 0.0, self.target_offsets, static=True)
-        self._seed_cost = time.perf_counter() - tic  # the first estimate of a seed's cost
 
     def _drop(self) -> None:
         self.target = None
@@ -355,16 +375,14 @@ class Lookahead:
         danger = self.offsets[worst : worst + 1]
         for i in range(self.samples):
             tic = time.perf_counter()
-            if tic + self._seed_cost >= deadline:
-                break
+            if tic >= deadline or (i and tic + self._seed_cost >= deadline):
+                break  # the first seed of a search tick is drawn while the tick has time
             if i % 2 == 0:
                 near = q + self.rng.normal(0.0, _NEAR_SIGMA, q.size)
                 start = np.clip(near, self.lower, self.upper)
             else:
                 start = self.rng.uniform(self.lower, self.upper)
-            s = seed(
-                self._full, start, samples=_SEED_SAMPLES, budget=_IK_BUDGET, rng=self.rng
-            )
+            s = seed(self._full, start, samples=_SEED_SAMPLES, budget=_IK_BUDGET, rng=self.rng)
             self._counts["candidates"] += 1
             self._cost(time.perf_counter() - tic)
             if s.unreached or not s.reached:
@@ -388,7 +406,7 @@ class Lookahead:
             self._last_gap = float(np.max(np.abs(q - self.target)))
             self._stalled = self._since_check = 0
         else:
-            self._wait = _BACKOFF
+            self._wait = BACKOFF
 
 
 def _wrappable(cp: ConfigurationProblem) -> np.ndarray:
