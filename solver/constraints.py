@@ -206,9 +206,9 @@ def _rot(f_dir: np.ndarray, c_dir: np.ndarray, rng: tuple[float, float]) -> tupl
 def _offset_plane(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
     """The fixed plane moved by the signed distance, or the slab between the bounds (Fig. 3.5a)."""
     lo, hi = bounds(spec, signed=True) if spec.type == "distance" else (0.0, 0.0)
-    if lo == hi:
-        return Plane(f.point + lo * f.axis, f.axis)
     (nx, ny, nz), (px, py, pz) = f.axis.tolist(), f.point.tolist()
+    if lo == hi:
+        return Plane((px + lo * nx, py + lo * ny, pz + lo * nz), (nx, ny, nz))
     off = nx * px + ny * py + nz * pz
     return Polytope((), (0.0, 0.0, 0.0), [(nx, ny, nz)], [lo + off], [hi + off])
 

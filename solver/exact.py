@@ -109,7 +109,8 @@ def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
         neighbours[spec.constrained_object].add(spec.fixed_object)
     rank: dict[int, int] = {}
     parent: dict[int, int | None] = {}
-    roots = [problem.fixed_id] + sorted(i for i in problem.objects if i != problem.fixed_id)
+    fixed = problem.fixed_id
+    roots = [fixed] + sorted(i for i in problem.objects if i != fixed)
     for root in roots:
         if root in rank:
             continue
@@ -117,7 +118,8 @@ def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
         queue = [root]
         while queue:
             node = queue.pop(0)
-            for nb in sorted(neighbours[node]):
+            nbs = neighbours[node]
+            for nb in sorted(nbs) if len(nbs) > 1 else nbs:
                 if nb not in rank:
                     rank[nb], parent[nb] = len(rank), node
                     queue.append(nb)
@@ -125,12 +127,10 @@ def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
                     raise UnorderableObjects(
                         [problem.objects[k].label for k in _loop(parent, node, nb)]
                     )
-    by_owner: dict[int, list[ConstraintSpec]] = {
-        i: [] for i in problem.objects if i != problem.fixed_id
-    }
+    by_owner: dict[int, list[ConstraintSpec]] = {i: [] for i in problem.objects if i != fixed}
     for spec in problem.constraints:
-        later = max(spec.fixed_object, spec.constrained_object, key=rank.__getitem__)
-        by_owner[later].append(spec)
+        a, b = spec.fixed_object, spec.constrained_object
+        by_owner[a if rank[a] > rank[b] else b].append(spec)
     return [(i, by_owner[i]) for i in sorted(by_owner, key=rank.__getitem__)]
 
 
@@ -475,8 +475,9 @@ def _residuals(
     for part, idx in zip(rot_parts, rot_owner, strict=True):
         w, b, lo, hi = part.item  # float triples (see _compile)
         ang = v3.angle(w, v3.matvec(R_list, b))
-        err = max(lo - ang, ang - hi, 0.0)
-        out[idx] = max(out.get(idx, 0.0), err)
+        err = lo - ang if ang < lo else ang - hi if ang > hi else 0.0
+        prev = out.get(idx)
+        out[idx] = err if prev is None or err > prev else prev
     for tagged, idx in zip(terms, term_owner, strict=True):
         term: _TransTerm = tagged.item
         part = term.part
@@ -485,7 +486,8 @@ def _residuals(
             err = float(shape.mapped(R, t).distance(q))
         else:
             err = shape.distance_point(v3.add(v3.matvec(R_list, v3.vec(q)), t_list))
-        out[idx] = max(out.get(idx, 0.0), err)
+        prev = out.get(idx)
+        out[idx] = err if prev is None or err > prev else prev
     return out
 
 

@@ -195,9 +195,19 @@ def two_vector_pair_rotation(a: Vec, b: Vec, d: Vec, e: Vec) -> np.ndarray:
     a, d = unit(a), unit(d)
     ba = unit(sub(b, scale(dot(a, b), a)))
     ed = unit(sub(e, scale(dot(d, e), d)))
-    src = (a, ba, cross(a, ba))  # the source basis
-    dst = (d, ed, cross(d, ed))
-    (d0, d1, d2), (s0, s1, s2) = dst, src  # dst^T src = sum over k of dst_k src_k^T
+    # dst^T src with the bases as rows: src (a, ba, a x ba), dst (d, ed, d x ed)
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = a, ba, cross(a, ba)
+    (d0, d1, d2), (e0, e1, e2), (f0, f1, f2) = d, ed, cross(d, ed)
     return np.array(
-        [[d0[i] * s0[j] + d1[i] * s1[j] + d2[i] * s2[j] for j in range(3)] for i in range(3)]
-    )
+        (
+            d0 * a0 + e0 * b0 + f0 * c0,
+            d0 * a1 + e0 * b1 + f0 * c1,
+            d0 * a2 + e0 * b2 + f0 * c2,
+            d1 * a0 + e1 * b0 + f1 * c0,
+            d1 * a1 + e1 * b1 + f1 * c1,
+            d1 * a2 + e1 * b2 + f1 * c2,
+            d2 * a0 + e2 * b0 + f2 * c0,
+            d2 * a1 + e2 * b1 + f2 * c1,
+            d2 * a2 + e2 * b2 + f2 * c2,
+        )
+    ).reshape(3, 3)
