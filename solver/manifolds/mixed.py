@@ -286,6 +286,12 @@ class CoaxialBands:
         self.s_lo = float(np.max(family.axial_lo + shift))
         self.s_hi = float(np.min(family.axial_hi + shift))
         self._lo2, self._hi2 = family._lo2, family._hi2
+        self._annuli_1 = list(
+            zip(
+                self._mx.tolist(), self._my.tolist(), self._lo2.tolist(), self._hi2.tolist(),
+                strict=True,
+            )
+        )
         self._skew = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
         ci = family._circle_of
         self._cx, self._cy, self._cr = self._mx[ci], self._my[ci], family._radius
@@ -310,12 +316,6 @@ class CoaxialBands:
             (math.hypot(row[0], row[1]), math.atan2(row[1], row[0]), row[2], row)
             for row in self._arcs_1
         ]
-        self._annuli_1 = list(
-            zip(
-                self._mx.tolist(), self._my.tolist(), self._lo2.tolist(), self._hi2.tolist(),
-                strict=True,
-            )
-        )
         self.empty = self.s_lo > self.s_hi + _SLACK or (
             len(self._cr) > 0 and len(self._arcs[0]) == 0
         )
@@ -366,7 +366,7 @@ class CoaxialBands:
         radius, unit direction of the arc's middle, cosine of its half-span and its
         two end points (a whole circle has half-span pi).
         """
-        cx, cy, cr = self._cx, self._cy, self._cr
+        cx, cy, cr = self._cx.tolist(), self._cy.tolist(), self._cr.tolist()
         rows = []
         for j in range(len(cr)):
             cuts = []
@@ -388,7 +388,7 @@ class CoaxialBands:
                 pieces = [((s + e) / 2, (e - s) / 2) for s, e in zip(cuts, ends, strict=True)]
             for mid, half in pieces:
                 x, y = cx[j] + cr[j] * math.cos(mid), cy[j] + cr[j] * math.sin(mid)
-                if half > 0 and self._inside(np.array(x), np.array(y)):
+                if half > 0 and self._inside_1(x, y):
                     rows.append(
                         (
                             cx[j],
