@@ -90,7 +90,7 @@ DEFAULT_DURATION = 1.0
 """Run length (s) of a task without timelines, reference and ``duration``."""
 MAX_TIME_SHARE = 0.5
 """Default time limit of each NLopt run of a tick, as a share of the period."""
-LOOKAHEAD_SHARE = 0.6
+LOOKAHEAD_SHARE = 0.4
 """Share of the period after which a tick's look-ahead draws no more seeds."""
 LOOKAHEAD_MAX_DOF = 1
 """Joint DoF of the task's solution set up to which the look-ahead runs by default."""

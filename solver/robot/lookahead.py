@@ -204,9 +204,17 @@ class Lookahead:
         return LookaheadStats(**self._counts)
 
     def goals(self, cp: ConfigurationProblem) -> ConfigurationProblem:
-        """``cp`` with the target goal first when a target is set."""
+        """``cp`` with the target goal first when a target is set.
+
+        The target then replaces the default goal (eq. 3.8, the nearest configuration
+        to the previous tick's): a tick has one NLopt run fewer, and the velocity box
+        keeps the motion executable.
+        """
         base = tuple(g for g in cp.goals if g is not self.goal)
-        return cp._replace(goals=((self.goal,) + base) if self.active else base)
+        if not self.active:
+            return cp._replace(goals=base)
+        own = tuple(g for g in base if not (g.index < 0 and g.type == "closestConfiguration"))
+        return cp._replace(goals=(self.goal,) + own)
 
     # --- clearance over the horizon ---------------------------------------------------
 
