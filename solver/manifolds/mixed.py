@@ -12,9 +12,21 @@ search over one angle ``phi``. This module supplies
   ``p_i + R v_i`` (``v_i`` the body offset from the constrained point to
   the anchor), so ``M_u(R)`` is a :class:`~.bounded.CylinderIntersection`
   whose axes move with ``R``;
-- :func:`minimise_on_circle`: the search itself, a uniform grid over
+- :func:`minimise_on_circle`: the general search, a uniform grid over
   ``phi`` followed by zoom rounds around the best value, each round one
-  vectorised evaluation.
+  vectorised evaluation;
+- :class:`CoaxialBands`: the exact shortcut when every band is about the same
+  axis line and the free rotation turns about that axis (the cup grasp):
+  turning the object turns its whole anchor set, so the cost is a closed-form
+  function of the turning angle (an axial term and the distance from a point
+  moving on a circle to one fixed intersection of annuli). One pose is solved
+  in floats piece by piece with lower bounds, a batch on a grid with a
+  branch-and-bound certificate; both are tested against each other and
+  against :func:`minimise_on_circle`. :meth:`CylinderBandFamily.coaxial`
+  detects the symmetry (None when it does not hold: the general search stays).
+
+The weight is the caller's (``MIXED_ROTATION_WEIGHT``, 0.1 m/rad, for the
+exact solver): the projection minimises ``weight * angle + anchor distance``.
 """
 
 from __future__ import annotations
@@ -42,8 +54,8 @@ _REFINE_MAX = 60  # CoaxialBands: regula falsi steps at most (stops at _PHI_TOL)
 _COST_TOL = 1e-10  # m: a cell that cannot beat the best by more than this is not searched
 _BISECT_LEVELS = 40  # CoaxialBands certificate: bisection levels at most
 _BISECT_CELLS = 256  # CoaxialBands certificate: cells kept per level at most
-_SCALAR_POSES = 8  # CoaxialBands: batches up to this size go pose by pose in floats
-_PIECE_STEP = 0.3  # rad: CoaxialBands, one pose: sample spacing along a piece's interval
+_SCALAR_POSES = 4  # CoaxialBands: batches up to this size go pose by pose in floats
+_PIECE_STEP = 0.5  # rad: CoaxialBands, one pose: sample spacing along a piece's interval
 _SAME_POINT = 1e-7  # m: arc end points closer than this are one vertex
 
 
@@ -582,6 +594,9 @@ class CoaxialBands:
                    for t in cuts]
             lb = min(rot[i] + far[i + 1] for i in range(3))
             pieces.append((lb, 0, E, tau, 0.0, None))
+            for t, f in zip(cuts, map(sum, zip(rot, far, strict=True)), strict=True):
+                if f < f_best:  # the end point is in S: its value is attained
+                    t_best, f_best = t, f
         for D, phi_m, r, row in self._radial_1:
             gap = max(abs(rho - D) - r, r - rho - D, 0.0)
             pieces.append((w * th0 + sqrt(delta * delta + gap * gap), 1, D, psi - phi_m, r, row))
