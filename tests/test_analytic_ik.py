@@ -206,3 +206,25 @@ def test_ik_solver_uses_the_closed_form_for_full_poses_only(iiwa):
     assert solver.solve(T, seed, budget=1.0, max_attempts=30).solver in ("lm", "slsqp")
     partial = IKSolver(iiwa.model, frame).solve(PoseTarget(T, rotation="none"), seed, budget=1.0)
     assert partial.success and partial.solver in ("lm", "slsqp")
+
+
+@pytest.mark.parametrize(("name", "joint"), [("ur5", 4), ("iiwa14", 3), ("iiwa14", 1)])
+def test_singular_configurations(name, joint):
+    """Wrist singular UR5 (q5 = 0), stretched and shoulder-singular iiwa14: still solved.
+
+    At a singularity the closed form's branches meet; what misses the 1e-9 FK
+    check by round-off is refined by the numerical solver (``solver="lm"``).
+    """
+    robot = load_robot(name)
+    frame = robot.flanges[0]
+    solver = IKSolver(robot.model, frame, robot.lower, robot.upper)
+    rng = np.random.default_rng(8)
+    for k in range(40):
+        q = robot.random_configuration(rng)
+        q[joint] = 0.0
+        T = _fk(robot.model, q, frame)
+        r = solver.solve(T, robot.random_configuration(rng), budget=1.0, max_attempts=20, rng=k)
+        assert r.success and robot.within_limits(r.q)
+        assert r.solver in ("analytic", "lm", "slsqp")
+        tol = TOL if r.solver == "analytic" else 1e-6
+        assert r.position_error <= tol and r.rotation_error <= tol

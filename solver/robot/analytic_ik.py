@@ -64,9 +64,9 @@ VERIFY_TOLERANCE = 1e-9
 
 _TWO_PI = 2.0 * math.pi
 _MARGINAL = 1e-6  # |cos| within this of 1: a solution may be lost to round-off (not certain)
-_CLIP = 1e-9  # |cos| up to 1 + this is taken as 1
+_CLIP = _MARGINAL  # |cos| up to 1 + this is taken as 1 (the FK check rejects what misses)
 _DEGENERATE = 1e-9  # amplitudes below this: the angle is free or undefined
-_WRAPS = np.arange(-2, 3) * _TWO_PI  # 2 pi shifts tried when mapping into the limits
+_WRIST_SINGULAR = 1e-6  # |axis 6 x u| below this: joints 4 and 6 (nearly) parallel
 _ARM_ANGLES = 36  # arm angles tried (evenly around the circle) when the seed's fails
 _ARM_COARSE = 3  # ... every third of them first (a feasible arc is usually wider than 30 deg)
 
@@ -100,10 +100,14 @@ class AnalyticSolutions(NamedTuple):
             (``"ur6"`` away from round-off margins; ``"srs7"`` only when the wrist
             is out of the elbow's reach). False means a numerical IK may still
             find one.
+        near: (j, n) closed-form configurations within the limits that missed the
+            FK check by round-off (near singularities), nearest the seed first: a
+            start for a numerical refinement.
     """
 
     q: np.ndarray
     certain: bool
+    near: np.ndarray
 
 
 # ------------------------------------------------------------------ geometry
@@ -473,6 +477,7 @@ class AnalyticIK:
         n = base.size
         inside.sort(key=lambda q: sum((a - b) ** 2 for a, b in zip(q, s, strict=True)))
         verified: list[np.ndarray] = []
+        near: list[np.ndarray] = []
         for q in inside:
             if limit is not None and len(verified) >= limit:
                 break
@@ -483,9 +488,9 @@ class AnalyticIK:
             if self._verify(full, T):
                 verified.append(full)
             else:
+                near.append(full)
                 certain = False  # failed FK by round-off: a numerical IK may find it
-        q = np.array(verified) if verified else np.empty((0, n))
-        return AnalyticSolutions(q, certain)
+        return AnalyticSolutions(_rows(verified, n), certain, _rows(near, n))
 
     def _verify(self, q: np.ndarray, T: np.ndarray) -> bool:
         pin.framesForwardKinematics(self.model, self.data, q)
@@ -495,6 +500,11 @@ class AnalyticIK:
             return False
         phi = pin.log3(M.rotation @ T[:3, :3].T)
         return float(phi @ phi) <= VERIFY_TOLERANCE**2
+
+
+def _rows(rows: list[np.ndarray], n: int) -> np.ndarray:
+    """(k, n) array of configurations (k may be 0)."""
+    return np.array(rows) if rows else np.empty((0, n))
 
 
 class _UR6(AnalyticIK):
@@ -508,24 +518,24 @@ class _UR6(AnalyticIK):
         self._signs = [float(x) for x in np.sign(h[1:4] @ h[1])]  # each along +u or -u
         self._W = _v(wrist)
         self._x = _normal(self._h[1])
+        P = self._p
+        self._a3 = _sub(P[3], P[2])  # axis-4 point about axis 3
+        self._b3 = _sub(P[1], P[2])  # axis-2 point about axis 3
+        self._ab = _dot(self._a3, self._a3) + _dot(self._b3, self._b3)
 
     def solve(self, T_world_frame, seed, limit=None) -> AnalyticSolutions:  # noqa: D102
         T = np.asarray(T_world_frame, dtype=float)
         base = self._base(seed)
         h, P, W = self._h, self._p, self._W
-        u, x = h[1], self._x
+        u = h[1]
         sd = base[self.geometry.joints].tolist()
         into = self._in
         RG, tG = self._target(T)
         W_d = _add(_mv(RG, W), tG)
-        a3 = _sub(P[3], P[2])  # axis-4 point about axis 3
-        b3 = _sub(P[1], P[2])  # axis-2 point about axis 3
-        ab = _dot(a3, a3) + _dot(b3, b3)
         RGh6 = _mv(RG, h[5])
-        s2, s3, s4 = self._signs
         # joint 1: u . (e1^-1 W_d) = u . W (joints 2-4 keep u-coordinates, 5-6 keep W)
         q1s, marginal = _sp4(u, _scale(h[0], -1.0), _sub(W_d, P[0]), _dot(u, _sub(W, P[0])))
-        branches = []
+        branches: list[list[float]] = []
         for q1 in q1s:
             r1 = into(0, q1, sd[0])
             if r1 is None:
@@ -540,36 +550,55 @@ class _UR6(AnalyticIK):
                 if r5 is None:
                     continue
                 # joint 6: Rot(h6, q6) RG^T R1 u = R5^T u
-                q6, degenerate = _sp1(h[5], v, _rot(h[4], -q5, u))
-                if degenerate:
-                    q6, marginal = sd[5], True
-                r6 = into(5, q6, sd[5])
-                if r6 is None:
-                    continue
-                # sum of the parallel rotations: Rot(u, t) = R1^T RG R6^T R5^T
-                y = _rot(h[0], -q1, _mv(RG, _rot(h[5], -q6, _rot(h[4], -q5, x))))
-                t234, _ = _sp1(u, x, y)
-                # a point of axis 4 after joints 2 and 3: e2 e3 p4 = e1^-1 G e6^-1 e5^-1 p4
-                p = _add(P[4], _rot(h[4], -q5, _sub(P[3], P[4])))
-                p = _add(P[5], _rot(h[5], -q6, _sub(p, P[5])))
-                p = _add(_mv(RG, p), tG)
-                p4_d = _add(P[0], _rot(h[0], -q1, _sub(p, P[0])))
-                # joint 3: |e3 p4 - p2| = |p4_d - p2|
-                e = _sub(p4_d, P[1])
-                q3s, m = _sp4(b3, h[2], a3, 0.5 * (ab - _dot(e, e)))
-                marginal |= m
-                for q3 in q3s:
-                    r3 = into(2, q3, sd[2])
-                    if r3 is None:
-                        continue
-                    # joint 2: Rot(h2, q2) (e3 p4 - p2) = p4_d - p2
-                    e3p4 = _add(P[2], _rot(h[2], q3, a3))
-                    q2, _ = _sp1(h[1], _sub(e3p4, P[1]), e)
-                    r2 = into(1, q2, sd[1])
-                    r4 = into(3, (t234 - s2 * q2 - s3 * q3) / s4, sd[3])
-                    if r2 is not None and r4 is not None:
-                        branches.append([r1, r2, r3, r4, r5, r6])
+                w = _rot(h[4], -q5, u)
+                q6, _ = _sp1(h[5], v, w)
+                q6s = [q6]
+                wh = _dot(w, h[5])
+                if _dot(w, w) - wh * wh < _WRIST_SINGULAR**2:
+                    # wrist singular: axis 6 along u, so q6 is not fixed by the orientation
+                    # but by the reach of joints 2-3; try the seed's value and a ring of others
+                    marginal = True
+                    q6s += [sd[5] + k * _TWO_PI / _ARM_ANGLES for k in range(_ARM_ANGLES)]
+                for q6 in q6s:
+                    r6 = into(5, q6, sd[5])
+                    if r6 is not None:
+                        marginal |= self._joints_234(branches, RG, tG, q1, q5, q6, r1, r5, r6, sd)
         return self._finish(branches, base, T, not marginal, limit)
+
+    def _joints_234(self, branches, RG, tG, q1, q5, q6, r1, r5, r6, sd) -> bool:
+        """Append the solutions for joints 1, 5, 6 (angles; ``r``: in-limit values).
+
+        Returns:
+            Whether the distance subproblem of joint 3 was marginal.
+        """
+        h, P, x = self._h, self._p, self._x
+        u = h[1]
+        into = self._in
+        s2, s3, s4 = self._signs
+        # sum of the parallel rotations: Rot(u, t) = R1^T RG R6^T R5^T
+        y = _rot(h[0], -q1, _mv(RG, _rot(h[5], -q6, _rot(h[4], -q5, x))))
+        t234, _ = _sp1(u, x, y)
+        # a point of axis 4 after joints 2 and 3: e2 e3 p4 = e1^-1 G e6^-1 e5^-1 p4
+        p = _add(P[4], _rot(h[4], -q5, _sub(P[3], P[4])))
+        p = _add(P[5], _rot(h[5], -q6, _sub(p, P[5])))
+        p = _add(_mv(RG, p), tG)
+        p4_d = _add(P[0], _rot(h[0], -q1, _sub(p, P[0])))
+        # joint 3: |e3 p4 - p2| = |p4_d - p2|
+        a3, b3 = self._a3, self._b3
+        e = _sub(p4_d, P[1])
+        q3s, marginal = _sp4(b3, h[2], a3, 0.5 * (self._ab - _dot(e, e)))
+        for q3 in q3s:
+            r3 = into(2, q3, sd[2])
+            if r3 is None:
+                continue
+            # joint 2: Rot(h2, q2) (e3 p4 - p2) = p4_d - p2
+            e3p4 = _add(P[2], _rot(h[2], q3, a3))
+            q2, _ = _sp1(h[1], _sub(e3p4, P[1]), e)
+            r2 = into(1, q2, sd[1])
+            r4 = into(3, (t234 - s2 * q2 - s3 * q3) / s4, sd[3])
+            if r2 is not None and r4 is not None:
+                branches.append([r1, r2, r3, r4, r5, r6])
+        return marginal
 
 
 class _SRS7(AnalyticIK):
@@ -680,7 +709,7 @@ class _SRS7(AnalyticIK):
         a4, c4 = _sub(W, P[3]), _sub(S, P[3])
         q4s, m4 = _sp4(c4, h[3], a4, 0.5 * (_dot(a4, a4) + _dot(c4, c4) - blen * blen))
         if not q4s or blen < _DEGENERATE:
-            return AnalyticSolutions(np.empty((0, n)), not m4)
+            return AnalyticSolutions(np.empty((0, n)), not m4, np.empty((0, n)))
         bh = _scale(bvec, 1.0 / blen)
         r, rs = self._frame(bh)
         C = _sub(E0, S)  # the elbow point is on axis 4: e4 keeps it
@@ -692,11 +721,14 @@ class _SRS7(AnalyticIK):
             A = _unit(_sub(_add(P[3], _rot(h[3], q4, a4)), S))  # e4 W - S
             cy = _sub(C, _scale(A, _dot(C, A)))
             ny = math.sqrt(_dot(cy, cy))
-            if ny < 1e-9:
-                continue  # stretched: the elbow point on the shoulder-wrist line
+            if ny < 1e-9:  # stretched: the elbow point on the shoulder-wrist line, so the
+                cy = _cross(h[3], A)  # arm angle moves nothing; measure it from h4 x A
+                ny = math.sqrt(_dot(cy, cy))
+                if ny < 1e-9:
+                    continue
             cy = _scale(cy, 1.0 / ny)
             elbows.append((r4, A, cy, _cross(A, cy), _mat_rot(h[3], q4)))
-        parts = []
+        parts, near = [], []
         count = 0
         for p in psi:
             d = _add(_scale(r, math.cos(p)), _scale(rs, math.sin(p)))
@@ -731,10 +763,11 @@ class _SRS7(AnalyticIK):
             left = None if limit is None else limit - count
             res = self._finish(branches, base, T, False, left)
             parts.append(res.q)
+            near.append(res.near)
             count += res.q.shape[0]
             if (limit is not None and count >= limit) or (first_only and count):
                 break
-        return AnalyticSolutions(np.concatenate(parts), False)
+        return AnalyticSolutions(np.concatenate(parts), False, np.concatenate(near))
 
 
 def _arm_angle_sweep(psi: float) -> list[float]:

@@ -257,6 +257,7 @@ class IKSolver:
             if q_seed.shape != (n,) or not np.all(np.isfinite(q_seed)):
                 raise InputError(f"IK seed must be {n} finite values, got {q_seed.size}")
             q_seed = np.clip(q_seed, lo, hi)
+        q0 = q_seed  # the first numerical attempt's start
         if self.analytic is not None and target.position and target.rotation == "full":
             closed = self.analytic.solve(target.T_world_target, q_seed, limit=1)
             if closed.q.shape[0] or closed.certain or not fallback:
@@ -271,6 +272,8 @@ class IKSolver:
                     attempts=1,
                     solver="analytic" if closed.q.shape[0] else "",
                 )
+            if closed.near.shape[0]:
+                q0 = closed.near[0]  # a closed form that missed by round-off: refine it
         rng = (
             rng
             if isinstance(rng, np.random.Generator)
@@ -289,7 +292,6 @@ class IKSolver:
         best_distance = math.inf
         best_solver = ""
         attempts = 0
-        q0 = q_seed
         while True:
             use_slsqp = _use_slsqp(attempts)
             found = run.slsqp(q0) if use_slsqp else run.lm(q0)
