@@ -135,6 +135,15 @@ def test_unreachable_pose_has_no_solution(ur5, iiwa):
         assert res.q.shape[0] == 0 and res.certain
         r = IKSolver(robot.model, frame, robot.lower, robot.upper).solve(T, robot.home)
         assert not r.success and r.attempts == 1
+    # the iiwa14's elbow angle is fixed by the shoulder-wrist distance: outside its limits
+    q = iiwa.home.copy()
+    q[3] = -1.5
+    lo, hi = iiwa.lower.copy(), iiwa.upper.copy()
+    lo[3], hi[3] = 0.5, 1.0
+    res = analytic_ik(iiwa.model, "iiwa_link_ee", lo, hi).solve(
+        _fk(iiwa.model, q, "iiwa_link_ee"), q
+    )
+    assert res.q.shape[0] == 0 and res.certain
 
 
 def test_iiwa_round_trip_and_arm_angle(iiwa):

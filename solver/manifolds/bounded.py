@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -60,6 +61,28 @@ def _flat(a: np.ndarray) -> np.ndarray:
     out = np.array(a, dtype=float).reshape(-1)
     out.setflags(write=False)
     return out
+
+
+class _cached:  # noqa: N801 (used as a decorator, like cached_property)
+    """``functools.cached_property`` without the lock Python 3.11 takes on every first access.
+
+    Polytopes are built by the dozen per exact solve and each computes a few of
+    these once; nothing here is shared between threads while it is being built.
+    """
+
+    def __init__(self, fn: Callable[[Any], Any]) -> None:
+        self.fn = fn
+        self.__doc__ = fn.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: object, owner: type | None = None) -> Any:
+        if obj is None:
+            return self
+        value = self.fn(obj)
+        obj.__dict__[self.name] = value
+        return value
 
 
 def _float_rows(a: np.ndarray | Sequence[Vec]) -> list[Vec]:
@@ -114,32 +137,32 @@ class Polytope(TranslationManifold):
             x0, x1, x2 = x0 + d * e0, x1 + d * e1, x2 + d * e2
         return (x0, x1, x2)
 
-    @cached_property
+    @_cached
     def E(self) -> np.ndarray:  # noqa: N802 (the established attribute name)
         """(k, 3) read-only orthonormal equality rows."""
         return _rows(self._E)
 
-    @cached_property
+    @_cached
     def N(self) -> np.ndarray:  # noqa: N802
         """(m, 3) read-only unit slab normals."""
         return _rows(self._N)
 
-    @cached_property
+    @_cached
     def lo(self) -> np.ndarray:
         """(m,) read-only lower bounds."""
         return _flat(self._lo)
 
-    @cached_property
+    @_cached
     def hi(self) -> np.ndarray:
         """(m,) read-only upper bounds."""
         return _flat(self._hi)
 
-    @cached_property
+    @_cached
     def p(self) -> np.ndarray:
         """(3,) read-only point of the affine set closest to the origin."""
         return _vec(self._p)
 
-    @cached_property
+    @_cached
     def name(self) -> str:  # type: ignore[override]
         """LineSegment, Strip, Parallelogram, Polygon, Slab, (Infinite)Parallelepiped, Box."""
         return self._name()
@@ -182,7 +205,7 @@ class Polytope(TranslationManifold):
         _, _, Vt = np.linalg.svd(np.vstack([self.E, np.zeros((3 - len(self.E), 3))]))
         return Vt[len(self.E) :]
 
-    @cached_property
+    @_cached
     def _orthogonal(self) -> bool:
         """Slab normals orthonormal and within the affine set's directions."""
         N, E = self._N, self._E

@@ -98,8 +98,8 @@ class AnalyticSolutions(NamedTuple):
             (off-chain joints at the seed's values); ``k`` may be 0.
         certain: True when no solution within the limits can be missing
             (``"ur6"`` away from round-off margins; ``"srs7"`` only when the wrist
-            is out of the elbow's reach). False means a numerical IK may still
-            find one.
+            is out of the elbow's reach or its elbow angles are outside joint 4's
+            limits). False means a numerical IK may still find one.
         near: (j, n) closed-form configurations within the limits that missed the
             FK check by round-off (near singularities), nearest the seed first: a
             start for a numerical refinement.
@@ -694,8 +694,8 @@ class _SRS7(AnalyticIK):
         Returns:
             Up to 8 solutions per arm angle, ordered by the arm angle's position in
             ``psi`` first, then by their distance to the seed. ``certain`` is True
-            only when the wrist is out of the elbow's reach (no arm angle has a
-            solution).
+            only when the wrist is out of the elbow's reach or joint 4's limits
+            (no arm angle has a solution).
         """
         T = np.asarray(T_world_frame, dtype=float)
         base = self._base(seed)
@@ -714,9 +714,11 @@ class _SRS7(AnalyticIK):
         r, rs = self._frame(bh)
         C = _sub(E0, S)  # the elbow point is on axis 4: e4 keeps it
         elbows = []
+        outside = 0  # elbow angles outside joint 4's limits (the distance fixes them)
         for q4 in q4s:
             r4 = into(3, q4, qs[3])
             if r4 is None:
+                outside += 1
                 continue
             A = _unit(_sub(_add(P[3], _rot(h[3], q4, a4)), S))  # e4 W - S
             cy = _sub(C, _scale(A, _dot(C, A)))
@@ -728,6 +730,8 @@ class _SRS7(AnalyticIK):
                     continue
             cy = _scale(cy, 1.0 / ny)
             elbows.append((r4, A, cy, _cross(A, cy), _mat_rot(h[3], q4)))
+        if outside == len(q4s):
+            return AnalyticSolutions(np.empty((0, n)), not m4, np.empty((0, n)))
         parts, near = [], []
         count = 0
         for p in psi:
