@@ -64,6 +64,7 @@ _COMPILED_ATTRS = (
     "_ub_list",
     "_inst_constraint_list",
     "_inst_block",
+    "_row0",
     "selections",
     "_goals",
 )
@@ -183,6 +184,7 @@ class Model:
         self._lb_list, self._ub_list = self.lb.tolist(), self.ub.tolist()
         self._inst_constraint_list = self.inst_constraint.tolist()
         self._inst_block = [BLOCKS[inst.block] for inst in self.instances]
+        self._row0 = [int(rows[0]) for rows in self.instance_rows]
         self.selections: dict = {}
         self._goals: dict[int, np.ndarray] = {}
         _COMPILED[key] = (problem.constraints, {k: self.__dict__[k] for k in _COMPILED_ATTRS})
@@ -300,31 +302,30 @@ class Model:
         the fixed object holds its world data.
         """
         K, N = len(self.moving), self.n_instances
-        idx = np.concatenate([np.asarray(which, dtype=int), np.asarray(which, dtype=int) + N])
-        slots = self._side_obj[idx]
+        which = list(which)
+        n = len(which)
+        if n == N:  # every instance, in order (the model's own plan)
+            slots, p_rel, D_body = self._side_obj, self._p_rel, self._D_body
+        else:
+            idx = which + [i + N for i in which]
+            slots, p_rel, D_body = self._side_obj[idx], self._p_rel[idx], self._D_body[idx]
         R0 = self.R0[slots]
-        p = (R0 @ self._p_rel[idx])[:, :, 0]
+        p = (R0 @ p_rel)[:, :, 0]
         P = (p + self.u0[slots]).tolist()
-        D = (self._D_body[idx] @ np.swapaxes(R0, 1, 2)).tolist()
+        D = (D_body @ np.swapaxes(R0, 1, 2)).tolist()
         p = p.tolist()
         slots = slots.tolist()
-        n = len(which)
-        reads = [self._inst_block_of(i).reads for i in which]
+        blocks = [self._inst_block[i] for i in which]
         sides = []
-        for k in range(len(idx)):
-            rows = (tuple(D[k][0]), tuple(D[k][1]), tuple(D[k][2]))
-            if slots[k] < K:
-                sides.append((slots[k], tuple(p[k]), rows[: reads[k % n][k // n]]))
+        for k, (slot, pk, Dk) in enumerate(zip(slots, p, D, strict=True)):
+            rows = tuple(map(tuple, Dk))
+            if slot < K:
+                sides.append((slot, tuple(pk), rows[: blocks[k % n].reads[k // n]]))
             else:
-                sides.append((slots[k], ScalarSide(tuple(P[k]), tuple(p[k]), rows)))
+                sides.append((slot, ScalarSide(tuple(P[k]), tuple(pk), rows)))
         return [
-            (
-                self._inst_block_of(i).scalar_rows,
-                int(self.instance_rows[i][0]),
-                sides[j],
-                sides[n + j],
-            )
-            for j, i in enumerate(which)
+            (block.scalar_rows, self._row0[i], sides[j], sides[n + j])
+            for j, (i, block) in enumerate(zip(which, blocks, strict=True))
         ]
 
     def _inst_block_of(self, i: int) -> Block:

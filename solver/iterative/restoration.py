@@ -26,6 +26,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 
 from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.optimizer import row_tolerances
@@ -36,8 +37,6 @@ __all__ = ["Restored", "restore"]
 _INSIDE = 0.5  # a violated band row aims this share of the band's width inside its bound
 _DAMPING = 1e-2  # mu, relative to the mean of diag(A A^T)
 _MAX_STEPS = 20  # Gauss-Newton steps at most
-_PROGRESS = 0.9  # progress: the violation falls below this share of the least one so far
-_PATIENCE = 100  # steps without progress after which the restoration gives up
 
 
 class Restored(NamedTuple):
@@ -49,13 +48,13 @@ class Restored(NamedTuple):
         feasible: whether every selected row is within its tolerance at ``x``.
         evaluated: :meth:`~cstr.solver.iterative.model.Model.evaluate_lists` at ``x``
             (with the Jacobian, on the selection's instances), for the SLSQP run that
-            starts there.
+            starts there; None if no point had finite rows.
     """
 
     x: np.ndarray
     evaluations: int
     feasible: bool
-    evaluated: tuple
+    evaluated: tuple | None
 
 
 def restore(
@@ -95,8 +94,7 @@ def restore(
     bs, nr = model.block_size, model.param.size
     canonical = model.param.canonical
     x = np.array(x_start, dtype=float).tolist()
-    best_x, best = x, math.inf
-    stale = 0
+    best_x, best, best_full = x, math.inf, None
     evaluations = 0
     while True:
         full = model.evaluate_lists(np.array(x), True, active)
@@ -116,22 +114,28 @@ def restore(
                 A.append(J[i] if s > 0 else [-a for a in J[i]])
                 r.append(v + m)
         if viol < best:
-            stale = 0 if viol < _PROGRESS * best else stale + 1
             best_x, best, best_full = x, viol, full
-        else:
-            stale += 1
-        if viol <= 1.0 or stale >= _PATIENCE or evaluations > _MAX_STEPS:
+        if viol <= 1.0 or evaluations > _MAX_STEPS:
             break
         step = _least_norm_step(A, r)
+        if step is None:
+            break
         x = [a - d for a, d in zip(x, step, strict=True)]
         for k in range(bs - nr, len(x), bs):  # the same rotations, in canonical parameters
             x[k : k + nr] = canonical(x[k : k + nr])
     return Restored(np.array(best_x), evaluations, best <= 1.0, best_full)
 
 
-def _least_norm_step(A: list[list[float]], r: list[float]) -> list[float]:
-    """``A^T (A A^T + mu I)^-1 r`` (n,) for rows ``A`` (k, n) and residuals ``r`` (k,)."""
+def _least_norm_step(A: list[list[float]], r: list[float]) -> list[float] | None:
+    """``A^T (A A^T + mu I)^-1 r`` (n,) for rows ``A`` (k, n) and residuals ``r`` (k,).
+
+    ``A A^T + mu I`` is positive definite: LAPACK's Cholesky solve (``dposv``) takes it
+    with less overhead than :func:`numpy.linalg.solve`.
+    """
     a = np.array(A)
     N = a @ a.T
     N.flat[:: len(N) + 1] += _DAMPING * max(float(N.trace()) / len(N), 1e-300)
-    return (np.linalg.solve(N, np.array(r)) @ a).tolist()
+    _, z, info = dposv(N, r)
+    if info:  # not positive definite: non-finite rows
+        return None
+    return (z @ a).tolist()
