@@ -428,10 +428,10 @@ TransRule = Callable[
 def _rows(m: TranslationManifold) -> list:
     """Equations ``n . x = v`` of an affine manifold (point, line or plane)."""
     if isinstance(m, Point):
-        return affine_rows("point", m.p, None)
+        return affine_rows("point", m._p, None)
     if isinstance(m, Line):
-        return affine_rows("line", m.p, m.a)
-    return affine_rows("plane", m.p, m.n)
+        return affine_rows("line", m._p, m._a)
+    return affine_rows("plane", m._p, m._n)
 
 
 def _affine_result(acc: AffineAccumulator) -> TranslationManifold:
