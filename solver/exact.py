@@ -407,7 +407,15 @@ def object_manifold(
             k.rotation, k.translation_at, k.anchor, R_ref, False, R3(), anchors_at=batch
         )
         T_solved = probe.project(T_init)
-        translation, trans_redundant = combine_translations(k.translation_parts(T_solved[:3, :3]))
+        coaxial = None if k.family is None else k.family.coaxial(k.rotation, probe.weight)
+        if coaxial is None:
+            translation, trans_redundant = combine_translations(
+                k.translation_parts(T_solved[:3, :3])
+            )
+        else:  # combined once at R_0, then turned (CoaxialBands.combined_at)
+            translation, trans_redundant = coaxial.combined_at(
+                T_solved[:3, :3], lambda R: combine_translations(k.translation_parts(R))
+            )
         manifold = PoseManifold(
             k.rotation,
             k.translation_at,

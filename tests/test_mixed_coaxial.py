@@ -147,3 +147,24 @@ def test_detection_declines_when_the_symmetry_fails() -> None:
         coaxial.r_min, coaxial.r_max, [],
     )
     assert CoaxialBands.detect(apart, about_a.rotation_at, W) is None
+
+
+@pytest.mark.parametrize("seed", range(40, 43))
+def test_combined_manifold_turned_equals_the_combination_at_the_rotation(seed: int) -> None:
+    """The reported translation manifold: turning the one at R_0 = combining at R."""
+    from cstr.solver.combination import combine_translations
+
+    rng = np.random.default_rng(seed)
+    k, _, _ = _cup(rng)
+    coax = k.family.coaxial(k.rotation, W)
+
+    def combine(R):
+        return combine_translations(k.translation_parts(R))
+
+    for R in k.rotation.sample(5, rng):
+        (turned, red_t), (direct, red_d) = coax.combined_at(R, combine), combine(R)
+        assert type(turned) is type(direct) and red_t == red_d
+        pt, pd = turned.params(), direct.params()
+        assert pt.keys() == pd.keys()
+        for key in pt:
+            np.testing.assert_allclose(pt[key], pd[key], atol=1e-12)

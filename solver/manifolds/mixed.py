@@ -40,6 +40,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from cstr.solver.manifolds.rotation import RotationManifold
+    from cstr.solver.manifolds.translation import TranslationManifold
 
 __all__ = ["CoaxialBands", "CylinderBandFamily", "minimise_on_circle"]
 
@@ -331,6 +332,36 @@ class CoaxialBands:
         self.empty = self.s_lo > self.s_hi + _SLACK or (
             len(self._cr) > 0 and len(self._arcs[0]) == 0
         )
+
+    def combined_at(
+        self,
+        R: np.ndarray,
+        combine: Callable[[np.ndarray], tuple[TranslationManifold, set[int]]],
+    ) -> tuple[TranslationManifold, set[int]]:
+        """Table 3.2's combined anchor manifold at member rotation ``R`` (3, 3).
+
+        ``combine(R)`` builds it (e.g. ``combine_translations`` of the parts at
+        ``R``); it is called once, at ``R_0``, and the result (a
+        :class:`~.bounded.CylinderIntersection`) turned about the common axis
+        line by the angle of ``R R_0^T``: every band turns with the object, so
+        the same bands stay redundant. Other manifold types are built by
+        ``combine(R)`` itself.
+        """
+        from cstr.solver.manifolds.bounded import CylinderIntersection
+
+        cached = self.__dict__.get("_combined")
+        if cached is None:
+            cached = self.__dict__["_combined"] = combine(self.R_zero)
+        m, redundant = cached
+        if not isinstance(m, CylinderIntersection):
+            return combine(R)
+        a = self.frame[2]
+        M = np.asarray(R, dtype=float) @ self.R_zero.T  # Rot_a(t)
+        t = math.atan2(float(a @ np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0],
+                                             M[1, 0] - M[0, 1]])) / 2, (np.trace(M) - 1) / 2)
+        C = self.centre[0] * self.frame[0] + self.centre[1] * self.frame[1]
+        centres = C + (m.c - C) @ _rot_about(a, np.array([t]))[0].T
+        return CylinderIntersection(m.a, centres, m.r_min, m.r_max, m.s_min, m.s_max), redundant
 
     @classmethod
     def detect(
