@@ -314,7 +314,11 @@ class CoaxialBands:
         self._arcs_1 = [tuple(row) for row in np.stack(self._arcs, axis=1).tolist()]
         a_l, z = a.tolist(), self.R_zero.T.tolist()  # z[k]: column k of R_0
         self._za = [z[k][0] * a_l[0] + z[k][1] * a_l[1] + z[k][2] * a_l[2] for k in range(3)]
-        self._axz = [np.cross(a, self.R_zero[:, k]).tolist() for k in range(3)]
+        self._axz = [
+            [a_l[1] * zk[2] - a_l[2] * zk[1], a_l[2] * zk[0] - a_l[0] * zk[2],
+             a_l[0] * zk[1] - a_l[1] * zk[0]]
+            for zk in z
+        ]  # a x (column k of R_0)
         self._rz = self.R_zero.tolist()
         self._frame_1 = self.frame.tolist()
         self._circles_1 = list(zip(self._cx.tolist(), self._cy.tolist(), self._cr.tolist(),
@@ -377,16 +381,15 @@ class CoaxialBands:
             rotation_at: ``phi`` (B, 1) -> (B, 3, 3), a one-parameter rotation manifold.
             weight: metres per radian.
         """
-        spread = max(np.ptp(family._px), np.ptp(family._py))
-        if spread > _SYM_TOL:
+        px, py = family._px.tolist(), family._py.tolist()
+        if max(max(px) - min(px), max(py) - min(py)) > _SYM_TOL:
             return None
-        R_zero = rotation_at(np.zeros((1, 1)))[0]
-        phi = np.array([0.7, -2.3])
+        phi = np.array([0.0, 0.7, -2.3])
         R = rotation_at(phi[:, None])
-        turned = _rot_about(family.a, phi) @ R_zero
-        if not (np.abs(R - turned).max() <= _SYM_TOL):
-            turned = _rot_about(family.a, -phi) @ R_zero
-            if not (np.abs(R - turned).max() <= _SYM_TOL):
+        R_zero, R = R[0], R[1:]
+        turn = _rot_about(family.a, phi[1:])
+        if not (np.abs(R - turn @ R_zero).max() <= _SYM_TOL):  # else turning the other way
+            if not (np.abs(R - np.swapaxes(turn, 1, 2) @ R_zero).max() <= _SYM_TOL):
                 return None
         out = cls(family, R_zero, weight)
         if len(out._cr) > 0 and len(out._arcs[0]) == 0:
