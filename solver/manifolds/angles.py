@@ -37,23 +37,19 @@ from cstr.solver.geometry.rotations import (
     any_perpendicular,
     axis_angle_matrix,
     cross,
-    matrix_to_rotvec,
     minimal_rotation,
     normalize,
     random_rotations,
     rotation_angle,
     rotvec_to_matrix,
 )
+from cstr.solver.manifolds.angle_curve import TwoAngleCurve
 from cstr.solver.manifolds.rotation import OneAngle, RotationManifold
 
 __all__ = ["AngleSet", "two_angle_curve"]
 
 _FEASIBLE = 1e-9  # rad: a part holds when its angle is this close to its bounds
 _GRID = 720
-_NEWTON_STEPS = 10  # secant steps along a TwoAngle curve from a grid start
-_RESTORE_STEPS = 2  # Gauss-Newton steps back onto the set after them
-_STEP_CAP = 0.1  # rad: largest step along the curve in one refinement step
-_BASINS = 4  # local minima of the distance along a TwoAngle curve refined per input
 
 
 def two_angle_curve(
@@ -111,10 +107,7 @@ class AngleSet(RotationManifold):
         self.dof = max(3 - n_eq, 0)
         prefix = {2: "TwoAngle", 3: "ThreeAngle"}.get(n, f"{n}Angle")
         self.name = prefix if n_eq == n else prefix + "MinMax"
-        # vectorised projection for TwoAngle(MinMax) and ThreeAngle; three or more parts
-        # with bands keep the per-input search (every local minimum of every curve)
-        self._batched = n == 2 or n_eq == n
-        self._grids: dict = {}  # (i, ti, j, tj) -> sampled TwoAngle curve (input-independent)
+        self._curves: dict = {}  # (i, ti, j, tj) -> TwoAngleCurve (input-independent)
         self._points: dict = {}  # ((i, j, k), angles) -> ThreeAngle points
 
     # --- feasibility ----------------------------------------------------------------------
@@ -129,118 +122,26 @@ class AngleSet(RotationManifold):
 
     # --- candidate generators -------------------------------------------------------------
 
-    def _curve_grid(self, i: int, ti: float, j: int, tj: float):
-        """The TwoAngle curve of parts i, j sampled at ``_GRID`` parameters (cached).
+    def _curve(self, i: int, ti: float, j: int, tj: float) -> TwoAngleCurve:
+        """The TwoAngle curve of parts i, j at angles ti, tj, within the other parts' bands.
 
-        Returns ``(psi (G,), rotations (2, G, 3, 3), flat (9, 2 G), inside (2 G,))``:
-        ``flat`` holds the rotations with NaN where a branch does not exist,
-        ``inside`` marks the points within every other part's band.
+        Input-independent, so built once per face set and cached.
         """
         key = (i, ti, j, tj)
-        hit = self._grids.get(key)
+        hit = self._curves.get(key)
         if hit is None:
-            psi = np.linspace(-np.pi, np.pi, _GRID, endpoint=False)
-            Rs, valid = two_angle_curve(self.w[i], self.b[i], ti, self.w[j], self.b[j], tj, psi)
             others = [m for m in range(len(self.w)) if m not in (i, j)]
-            inside = valid.copy()
-            if others:  # grid points outside the other parts' bands cannot be minima
-                a = self._angles(Rs)[..., others]
-                gap = np.maximum(self.lo[others] - a, a - self.hi[others]).max(axis=-1)
-                inside &= gap <= _FEASIBLE
-            flat = np.where(valid[..., None], Rs.reshape(2, _GRID, 9), np.nan).reshape(-1, 9)
-            hit = (psi, Rs, np.ascontiguousarray(flat.T), inside.reshape(-1))
-            self._grids[key] = hit
+            keep = None
+            if others:
+                lo, hi = self.lo[others], self.hi[others]
+
+                def keep(R: np.ndarray) -> np.ndarray:
+                    a = self._angles(R)[..., others]
+                    return np.maximum(lo - a, a - hi).max(axis=-1) <= _FEASIBLE
+
+            hit = TwoAngleCurve(self.w[i], self.b[i], ti, self.w[j], self.b[j], tj, keep)
+            self._curves[key] = hit
         return hit
-
-    def _newton(
-        self, idx: tuple[int, int], ts: tuple[float, float], R: np.ndarray, R_in: np.ndarray
-    ) -> np.ndarray:
-        """Refine ``R`` (n, 3, 3) on a TwoAngle curve to the point nearest to ``R_in``.
-
-        Works in SO(3) (left-trivialised tangent), so it is not stopped where the
-        curve's parameter folds (branch ends). Each step moves along the curve's
-        unit tangent ``t = J_1 x J_2`` (``J`` the Jacobian of the two angles) by a
-        secant step on the tangential gradient ``e . t`` (``e = log(R_in R^T)``,
-        minus the gradient of half the squared distance), and back onto the
-        curve by the Gauss-Newton correction ``-J^T (J J^T)^-1 g``; steps along
-        the curve are capped at ``_STEP_CAP`` (the start is a grid point of the
-        basin, so the minimum is near). A secant step learns the curvature of the distance
-        along the curve, which a plain gradient step misjudges far from ``R_in``.
-        Vectorised over the batch.
-        """
-        W, Bd, T = self.w[list(idx)], self.b[list(idx)], np.array(ts)
-        t_prev = None
-        g_prev = sig_prev = None
-        for step in range(_NEWTON_STEPS + _RESTORE_STEPS):
-            Rb = np.swapaxes(R @ Bd.T, 1, 2)  # (n, 2, 3)
-            c = np.sum(Rb * W, axis=-1)
-            k = cross(Rb, W)
-            s = np.sqrt(np.sum(k * k, axis=-1))
-            g = np.arctan2(s, c) - T
-            J = -k / np.where(s > 1e-12, s, 1e-12)[..., None]  # d angle / d delta
-            A = J @ np.swapaxes(J, 1, 2) + 1e-14 * np.eye(2)
-            delta = -np.einsum("nmi,nm->ni", J, np.linalg.solve(A, g[..., None])[..., 0])
-            if step < _NEWTON_STEPS:
-                t = normalize(cross(J[:, 0], J[:, 1]))
-                if t_prev is not None:  # keep the tangent's sense from step to step
-                    t = np.where((np.sum(t * t_prev, axis=-1) < 0)[:, None], -t, t)
-                e = matrix_to_rotvec(R_in @ np.swapaxes(R, 1, 2))
-                gt = np.sum(e * t, axis=-1)
-                sig = gt
-                if g_prev is not None:
-                    den = g_prev - gt
-                    ok = np.abs(den) > 1e-14
-                    sec = sig_prev * gt / np.where(ok, den, 1.0)
-                    sig = np.where(ok & (sec * gt > 0), sec, gt)
-                sig = np.clip(sig, -_STEP_CAP, _STEP_CAP)
-                delta = delta + sig[:, None] * t
-                t_prev, g_prev, sig_prev = t, gt, sig
-            R = rotvec_to_matrix(delta) @ R
-        return R
-
-    def _curve_minima(self, i: int, ti: float, j: int, tj: float, R_in: np.ndarray) -> list:
-        """Nearest points to each of ``R_in`` (n, 3, 3) along the TwoAngle curve of parts i, j.
-
-        Vectorised over the batch: the cached grid gives every input's best
-        basins (the ``_BASINS`` largest local maxima of ``trace(R_in^T R_k)``
-        along each branch) by one matrix product of traces; each start is refined
-        by :meth:`_newton`, which moves in SO(3) and so is not stopped where the
-        curve's parameter folds (branch ends). Several basins are kept because a
-        band may exclude the nearest ones. Returns ``_BASINS`` (n, 3, 3) arrays
-        of candidates (NaN where there is none); a refinement that did not
-        improve on its grid point falls back to it.
-        """
-        _, Rs, flat, inside = self._curve_grid(i, ti, j, tj)
-        n = len(R_in)
-        tr = R_in.reshape(n, 9) @ flat  # (n, 2G): trace(R_in^T R_k) = 1 + 2 cos(angle)
-        tr = np.where(np.isnan(tr), -np.inf, tr)
-        G = _GRID
-        rows = np.arange(n)
-        by_branch = tr.reshape(n, 2, G)
-        peak = (by_branch >= np.roll(by_branch, 1, axis=2)) & (
-            by_branch >= np.roll(by_branch, -1, axis=2)
-        )
-        peak = (peak & np.isfinite(by_branch)).reshape(n, 2 * G) & inside
-        score = np.where(peak, tr, -np.inf)  # interior local minima of the distance
-        m = min(_BASINS, 2 * G)
-        tops = np.argpartition(-score, m - 1, axis=1)[:, :m]  # (n, m) best local maxima
-        out = []
-        for k in tops.T:
-            found = np.isfinite(score[rows, k])
-            start = Rs.reshape(-1, 3, 3)[k]
-            best = self._newton((i, j), (ti, tj), start, R_in)
-            a = self._angles(best)
-            off = np.maximum(np.abs(a[:, i] - ti), np.abs(a[:, j] - tj))
-            others = [m for m in range(len(self.w)) if m not in (i, j)]
-            if others:  # a refinement that left another part's band is not this basin's
-                gap = np.maximum(self.lo[others] - a[:, others], a[:, others] - self.hi[others])
-                off = np.maximum(off, gap.max(axis=-1))
-            gain = np.einsum("nij,nij->n", R_in, best) >= tr[rows, k] - 1e-15
-            keep = (off <= _FEASIBLE) & gain
-            best[~keep] = start[~keep]
-            best[~found] = np.nan
-            out.append(best)
-        return out
 
     def _triple_points(self, idx: tuple[int, int, int], ts: tuple[float, float, float]) -> list:
         """ThreeAngle points: roots of the third angle along the curve of the first two."""
@@ -254,51 +155,36 @@ class AngleSet(RotationManifold):
 
         psi = np.linspace(-np.pi, np.pi, _GRID + 1)
         Rs, valid = curve(psi)
-        out = []
-        for br in range(2):
-            g = third(Rs[br])
-            for m in np.flatnonzero(valid[br][:-1] & valid[br][1:] & (g[:-1] * g[1:] <= 0)):
-                lo, hi, g_lo = psi[m], psi[m + 1], g[m]
-                for _ in range(60):  # bisection on the sign change
-                    mid = (lo + hi) / 2
-                    g_mid = float(third(curve(np.array([mid]))[0][br, 0]))
-                    if g_lo * g_mid <= 0:
-                        hi = mid
-                    else:
-                        lo, g_lo = mid, g_mid
-                R_root, ok = curve(np.array([(lo + hi) / 2]))
-                if ok[br, 0]:
-                    out.append(R_root[br, 0])
-        return out
+        g = third(Rs)  # (2, G + 1)
+        br, m = np.nonzero(valid[:, :-1] & valid[:, 1:] & (g[:, :-1] * g[:, 1:] <= 0))
+        if len(m) == 0:
+            return []
+        lo, hi, g_lo = psi[m], psi[m + 1], g[br, m]
+        rows = np.arange(len(m))
+        for _ in range(60):  # bisection on every sign change at once
+            mid = (lo + hi) / 2
+            g_mid = third(curve(mid)[0][br, rows])
+            left = g_lo * g_mid <= 0
+            hi = np.where(left, mid, hi)
+            lo, g_lo = np.where(left, lo, mid), np.where(left, g_lo, g_mid)
+        R_root, ok = curve((lo + hi) / 2)
+        return list(R_root[br, rows][ok[br, rows]])
 
     def _triples(self, idx: tuple[int, int, int], ts: tuple[float, float, float]) -> np.ndarray:
-        """ThreeAngle points of parts ``idx`` at angles ``ts``: (m, 3, 3), cached."""
+        """Feasible ThreeAngle points of parts ``idx`` at angles ``ts``: (m, 3, 3), cached."""
         key = (idx, ts)
         hit = self._points.get(key)
         if hit is None:
-            pts = self._triple_points(idx, ts)
-            hit = self._points[key] = np.array(pts).reshape(-1, 3, 3)
+            pts = np.array(self._triple_points(idx, ts)).reshape(-1, 3, 3)
+            hit = pts[self._violation(pts) <= 1e-8] if len(pts) else pts
+            self._points[key] = hit
         return hit
-
-    def _candidates(self, R_in: np.ndarray) -> list[np.ndarray]:
-        """Closest points of every face set that can hold the optimum (equalities always).
-
-        ``R_in`` is (n, 3, 3); every candidate is an (n, 3, 3) array (NaN: none).
-        """
-        out: list[np.ndarray] = [] if any(self.equal) else [R_in]
-        for idx, ts in self._face_sets():
-            if len(idx) == 1:
-                out.append(OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(R_in))
-            elif len(idx) == 2:
-                out += self._curve_minima(idx[0], ts[0], idx[1], ts[1], R_in)
-            else:
-                out += [np.broadcast_to(P, R_in.shape) for P in self._triples(idx, ts)]
-        return out
 
     def _face_sets(self) -> list[tuple[tuple[int, ...], tuple[float, ...]]]:
         """Every set of at most three parts held at one of their bounds: (parts, angles).
 
         Equalities are in every set; a band contributes its finite bounds in (0, pi).
+        Sets come by size (single parts first).
         """
         n = len(self.w)
         eq = [i for i in range(n) if self.equal[i]]
@@ -318,76 +204,50 @@ class AngleSet(RotationManifold):
         return out
 
     def _project_batch(self, Q: np.ndarray) -> np.ndarray:
-        """Nearest feasible candidate for each of ``Q`` (n, 3, 3) (all outside the set)."""
-        best = np.full(len(Q), np.inf)
+        """Nearest members for ``Q`` (n, 3, 3), all outside the set (see the module docstring).
+
+        Every face set's candidates are arrays over the batch; the closest feasible one is
+        kept (largest ``trace(Q^T R)``, the first of equal ones). An input whose projection
+        onto one part's bound is feasible and as far as its largest violation (a lower
+        bound of the distance to any member) is settled there, and skips the rest.
+        """
+        n = len(Q)
+        Qf = Q.reshape(n, 9)
+        lower = self._violation(Q)  # no member is closer than the largest violation
+        angles = self._angles(Q)
+        best = np.full(n, -np.inf)
         chosen = np.full(Q.shape, np.nan)
-        for C in self._candidates(Q):
-            finite = np.all(np.isfinite(C), axis=(1, 2))
-            Cf = np.where(finite[:, None, None], C, np.eye(3))
-            ok = finite & (self._violation(Cf) <= 1e-8)
-            d = np.where(ok, rotation_angle(Cf, Q), np.inf)
-            better = d < best
-            chosen[better] = Cf[better]
-            best = np.minimum(best, d)
+        settled = np.zeros(n, bool)
+        for idx, ts in self._face_sets():
+            rows = np.flatnonzero(~settled)
+            if len(rows) == 0:
+                break
+            Qr = Q[rows]
+            if len(idx) == 1:
+                C = OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(Qr)
+                ok = self._violation(C) <= 1e-8
+                near = np.abs(angles[rows, idx[0]] - ts[0]) <= lower[rows] + 1e-12
+                settled[rows[ok & near]] = True
+            elif len(idx) == 2:
+                C, ok = self._curve(idx[0], ts[0], idx[1], ts[1]).nearest(Qr)
+                ok &= np.all(np.isfinite(C), axis=(1, 2))
+                ok[ok] = self._violation(C[ok]) <= 1e-8
+            else:
+                P = self._triples(idx, ts)
+                if len(P) == 0:
+                    continue
+                j = np.argmax(Qf[rows] @ P.reshape(-1, 9).T, axis=1)
+                C, ok = P[j], np.ones(len(rows), bool)
+            Cz = np.where(ok[:, None, None], C, 0.0)
+            tr = np.where(ok, np.einsum("nij,nij->n", Qr, Cz), -np.inf)
+            better = tr > best[rows]
+            best[rows[better]] = tr[better]
+            chosen[rows[better]] = C[better]
         if not np.all(np.isfinite(best)):
             from cstr.solver.errors import NoSolution
 
             raise NoSolution("no rotation satisfies the angle constraints together")
         return chosen
-
-    def _curve_minima_one(self, i: int, ti: float, j: int, tj: float, R_in: np.ndarray) -> list:
-        """Local minima of the distance to ``R_in`` along the TwoAngle curve of parts i, j."""
-        psi = np.linspace(-np.pi, np.pi, _GRID, endpoint=False)
-        Rs, valid = two_angle_curve(self.w[i], self.b[i], ti, self.w[j], self.b[j], tj, psi)
-        out = []
-        for br in range(2):
-            d = np.where(valid[br], rotation_angle(Rs[br], R_in), np.inf)
-            left, right = np.roll(d, 1), np.roll(d, -1)
-            for k in np.flatnonzero((d <= left) & (d <= right) & np.isfinite(d)):
-                out.append(self._refine_one(i, ti, j, tj, br, psi[k], R_in))
-        return out
-
-    def _refine_one(self, i, ti, j, tj, br, psi0, R_in) -> np.ndarray:
-        """Zoom in on one local minimum of a branch: 6 rounds of a 41-point grid, x20 each."""
-        half = 2 * np.pi / _GRID
-        psi = psi0
-        for _ in range(6):
-            grid = psi + np.linspace(-half, half, 41)
-            Rs, valid = two_angle_curve(self.w[i], self.b[i], ti, self.w[j], self.b[j], tj, grid)
-            d = np.where(valid[br], rotation_angle(Rs[br], R_in), np.inf)
-            k = int(np.argmin(d))
-            psi, best = grid[k], Rs[br, k]
-            half /= 20
-        return best if np.isfinite(d[k]) else best * np.nan
-
-    def _candidates_one(self, R_in: np.ndarray) -> list[np.ndarray]:
-        """One input's candidates (the per-input path, for three or more parts with bands)."""
-        out: list[np.ndarray] = [] if any(self.equal) else [R_in]
-        for idx, ts in self._face_sets():
-            if len(idx) == 1:
-                out.append(OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(R_in))
-            elif len(idx) == 2:
-                out += self._curve_minima_one(idx[0], ts[0], idx[1], ts[1], R_in)
-            else:
-                out += self._triple_points(idx, ts)
-        return out
-
-    def _project_one(self, R_in: np.ndarray) -> np.ndarray:
-        if self._violation(R_in) <= _FEASIBLE:
-            return R_in.copy()
-        cands = [R for R in self._candidates_one(R_in) if np.all(np.isfinite(R))]
-        best, best_d = None, np.inf
-        for R in cands:
-            if self._violation(R) > 1e-8:
-                continue
-            d = float(rotation_angle(R, R_in))
-            if d < best_d:
-                best, best_d = R, d
-        if best is None:
-            from cstr.solver.errors import NoSolution
-
-            raise NoSolution("no rotation satisfies the angle constraints together")
-        return best
 
     # --- manifold API ---------------------------------------------------------------------
 
@@ -401,10 +261,8 @@ class AngleSet(RotationManifold):
         flat = R.reshape(-1, 3, 3)
         out = flat.copy()
         todo = np.flatnonzero(self._violation(flat) > _FEASIBLE)
-        if len(todo) and self._batched:
+        if len(todo):
             out[todo] = self._project_batch(flat[todo])
-        elif len(todo):
-            out[todo] = np.stack([self._project_one(flat[k]) for k in todo])
         return out.reshape(R.shape)
 
     def contains(self, R: np.ndarray, tol: float = 1e-9) -> np.ndarray:
@@ -417,8 +275,6 @@ class AngleSet(RotationManifold):
 
     def rotation_at(self, phi: np.ndarray) -> np.ndarray:
         """Rotation vectors ``phi`` (N, 3) projected onto the set (no global chart)."""
-        from cstr.solver.geometry.rotations import rotvec_to_matrix
-
         phi = np.asarray(phi, dtype=float)
         return self.project(rotvec_to_matrix(phi[..., :3]))
 

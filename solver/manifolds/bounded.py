@@ -44,6 +44,7 @@ __all__ = [
 ]
 
 _INSIDE = 1e-12  # slack on bounds when deciding that a candidate is feasible
+_CHUNK = 2048  # rows per block when every candidate of a batch is evaluated at once
 
 
 def _rows(a: np.ndarray) -> np.ndarray:
@@ -252,8 +253,68 @@ class Polytope(TranslationManifold):
     def _normals_t(self) -> np.ndarray:
         return np.ascontiguousarray(self.N.T)
 
+    @cached_property
+    def _stacked(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """Every face set's KKT point and its slab values as one affine map of the input.
+
+        For face set ``s`` the candidate is ``q A_s + c_s`` with ``A_s = I - N_s^T P``,
+        ``c_s = bounds P``, and its slab values are ``q A_s N^T + c_s N^T``. Returns
+        ``(M (3, (3 + m) S), offset ((3 + m) S,), S)`` with the columns in blocks of
+        ``S`` (one entry per face set): the candidates' x, y, z, then each slab's value.
+        """
+        A, c = [], []
+        for NsT, bounds, P in self._candidates:
+            As = np.eye(3) - NsT @ P
+            cs = bounds @ P
+            A.append(np.hstack([As, As @ self._normals_t]))  # (3, 3 + m)
+            c.append(np.concatenate([cs, cs @ self._normals_t]))
+        S = len(A)
+        M = np.ascontiguousarray(np.stack(A, axis=2).reshape(3, -1)) if S else np.zeros((3, 0))
+        off = np.stack(c, axis=1).reshape(-1) if S else np.zeros(0)
+        M.setflags(write=False)
+        off.setflags(write=False)
+        return M, off, S
+
+    def _project_outside(self, q: np.ndarray) -> np.ndarray:
+        """Nearest points of the set to ``q`` (n, 3) on the affine set, all outside.
+
+        Every face set's KKT point is one column of a single affine map (written
+        by einsum: BLAS threads cost more than a 3-term product); the feasible ones
+        are compared at once and the closest kept (argmin over face sets, the first
+        of equal ones). A point with no feasible candidate (cannot happen for a
+        non-empty set) is returned unchanged.
+        """
+        M, off, S = self._stacked
+        if S == 0:
+            return q.copy()
+        out = q.copy()
+        for start in range(0, len(q), _CHUNK):
+            qc = q[start : start + _CHUNK]
+            y = np.einsum("ni,ij->nj", qc, M)  # no BLAS call for a 3-term product
+            y += off
+            ok = np.ones((len(qc), S), dtype=bool)
+            for i, (lo, hi) in enumerate(zip(self._lo, self._hi, strict=True)):
+                v = y[:, (3 + i) * S : (4 + i) * S]
+                ok &= (v >= lo - _INSIDE) & (v <= hi + _INSIDE)
+            dist = np.zeros((len(qc), S))
+            for j in range(3):
+                d = y[:, j * S : (j + 1) * S] - qc[:, j : j + 1]
+                dist += d * d
+            dist[~ok] = np.inf
+            k = np.argmin(dist, axis=1)
+            rows = np.arange(len(qc))
+            found = np.isfinite(dist[rows, k])
+            pick = np.stack([y[rows, j * S + k] for j in range(3)], axis=1)
+            out[start : start + _CHUNK][found] = pick[found]
+        return out
+
     def project(self, u: np.ndarray) -> np.ndarray:
-        """Nearest points: project on the affine set, then enumerate active faces (KKT)."""
+        """Nearest points: project on the affine set, then the closest feasible KKT point.
+
+        The KKT points of every active face set (Table 3.2's parallelepiped faces,
+        edges and vertices) are evaluated together as arrays and the closest
+        feasible one is kept; points already inside are returned unchanged.
+        """
         u = np.asarray(u, dtype=float)
         flat = u.reshape(-1, 3)
         a = self._to_affine(flat)
@@ -267,19 +328,7 @@ class Polytope(TranslationManifold):
         out = a.copy()
         todo = np.flatnonzero(~inside)
         if len(todo):
-            q = a[todo]
-            best = np.full(len(q), np.inf)
-            chosen = q.copy()
-            for NsT, bounds, P in self._candidates:
-                cand = q + (bounds - q @ NsT) @ P
-                cv = cand @ self._normals_t
-                ok = np.all((cv >= self.lo - _INSIDE) & (cv <= self.hi + _INSIDE), axis=1)
-                diff = cand - q
-                dist = np.where(ok, np.einsum("ij,ij->i", diff, diff), np.inf)
-                better = dist < best
-                chosen = np.where(better[:, None], cand, chosen)
-                best = np.minimum(best, dist)
-            out[todo] = chosen
+            out[todo] = self._project_outside(a[todo])
         return out.reshape(u.shape)
 
     def project_point(self, u: Vec) -> Vec:
@@ -813,31 +862,98 @@ class CylinderIntersection(TranslationManifold):
         pts = self._crossings
         return pts[self._inside_2d(pts)] if len(pts) else pts
 
+    @cached_property
+    def _plane(self) -> dict[str, np.ndarray]:
+        """Everything input-independent, in in-plane coordinates along ``basis`` (2 D)."""
+        B = np.array(self.basis)  # (2, 3)
+        cs, rs = self._circles
+        centres = self.c @ B.T  # (k, 2)
+        owner = []  # the annulus whose centre each boundary circle has
+        for i, (lo, hi) in enumerate(zip(self.r_min, self.r_max, strict=True)):
+            owner += [i] * (int(lo > 0) + int(math.isfinite(hi)))
+        circ = centres[owner].reshape(-1, 2)  # (m, 2)
+        gap = circ[:, None, :] - centres[None, :, :]  # (m, k, 2): circle centre - annulus centre
+        out = {
+            "B": B,
+            "centres": centres,
+            "lo2": np.maximum(self.r_min - 1e-12, 0.0) ** 2,
+            "hi2": (self.r_max + 1e-12) ** 2,
+            "circ": circ,
+            "r": rs,
+            # |c_j + r_j e - c_l|^2 = base_jl + 2 r_j e . gap_jl for a unit e
+            "base": np.sum(gap * gap, axis=-1) + rs[:, None] ** 2,
+            "gap2r": 2 * rs[:, None, None] * gap,
+            "cross": self._feasible_crossings @ B.T,  # (p, 2)
+        }
+        for v in out.values():
+            v.setflags(write=False)
+        return out
+
     def project(self, u: np.ndarray) -> np.ndarray:
-        """Nearest points (see the class docstring); NaN where the set is empty."""
+        """Nearest points (see the class docstring); NaN where the set is empty.
+
+        Vectorised closed forms in the normal plane: the input, its radial
+        projection onto every boundary circle and every feasible crossing of two
+        circles are evaluated as arrays (squared distances and the annuli tests
+        from the input's distances to the centres), and the closest feasible one
+        is kept (argmin, the first of equal ones).
+        """
         u = np.asarray(u, dtype=float)
         flat = u.reshape(-1, 3)
+        n = len(flat)
         s = flat @ self.a
         q = flat - np.outer(s, self.a)
-        cs, rs = self._circles
-        radial = q[None, :, :] - cs[:, None, :]  # (m, n, 3)
-        n = np.sqrt(np.sum(radial * radial, axis=-1, keepdims=True))
-        unit = np.where(n > DEGENERATE_NORM, radial / np.where(n > 0, n, 1.0), self.basis[0])
-        cross_pts = self._feasible_crossings
-        cands = np.concatenate(
-            [
-                q[None],
-                cs[:, None, :] + rs[:, None, None] * unit,
-                np.broadcast_to(cross_pts[:, None, :], (len(cross_pts),) + q.shape),
-            ]
-        )  # (C, n, 3)
-        ok = self._inside_2d(cands)
-        dist = np.where(ok, np.sum((cands - q[None]) ** 2, axis=-1), np.inf)
-        k = np.argmin(dist, axis=0)
-        out = cands[k, np.arange(len(q))]
-        out[~np.isfinite(dist[k, np.arange(len(q))])] = np.nan  # empty intersection
+        g = self._plane
+        B = g["B"]
+        x, y = q @ B[0], q @ B[1]
+        inside = np.ones(n, dtype=bool)
+        for (cx, cy), lo2, hi2 in zip(g["centres"], g["lo2"], g["hi2"], strict=True):
+            d2 = (x - cx) ** 2 + (y - cy) ** 2
+            inside &= (d2 >= lo2) & (d2 <= hi2)
+        out = q.copy()
+        todo = np.flatnonzero(~inside)
+        if len(todo):
+            out[todo] = self._project_outside_2d(x[todo], y[todo]) @ B
         out = out + np.outer(np.clip(s, self.s_min, self.s_max), self.a)
         return out.reshape(u.shape)
+
+    def _project_outside_2d(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Closest feasible candidate (t, 2) to in-plane points ``(x, y)`` (t,) outside the set.
+
+        NaN rows where no candidate is feasible (an empty intersection).
+        """
+        g = self._plane
+        circ, r = g["circ"], g["r"]
+        m, t = len(r), len(x)
+        rx = x[:, None] - circ[:, 0]  # (t, m): from each boundary circle's centre
+        ry = y[:, None] - circ[:, 1]
+        nr = np.sqrt(rx * rx + ry * ry)
+        ok_n = nr > DEGENERATE_NORM
+        inv = 1.0 / np.where(ok_n, nr, 1.0)
+        ux = np.where(ok_n, rx * inv, 1.0)  # unit radial; basis[0] at a centre
+        uy = np.where(ok_n, ry * inv, 0.0)
+        ok = np.ones((t, m), dtype=bool)
+        for a in range(len(g["lo2"])):  # the circle candidates inside annulus a
+            dd = g["base"][:, a] + ux * g["gap2r"][:, a, 0] + uy * g["gap2r"][:, a, 1]
+            ok &= (dd >= g["lo2"][a]) & (dd <= g["hi2"][a])
+        cross = g["cross"]
+        dist = np.empty((t, m + len(cross)))
+        dist[:, :m] = np.where(ok, (nr - r) ** 2, np.inf)
+        for j, (px, py) in enumerate(cross):
+            dist[:, m + j] = (x - px) ** 2 + (y - py) ** 2
+        res = np.full((t, 2), np.nan)
+        if dist.shape[1] == 0:
+            return res
+        k = np.argmin(dist, axis=1)
+        rows = np.arange(t)
+        found = np.isfinite(dist[rows, k])
+        on_c = found & (k < m)
+        kc = k[on_c]
+        res[on_c, 0] = circ[kc, 0] + r[kc] * ux[on_c, kc]
+        res[on_c, 1] = circ[kc, 1] + r[kc] * uy[on_c, kc]
+        on_x = found & (k >= m)
+        res[on_x] = cross[k[on_x] - m]
+        return res
 
     def is_empty(self) -> bool:
         """True if no point lies in every annulus (the projection then has no candidate)."""

@@ -1,0 +1,380 @@
+"""The TwoAngle curve of thesis Table 2.5 sampled by arc length, and batched nearest points on it.
+
+Members of ``{angle(w1, R b1) = t1}`` are ``R(phi1, phi2) = R_AA(w1, phi1) R_0 R_AA(b1, phi2)``
+with ``R_0 b1`` on the cone of half-angle ``t1`` about ``w1`` (the OneAngle parametric
+form). Writing ``R_AA(u, phi) = cos(phi) (I - u u^T) + sin(phi) [u]_x + u u^T`` gives
+``R = sum_ij a_i b_j C_ij`` with ``a = (cos phi1, sin phi1, 1)``, ``b = (cos phi2, sin phi2,
+1)`` and nine constant matrices ``C_ij``. So on this torus of parameters:
+
+- the second part is the level set ``a^T M b = cos t2`` of a fixed bilinear form
+  (``M_ij = w2 . C_ij b2``): the TwoAngle curve does not depend on the input;
+- ``trace(Q^T R)`` (``= 1 + 2 cos`` of the geodesic distance to ``Q``) is linear in the
+  point ``R`` of the curve, so its values on a table of curve points are one matrix
+  product;
+- the angular velocity is ``dphi1 w1 + dphi2 R b1``, so geodesic arc length has the
+  constant metric ``[[1, cos t1], [cos t1, 1]]``.
+
+:class:`TwoAngleCurve` traces the curve once (closed loops through the branch folds),
+resamples it at uniform arc length with the rotations and their first two derivatives
+along the curve, and finds the nearest member to every input of a batch without a loop
+over inputs: the best point of a coarse subset of the table (one matrix product, argmax),
+discrete Newton steps on the table using the stored derivatives, one continuous Newton
+step and a Gauss-Newton return onto the curve in the torus parameters. Optionally only the
+part of the curve inside other angle bands is kept (arcs with ends), for the MinMax sets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from cstr.solver.geometry.rotations import (
+    any_perpendicular,
+    axis_angle_matrix,
+    minimal_rotation,
+    normalize,
+)
+
+__all__ = ["TwoAngleCurve"]
+
+_TRACE_SAMPLES = 2048  # phi1 samples when tracing the loops
+_SPACING = 2 * np.pi / 1024  # rad: arc length between two table points
+_MIN_POINTS = 64  # table points of the shortest loop
+_COARSE = 32  # table points between two coarse points (the first, global search)
+_TABLE_STEPS = 5  # discrete Newton steps on the table
+_RETURN_STEPS = 2  # Gauss-Newton steps back onto the curve after a continuous step
+_CAP = 16  # table points: largest discrete Newton step
+_ROWS = 1024  # rows per block of a matrix product
+
+
+def _rotation_parts(u: np.ndarray) -> np.ndarray:
+    """``(I - u u^T, [u]_x, u u^T)`` as (3, 3, 3): ``R_AA(u, phi) = [cos, sin, 1] . parts``."""
+    x, y, z = u
+    skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    W = np.outer(u, u)
+    return np.stack([np.eye(3) - W, skew, W])
+
+
+def _rows_matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` by blocks of rows.
+
+    Small products stay on one BLAS thread, which on a shared 2-core machine is several
+    times faster than the threaded large product.
+    """
+    out = np.empty((len(A), B.shape[1]))
+    for s in range(0, len(A), _ROWS):
+        np.matmul(A[s : s + _ROWS], B, out=out[s : s + _ROWS])
+    return out
+
+
+def _wrap(x: np.ndarray) -> np.ndarray:
+    return (x + np.pi) % (2 * np.pi) - np.pi
+
+
+class TwoAngleCurve:
+    """``{R : angle(w1, R b1) = t1, angle(w2, R b2) = t2}`` as a table of points (see module).
+
+    Args:
+        w1, b1, t1: the first part (unit world and body directions, angle in rad).
+        w2, b2, t2: the second part.
+        keep: optional mask function ``(m, 3, 3) -> (m,)`` of admissible members (the other
+            parts' bands); the table then holds only the admissible arcs.
+    """
+
+    def __init__(
+        self,
+        w1: np.ndarray,
+        b1: np.ndarray,
+        t1: float,
+        w2: np.ndarray,
+        b2: np.ndarray,
+        t2: float,
+        keep: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
+        self.w1, self.b1 = normalize(np.asarray(w1, float)), normalize(np.asarray(b1, float))
+        w2, b2 = normalize(np.asarray(w2, float)), normalize(np.asarray(b2, float))
+        self.c1, self.c2 = float(np.cos(t1)), float(np.cos(t2))
+        cone0 = axis_angle_matrix(any_perpendicular(self.w1), t1) @ self.w1
+        R0 = minimal_rotation(self.b1, cone0)
+        C = np.einsum("iab,bc,jcd->ijad", _rotation_parts(self.w1), R0, _rotation_parts(self.b1))
+        self._C = np.ascontiguousarray(C.reshape(9, 9))  # row 3 i + j: C_ij flattened
+        self._M = np.einsum("a,ijab,b->ij", w2, C, b2)
+        s2 = max(1.0 - self.c1**2, 1e-12)
+        self._G_inv = np.array([[1.0, -self.c1], [-self.c1, 1.0]]) / s2  # inverse metric
+        self._keep = keep
+        self._build(keep)
+
+    # --- the torus parametrisation --------------------------------------------------------
+
+    def rotations(self, phi: np.ndarray) -> np.ndarray:
+        """Members at torus parameters ``phi`` (n, 2): (n, 3, 3)."""
+        a = np.stack([np.cos(phi[:, 0]), np.sin(phi[:, 0]), np.ones(len(phi))], 1)
+        b = np.stack([np.cos(phi[:, 1]), np.sin(phi[:, 1]), np.ones(len(phi))], 1)
+        ab = (a[:, :, None] * b[:, None, :]).reshape(-1, 9)
+        return _rows_matmul(ab, self._C).reshape(-1, 3, 3)
+
+    def _residual(self, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``a^T M b - cos t2`` (n,) and its gradient (n, 2) in the torus parameters."""
+        c1, s1 = np.cos(phi[:, 0]), np.sin(phi[:, 0])
+        c2, s2 = np.cos(phi[:, 1]), np.sin(phi[:, 1])
+        M = self._M
+        aM = c1[:, None] * M[0] + s1[:, None] * M[1] + M[2]  # (n, 3)
+        daM = -s1[:, None] * M[0] + c1[:, None] * M[1]
+        g = aM[:, 0] * c2 + aM[:, 1] * s2 + aM[:, 2] - self.c2
+        g1 = daM[:, 0] * c2 + daM[:, 1] * s2 + daM[:, 2]
+        g2 = -aM[:, 0] * s2 + aM[:, 1] * c2
+        return g, np.stack([g1, g2], 1)
+
+    def _speed(self, d: np.ndarray) -> np.ndarray:
+        """Arc length (rad) of torus displacements ``d`` (n, 2) in the constant metric."""
+        q = d[:, 0] ** 2 + d[:, 1] ** 2 + 2 * self.c1 * d[:, 0] * d[:, 1]
+        return np.sqrt(np.maximum(q, 0.0))
+
+    def _onto(self, phi: np.ndarray, steps: int) -> np.ndarray:
+        """Gauss-Newton steps onto the level set, normal to it in the arc-length metric."""
+        for _ in range(steps):
+            g, grad = self._residual(phi)
+            v = grad @ self._G_inv
+            den = np.sum(grad * v, axis=1)
+            phi = phi - (g / np.where(den > 1e-300, den, 1.0))[:, None] * v
+        return phi
+
+    # --- tracing and tabulation -----------------------------------------------------------
+
+    def _branches(self, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The two ``phi2`` solutions at ``phi1 = psi``: ``(base, d, x)``, solutions ``base +- d``.
+
+        ``x`` is the cosine argument (a solution exists where ``|x| <= 1``).
+        """
+        M = self._M
+        a = np.stack([np.cos(psi), np.sin(psi), np.ones_like(psi)], -1)
+        aM = a @ M
+        rho = np.hypot(aM[..., 0], aM[..., 1])
+        x = (self.c2 - aM[..., 2]) / np.where(rho > 1e-12, rho, 1e-12)
+        x = np.where(rho > 1e-12, x, np.inf)
+        base = np.arctan2(aM[..., 1], aM[..., 0])
+        return base, np.arccos(np.clip(x, -1.0, 1.0)), x
+
+    def _fold(self, inside: np.ndarray, outside: np.ndarray) -> np.ndarray:
+        """Bisection for the branch folds ``|x| = 1`` between parameters inside/outside."""
+        lo, hi = inside.copy(), outside.copy()
+        for _ in range(50):
+            mid = (lo + hi) / 2
+            ok = np.abs(self._branches(mid)[2]) <= 1.0
+            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        return lo
+
+    def _loops(self) -> list[np.ndarray]:
+        """Closed loops of the curve as ordered torus points (L, 2), ``phi1`` unwrapped."""
+        P = _TRACE_SAMPLES
+        psi = np.linspace(-np.pi, np.pi, P, endpoint=False)
+        base, d, x = self._branches(psi)
+        valid = np.abs(x) <= 1.0
+        if valid.all():
+            return [np.stack([psi, base + d], 1), np.stack([psi, base - d], 1)]
+        if not valid.any():
+            return []
+        shift = int(np.argmin(valid))  # a parameter outside: runs do not wrap past it
+        order = (np.arange(P) + shift) % P
+        v = valid[order]
+        starts = np.flatnonzero(v & ~np.roll(v, 1))
+        ends = np.flatnonzero(v & ~np.roll(v, -1))
+        h = 2 * np.pi / P
+        psi_u = psi[order] + 2 * np.pi * (order < shift)  # increasing along ``order``
+        fa = self._fold(psi_u[starts], psi_u[starts] - h)
+        fb = self._fold(psi_u[ends], psi_u[ends] + h)
+        ba = np.add(*self._branches(fa)[:2])  # at a fold both branches meet (d = 0 or pi)
+        bb = np.add(*self._branches(fb)[:2])
+        loops = []
+        for s, e, pa, pb, qa, qb in zip(starts, ends, fa, fb, ba, bb, strict=True):
+            run = order[s : e + 1]
+            up = np.stack([psi_u[s : e + 1], base[run] + d[run]], 1)
+            down = np.stack([psi_u[s : e + 1], base[run] - d[run]], 1)[::-1]
+            loops.append(np.vstack([[[pa, qa]], up, [[pb, qb]], down]))
+        return loops
+
+    def _resample(self, pts: np.ndarray) -> tuple[np.ndarray, float]:
+        """Points (m, 2) at uniform arc length along a closed loop, and the spacing."""
+        pts = pts.copy()
+        pts[:, 1] = np.unwrap(pts[:, 1])
+        close = _wrap(pts[0] - pts[-1])
+        ext = np.vstack([pts, pts[-1] + close])
+        seg = np.diff(ext, axis=0)
+        ds = self._speed(seg)
+        s = np.concatenate([[0.0], np.cumsum(ds)])
+        length = float(s[-1])
+        m = max(_MIN_POINTS, int(np.ceil(length / _SPACING)))
+        sk = np.arange(m) * (length / m)
+        phi = np.stack([np.interp(sk, s, ext[:, 0]), np.interp(sk, s, ext[:, 1])], 1)
+        return self._onto(phi, 5), length / m
+
+    def _build(self, keep: Callable[[np.ndarray], np.ndarray] | None) -> None:
+        arcs = []  # (phi, tangent, R and its first three derivatives, spacing, periodic)
+        for loop in self._loops():
+            phi, h = self._resample(self._resample(loop)[0])  # twice: even spacing after the
+            # return onto the curve, where the traced points were sparse (near folds)
+            if not np.isfinite(h) or h <= 0:
+                continue
+            _, grad = self._residual(phi)
+            t = np.stack([-grad[:, 1], grad[:, 0]], 1)
+            t /= np.maximum(self._speed(t), 1e-300)[:, None]
+            fwd = _wrap(np.roll(phi, -1, axis=0) - np.roll(phi, 1, axis=0))
+            t *= np.where(np.sum(t * fwd, axis=1) < 0, -1.0, 1.0)[:, None]
+            R = self.rotations(phi)
+            omega = t[:, :1] * self.w1 + t[:, 1:] * (R @ self.b1)  # unit angular velocity
+            x, y, z = omega.T
+            zero = np.zeros_like(x)
+            skew = np.stack([zero, -z, y, z, zero, -x, -y, x, zero], 1).reshape(-1, 3, 3)
+            R1 = (skew @ R).reshape(-1, 9)
+            R2 = (np.roll(R1, -1, axis=0) - np.roll(R1, 1, axis=0)) / (2 * h)
+            R3 = (np.roll(R2, -1, axis=0) - np.roll(R2, 1, axis=0)) / (2 * h)
+            mask = np.ones(len(phi), bool) if keep is None else np.asarray(keep(R), bool)
+            if mask.all():
+                arcs.append((phi, t, R.reshape(-1, 9), R1, R2, R3, h, True))
+                continue
+            if not mask.any():
+                continue
+            shift = int(np.argmin(mask))
+            order = (np.arange(len(mask)) + shift) % len(mask)
+            v = mask[order]
+            for s, e in zip(
+                np.flatnonzero(v & ~np.roll(v, 1)), np.flatnonzero(v & ~np.roll(v, -1)), strict=True
+            ):
+                k = order[s : e + 1]
+                arcs.append((phi[k], t[k], R.reshape(-1, 9)[k], R1[k], R2[k], R3[k], h, False))
+        self.empty = not arcs
+        if self.empty:
+            return
+        lens = np.array([len(a[0]) for a in arcs])
+        offs = np.concatenate([[0], np.cumsum(lens)[:-1]])
+        self._phi = np.vstack([a[0] for a in arcs])
+        self._tan = np.vstack([a[1] for a in arcs])
+        self._R = np.vstack([a[2] for a in arcs])
+        self._R1 = np.vstack([a[3] for a in arcs])
+        self._R2 = np.vstack([a[4] for a in arcs])
+        self._R3 = np.vstack([a[5] for a in arcs])
+        self._h = np.concatenate([np.full(n, a[6]) for n, a in zip(lens, arcs, strict=True)])
+        self._off = np.repeat(offs, lens)
+        self._len = np.repeat(lens, lens)
+        self._periodic = np.repeat([a[7] for a in arcs], lens)
+        self._pos = np.arange(len(self._h)) - self._off
+        coarse = (self._pos % _COARSE == 0) | (self._pos == self._len - 1)
+        self._coarse = np.flatnonzero(coarse)
+        # each coarse point's neighbours along its arc (itself at the ends of an open arc)
+        c = self._coarse
+        same_prev = np.r_[False, self._off[c][1:] == self._off[c][:-1]]
+        same_next = np.r_[self._off[c][1:] == self._off[c][:-1], False]
+        col = np.arange(len(c))
+        first = np.flatnonzero(~same_prev)
+        last = np.flatnonzero(~same_next)
+        arc_first = np.repeat(first, np.diff(np.r_[first, len(c)]))
+        arc_last = np.repeat(last, np.diff(np.r_[first, len(c)]))
+        wrap = self._periodic[c]
+        self._coarse_prev = np.where(same_prev, col - 1, np.where(wrap, arc_last, col))
+        self._coarse_next = np.where(same_next, col + 1, np.where(wrap, arc_first, col))
+        self._coarse_ends = np.unique(np.r_[first, last])
+        # the largest loss of a basin's best coarse point against the basin's maximum:
+        # |d2 trace / ds2| <= |R''|_F |Q|_F over half a coarse spacing
+        H = _COARSE * float(self._h.max())
+        self.margin = float(np.sqrt(3.0) * np.linalg.norm(self._R2, axis=1).max() * H**2 / 8)
+        self._coarse_R = np.ascontiguousarray(self._R[self._coarse].T)  # (9, Gc)
+
+    # --- queries --------------------------------------------------------------------------
+
+    def _move(self, k: np.ndarray, dk: np.ndarray) -> np.ndarray:
+        pos = self._pos[k] + dk
+        n = self._len[k]
+        pos = np.where(self._periodic[k], pos % n, np.clip(pos, 0, n - 1))
+        return self._off[k] + pos
+
+    def _refine(self, Qf: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """From table points ``k`` (n,): Newton steps on the table, one along the curve.
+
+        Discrete Newton steps move between table points; then one continuous step along
+        the curve and the return onto it.
+
+        The continuous step solves the cubic model ``f1 + f2 d + f3 d^2 / 2 = 0`` of the
+        slope (``f = trace(Q^T R)``, ``f1, f2, f3`` its derivatives in arc length from the
+        table) by one fixed-point update of the Newton step; from within half a table
+        spacing ``h`` that leaves an error of order ``h^3`` in the arc length. Returns the
+        members (n, 3, 3) and their ``trace(Q^T R)`` (n,); a step that does not beat its
+        table point is not taken.
+        """
+        n = len(k)
+        for _ in range(_TABLE_STEPS):
+            h = self._h[k]
+            f1 = np.einsum("ni,ni->n", Qf, self._R1[k])
+            f2 = np.einsum("ni,ni->n", Qf, self._R2[k])
+            cap = _CAP * h
+            step = np.where(f2 < -1e-12, -f1 / np.where(f2 < -1e-12, f2, -1.0), np.sign(f1) * cap)
+            k = self._move(k, np.rint(np.clip(step, -cap, cap) / h).astype(int))
+        h = self._h[k]
+        f1 = np.einsum("ni,ni->n", Qf, self._R1[k])
+        f2 = np.einsum("ni,ni->n", Qf, self._R2[k])
+        f3 = np.einsum("ni,ni->n", Qf, self._R3[k])
+        concave = f2 < -1e-12
+        f2s = np.where(concave, f2, -1.0)
+        delta = np.where(concave, -f1 / f2s, 0.0)
+        curv = f2s + 0.5 * f3 * delta
+        bent = concave & (curv < -1e-12)
+        delta = np.where(bent, -f1 / np.where(bent, curv, -1.0), 0.0)
+        delta = np.clip(delta, -h, h)
+        phi = self._onto(self._phi[k] + delta[:, None] * self._tan[k], _RETURN_STEPS)
+        R = self.rotations(phi)
+        val = np.einsum("ni,ni->n", Qf, R.reshape(n, 9))
+        table = np.einsum("ni,ni->n", Qf, self._R[k])
+        worse = val < table
+        if self._keep is not None:  # a step past the end of an arc leaves the other bands
+            ends = np.flatnonzero(~self._periodic[k])
+            worse[ends[~self._keep(R[ends])]] = True
+        R[worse] = self._R[k[worse]].reshape(-1, 3, 3)
+        return R, np.where(worse, table, val)
+
+    def nearest(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Members of the (kept part of the) curve nearest to rotations ``Q`` (n, 3, 3).
+
+        The best coarse point is refined by :meth:`_refine`; so is the best other local
+        maximum of ``trace(Q^T R)`` over the coarse points where it comes within
+        :attr:`margin` of the best (a second basin of nearly the same depth), and the
+        better result is kept. Returns ``(R (n, 3, 3), found (n,))``; ``found`` is False
+        (and ``R`` NaN) when the table is empty.
+        """
+        n = len(Q)
+        if self.empty:
+            return np.full((n, 3, 3), np.nan), np.zeros(n, bool)
+        Qf = np.ascontiguousarray(Q.reshape(n, 9))
+        tr = _rows_matmul(Qf, self._coarse_R)  # (n, Gc)
+        rows = np.arange(n)
+        j1 = np.argmax(tr, axis=1)
+        v1 = tr[rows, j1]
+        R, val = self._refine(Qf, self._coarse[j1])
+        if tr.shape[1] < 3:
+            return R, np.ones(n, bool)
+        # a second basin matters only where another coarse point comes within the margin
+        # (other than the best one's neighbours, which are on its own slopes)
+        high = tr >= (v1 - self.margin)[:, None]
+        for j in (j1, self._coarse_prev[j1], self._coarse_next[j1]):
+            high[rows, j] = False
+        sub = np.flatnonzero(high.any(axis=1))
+        if len(sub) == 0:
+            return R, np.ones(n, bool)
+        ts = tr[sub]
+        # the other local maxima: neighbours along an arc are the next columns, except at
+        # the ends of arcs (their neighbours are read through the stored indices)
+        up = ts[:, 1:] > ts[:, :-1]
+        peak = np.empty(ts.shape, bool)
+        peak[:, 1:-1] = up[:, :-1] & ~up[:, 1:]  # up before, not up after
+        c = self._coarse_ends
+        peak[:, c] = (ts[:, c] >= ts[:, self._coarse_prev[c]]) & (
+            ts[:, c] >= ts[:, self._coarse_next[c]]
+        )
+        score = np.where(peak, ts, -np.inf)
+        score[np.arange(len(sub)), j1[sub]] = -np.inf
+        j2 = np.argmax(score, axis=1)
+        again = sub[score[np.arange(len(sub)), j2] >= v1[sub] - self.margin]
+        if len(again):
+            R2, val2 = self._refine(Qf[again], self._coarse[j2[np.searchsorted(sub, again)]])
+            better = val2 > val[again]
+            R[again[better]] = R2[better]
+        return R, np.ones(n, bool)
