@@ -7,7 +7,10 @@ manifold (:func:`cstr.solver.exact.object_manifold`). Algorithm 4 (the seed):
 1. project the object's current pose onto its manifold (the nearest pose
    that satisfies its geometric constraints, the exact solver's metric);
 2. inverse kinematics of the robot flange for that pose
-   (:mod:`cstr.solver.robot.ik`, seeded with the current configuration);
+   (:mod:`cstr.solver.robot.ik`, seeded with the current configuration; the
+   closed form of :mod:`cstr.solver.robot.analytic_ik` where the arm admits
+   one, as Section 4.7.3 suggests, and no numerical fallback then: a pose
+   the closed form cannot reach goes on to the samples);
 3. if the pose is out of reach, draw poses on the manifold (its parametric
    form, ``PoseManifold.sample``) and try inverse kinematics for each, up to
    ``solver-params.samples`` draws; the first reachable one gives the seed.
