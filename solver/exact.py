@@ -148,7 +148,7 @@ def _loop(parent: dict[int, int | None], a: int, b: int) -> list[int]:
     return ca[: ca.index(common) + 1] + cb[: cb.index(common)][::-1]
 
 
-def _anchor(sets: Sequence[AffineSet]) -> tuple[np.ndarray, bool]:
+def _anchor(sets: Sequence[AffineSet]) -> tuple[v3.Vec, bool]:
     """Point closest to the origin in the intersection of affine sets.
 
     Returns the point and whether every set contains it (False when the sets
@@ -158,7 +158,8 @@ def _anchor(sets: Sequence[AffineSet]) -> tuple[np.ndarray, bool]:
     shared = True
     for s in sets:
         shared &= acc.add(s.rows(), "")[0] != "contradicts"
-    return acc.point(), shared
+    x, y, z = acc.x
+    return (x, y, z), shared
 
 
 class _Compiled(NamedTuple):
@@ -179,6 +180,7 @@ class _Compiled(NamedTuple):
     indices: list[int]
     family: CylinderBandFamily | None = None  # mixed sets of axis bands: vectorised M_u(R)
     anchor_floats: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the anchor as floats
+    term_points: list[v3.Vec] | None = None  # each term's point q as floats
 
 
 def _compile(
@@ -217,10 +219,12 @@ def _compile(
             term_owner.append(spec.index)
             anchor_sets.append(p.core if is_reversed else p.slide)
     rotation, rot_redundant = combine_rotations(rot_parts)
-    anchor, shared = _anchor(anchor_sets)
+    anchor_floats, shared = _anchor(anchor_sets)
+    anchor = np.array(anchor_floats)
 
-    ax, ay, az = anchor.tolist()
-    r_minus_q = [(ax - x, ay - y, az - z) for x, y, z in (t.item.part.q.tolist() for t in terms)]
+    ax, ay, az = anchor_floats
+    q_floats = [v3.vec(t.item.part.q) for t in terms]
+    r_minus_q = [(ax - x, ay - y, az - z) for x, y, z in q_floats]
 
     def translation_parts(R: np.ndarray) -> list[Tagged]:
         (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R.tolist()
@@ -270,7 +274,8 @@ def _compile(
         trans_redundant,
         [s.index for s in specs],
         family,
-        v3.vec(anchor),
+        anchor_floats,
+        q_floats,
     )
 
 
@@ -428,7 +433,9 @@ def object_manifold(
     redundant = _fully_redundant(
         k.indices, k.rot_owner, k.rot_redundant, k.term_owner, trans_redundant
     )
-    residuals = _residuals(T_solved, k.rot_parts, k.rot_owner, k.terms, k.term_owner)
+    residuals = _residuals(
+        T_solved, k.rot_parts, k.rot_owner, k.terms, k.term_owner, k.term_points
+    )
     return ObjectManifold(object_id, manifold, redundant, T_solved, residuals)
 
 
@@ -469,16 +476,20 @@ def _residuals(
     rot_owner: Sequence[int],
     terms: Sequence[Tagged],
     term_owner: Sequence[int],
+    term_points: Sequence[v3.Vec] | None = None,
 ) -> dict[int, float]:
     """Each constraint's violation at pose ``T``: the largest over its parts.
 
     The same quantities as :func:`cstr.solver.constraints.residual`, evaluated on
     the parts already separated for this object instead of separating again.
+    ``term_points`` are the terms' points ``q`` as floats, if already converted.
     """
     R, t = T[:3, :3], T[:3, 3]
     rows = T.tolist()
     R_list = [rows[0][:3], rows[1][:3], rows[2][:3]]
     t_list = (rows[0][3], rows[1][3], rows[2][3])
+    if term_points is None:
+        term_points = [v3.vec(tagged.item.part.q) for tagged in terms]
     out: dict[int, float] = {}
     for part, idx in zip(rot_parts, rot_owner, strict=True):
         w, b, lo, hi = part.item  # float triples (see _compile)
@@ -486,14 +497,14 @@ def _residuals(
         err = lo - ang if ang < lo else ang - hi if ang > hi else 0.0
         prev = out.get(idx)
         out[idx] = err if prev is None or err > prev else prev
-    for tagged, idx in zip(terms, term_owner, strict=True):
+    for tagged, idx, q in zip(terms, term_owner, term_points, strict=True):
         term: _TransTerm = tagged.item
         part = term.part
-        shape, q = (part.shape if part.shape_of is None else term.shape_at(R)), part.q
+        shape = part.shape if part.shape_of is None else term.shape_at(R)
         if term.reversed:
-            err = float(shape.mapped(R, t).distance(q))
+            err = float(shape.mapped(R, t).distance(part.q))
         else:
-            err = shape.distance_point(v3.add(v3.matvec(R_list, v3.vec(q)), t_list))
+            err = shape.distance_point(v3.add(v3.matvec(R_list, q), t_list))
         prev = out.get(idx)
         out[idx] = err if prev is None or err > prev else prev
     return out
