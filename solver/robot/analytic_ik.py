@@ -35,6 +35,13 @@ axis onto another (subproblem 1) and ``h . Rot(k, theta) p = d``
 mapped into the joint limits (joints with ranges over 2 pi: the
 representative nearest the seed) and every returned solution is checked by
 pinocchio's forward kinematics to :data:`VERIFY_TOLERANCE`.
+
+Singularities: at the UR wrist singularity (axes 4 and 6 parallel) joint 6
+no longer follows from the orientation; it is taken from a ring of 36 values
+around the seed's (each completed by joints 2-4). At the stretched SRS elbow
+the arm angle is measured from ``h_4 x (W - S)``. Candidates that miss the FK
+check by round-off near a singularity are returned as ``near`` (a start for
+a numerical refinement) and make the result not ``certain``.
 """
 
 from __future__ import annotations
