@@ -184,13 +184,11 @@ class _Problem:
         self.model = model
         lb, ub = selection.lb, selection.ub
         # equalities g_r - lb_r = 0; inequalities s (g_r - bound) <= 0, s = +1 (upper), -1 (lower)
-        self.eq = [int(r) for r in selection.eq]
-        self.eq_target = [float(lb[r]) for r in self.eq]
-        self.ineq = [int(r) for r in selection.upper] + [int(r) for r in selection.lower]
+        self.eq = selection.eq.tolist()
+        self.eq_target = lb[selection.eq].tolist()
+        self.ineq = selection.upper.tolist() + selection.lower.tolist()
         self.sign = [1.0] * len(selection.upper) + [-1.0] * len(selection.lower)
-        self.offset = [float(ub[r]) for r in selection.upper] + [
-            -float(lb[r]) for r in selection.lower
-        ]
+        self.offset = ub[selection.upper].tolist() + (-lb[selection.lower]).tolist()
         self.eq_tol, self.ineq_tol = row_tolerances(model, selection, settings.constraint_tol)
         self.eq_inv_tol = (1.0 / self.eq_tol).tolist()
         self.ineq_inv_tol = (1.0 / self.ineq_tol).tolist()
@@ -408,9 +406,10 @@ def optimise(
     prob.opt = opt
     opt.set_min_objective(prob.objective)
     K, nr = len(model.moving), model.param.size
-    upper = np.tile(np.concatenate([np.full(3, np.inf), np.full(nr, model.param.bound)]), K)
-    opt.set_lower_bounds(-upper)
-    opt.set_upper_bounds(upper)
+    if math.isfinite(model.param.bound):  # (NLopt's default bounds are infinite)
+        upper = np.tile(np.concatenate([np.full(3, np.inf), np.full(nr, model.param.bound)]), K)
+        opt.set_lower_bounds(-upper)
+        opt.set_upper_bounds(upper)
     if prob.eq:
         opt.add_equality_mconstraint(prob.equalities, prob.eq_tol)
     if prob.ineq:

@@ -180,7 +180,7 @@ def _finish(model: Model, x: np.ndarray, stopped: bool, run: Run | None = None) 
 
 
 def _distance(model: Model, x: np.ndarray) -> float:
-    return math.sqrt(max(model.evaluate_full(x, False, ())[0], 0.0))
+    return math.sqrt(max(model.evaluate_lists(x, False, ())[0], 0.0))
 
 
 def _better(a: Attempt, b: Attempt, priorities: np.ndarray, ctol: float) -> bool:
