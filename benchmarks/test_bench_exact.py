@@ -15,8 +15,25 @@ from cstr.schemas.loader import load_task
 from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, random_starts
 from cstr.solver.exact import object_manifold, solve
 from cstr.solver.geometry.rotations import make_pose, normalize, random_rotations
-from cstr.solver.manifolds.rotation import SO3, FixedRotation, OneAngle, OneParallel
-from cstr.solver.manifolds.translation import Circle, Cylinder, Line, Plane, Point, Sphere
+from cstr.solver.manifolds.rotation import (
+    SO3,
+    FixedRotation,
+    OneAngle,
+    OneAngleMinMax,
+    OneParallel,
+    OneParallelArc,
+)
+from cstr.solver.manifolds.translation import (
+    R3,
+    Circle,
+    Cylinder,
+    Line,
+    Plane,
+    Point,
+    PointSet,
+    Sphere,
+    Union,
+)
 from cstr.solver.problem import build_problem
 
 TASKS = TASKS_DIR
@@ -52,12 +69,16 @@ def _translation():
     rng = np.random.default_rng(0)
     p, a = rng.normal(size=3), normalize(rng.normal(size=3))
     return {
+        "R3": R3(),
         "Point": Point(p),
         "Line": Line(p, a),
         "Plane": Plane(p, a),
         "Circle": Circle(p, a, 0.3),
         "Sphere": Sphere(p, 0.3),
         "Cylinder": Cylinder(p, a, 0.3),
+        "Cylinder(h)": Cylinder(p, a, 0.3, h=0.5),
+        "PointSet": PointSet(rng.normal(size=(4, 3))),
+        "Union": Union([Point(p), Line(p + 1.0, a)]),
     }
 
 
@@ -68,7 +89,9 @@ def _rotation():
         "SO3": SO3(),
         "OneParallel": OneParallel(w, b),
         "OneAngle": OneAngle(w, b, 0.7),
+        "OneAngleMinMax": OneAngleMinMax(w, b, 0.5, 0.9),
         "TwoParallel": FixedRotation(random_rotations(1, rng)[0]),
+        "OneParallelArc": OneParallelArc(OneParallel(w, b), [(-2.0, -1.0), (0.5, 1.5)]),
     }
 
 
@@ -102,7 +125,14 @@ def test_project_poses_assembly(benchmark) -> None:
 
 def _bounded():
     from cstr.solver.geometry.rotations import perpendicular_basis
-    from cstr.solver.manifolds.bounded import CylinderIntersection, Ellipse, Polytope, ThickCylinder
+    from cstr.solver.manifolds.bounded import (
+        Annulus,
+        CylinderIntersection,
+        Ellipse,
+        Polytope,
+        Shell,
+        ThickCylinder,
+    )
 
     rng = np.random.default_rng(5)
     p, a = rng.normal(size=3), normalize(rng.normal(size=3))
@@ -116,11 +146,17 @@ def _bounded():
         "InfiniteParallelepiped": Polytope(none, p, Nn[:2], lo[:2], hi[:2]),
         "Parallelepiped": Polytope(none, p, Nn, lo, hi),
         "Box": Polytope(none, p, np.eye(3), lo, hi),
+        "HalfSpace": Polytope(none, p, Nn[:1], [-np.inf], hi[:1]),
+        "LineSegment": Polytope(np.stack([e1, e2]), p, Nn[:1], lo[:1], hi[:1]),
+        "Strip": Polytope(a[None], p, normalize(np.cross(a, Nn[0]))[None], lo[:1], hi[:1]),
+        "Parallelogram": Polytope(a[None], p, Nn[:2], lo[:2], hi[:2]),
         "ThickCylinder": ThickCylinder(p, a, 0.2, 0.5, -0.3, 0.3),
         "CylinderIntersection": CylinderIntersection(
             a, np.stack([p, p + 0.1 * e1, p + 0.1 * e2]), [0.1, 0.1, 0.0], [0.4, 0.5, 0.45]
         ),
         "Ellipse": Ellipse(p, a, Nn[0], 0.5, 0.3),
+        "Shell": Shell(p, 0.2, 0.5),
+        "Annulus": Annulus(p, a, 0.2, 0.5),
     }
 
 
@@ -143,19 +179,17 @@ def _angle_sets():
         "TwoAngle": AngleSet([(w[i], b[i], t[i], t[i]) for i in range(2)]),
         "TwoAngleMinMax": AngleSet([(w[i], b[i], t[i] - 0.2, t[i] + 0.2) for i in range(2)]),
         "ThreeAngle": AngleSet([(w[i], b[i], t[i], t[i]) for i in range(3)]),
+        "ThreeAngleMinMax": AngleSet([(w[i], b[i], t[i] - 0.2, t[i] + 0.2) for i in range(3)]),
     }
-
-
-N_SLOW = 1000
 
 
 @pytest.mark.parametrize("name", list(_angle_sets()))
 def test_project_rotations_angle_sets(benchmark, name: str) -> None:
-    """AngleSet projections are searches: 1000 rotations (rate = 1000 / time)."""
+    """AngleSet projections (the input-independent curve tables are built before timing)."""
     m = _angle_sets()[name]
-    m.project(random_rotations(2, np.random.default_rng(8)))  # the cached curve grid
-    R = random_rotations(N_SLOW, np.random.default_rng(9))
-    benchmark.group = f"project {N_SLOW} rotations (AngleSet)"
+    m.project(random_rotations(1000, np.random.default_rng(8)))  # builds the cached tables
+    R = random_rotations(N, np.random.default_rng(9))
+    benchmark.group = f"project {N} rotations (AngleSet)"
     benchmark(m.project, R)
 
 

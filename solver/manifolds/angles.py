@@ -43,7 +43,7 @@ from cstr.solver.geometry.rotations import (
     rotation_angle,
     rotvec_to_matrix,
 )
-from cstr.solver.manifolds.angle_curve import TwoAngleCurve
+from cstr.solver.manifolds.angle_curve import TwoAngleCurve, _rows_matmul
 from cstr.solver.manifolds.rotation import OneAngle, RotationManifold
 
 __all__ = ["AngleSet", "two_angle_curve"]
@@ -113,11 +113,16 @@ class AngleSet(RotationManifold):
     # --- feasibility ----------------------------------------------------------------------
 
     def _angles(self, R: np.ndarray) -> np.ndarray:
-        Rb = np.einsum("...ij,kj->...ki", R, self.b)  # (..., k, 3)
-        return angle_between(self.w, Rb)
+        """``angle(w_k, R b_k)`` (..., k) as ``atan2(|w x R b|, w . R b)`` (accurate near 0, pi)."""
+        R = np.asarray(R, dtype=float)
+        Rb = R @ self.b.T  # (..., 3, k): column k is R b_k
+        x, y, z = Rb[..., 0, :], Rb[..., 1, :], Rb[..., 2, :]
+        wx, wy, wz = self.w.T
+        cx, cy, cz = wy * z - wz * y, wz * x - wx * z, wx * y - wy * x
+        return np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), wx * x + wy * y + wz * z)
 
-    def _violation(self, R: np.ndarray) -> np.ndarray:
-        a = self._angles(R)
+    def _violation(self, R: np.ndarray, angles: np.ndarray | None = None) -> np.ndarray:
+        a = self._angles(R) if angles is None else angles
         return np.maximum(np.maximum(self.lo - a, a - self.hi), 0.0).max(axis=-1)
 
     # --- candidate generators -------------------------------------------------------------
@@ -203,46 +208,61 @@ class AngleSet(RotationManifold):
                     out += [(idx, ts) for ts in itertools.product(*(bounds(i) for i in idx))]
         return out
 
-    def _project_batch(self, Q: np.ndarray) -> np.ndarray:
+    def _project_batch(self, Q: np.ndarray, angles: np.ndarray) -> np.ndarray:
         """Nearest members for ``Q`` (n, 3, 3), all outside the set (see the module docstring).
 
-        Every face set's candidates are arrays over the batch; the closest feasible one is
-        kept (largest ``trace(Q^T R)``, the first of equal ones). An input whose projection
-        onto one part's bound is feasible and as far as its largest violation (a lower
-        bound of the distance to any member) is settled there, and skips the rest.
+        ``angles`` (n, k) are the parts' angles at ``Q``. Every face set's candidates are
+        arrays over the batch; the closest feasible one is kept (largest ``trace(Q^T R)``,
+        the first of equal ones). A face set cannot bring a member closer than its largest
+        ``|angle_p(Q) - t_p|`` (a turn by ``d`` changes an angle by at most ``d``), so each
+        input visits the face sets in the order of that bound and skips those that cannot
+        beat its best candidate so far; an input whose best candidate is as far as its
+        largest violation (the bound over every member) is done.
         """
         n = len(Q)
         Qf = Q.reshape(n, 9)
-        lower = self._violation(Q)  # no member is closer than the largest violation
-        angles = self._angles(Q)
-        best = np.full(n, -np.inf)
+        lower = self._violation(Q, angles)  # no member is closer than the largest violation
+        faces = self._face_sets()
+        bound = np.stack(
+            [np.abs(angles[:, list(idx)] - np.array(ts)).max(axis=1) for idx, ts in faces], 1
+        )  # (n, F)
+        order = np.argsort(bound, axis=1, kind="stable")
+        best = np.full(n, -np.inf)  # trace(Q^T R) of the best candidate
+        best_d = np.full(n, np.inf)  # its distance (rad)
         chosen = np.full(Q.shape, np.nan)
-        settled = np.zeros(n, bool)
-        for idx, ts in self._face_sets():
-            rows = np.flatnonzero(~settled)
-            if len(rows) == 0:
-                break
-            Qr = Q[rows]
-            if len(idx) == 1:
-                C = OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(Qr)
-                ok = self._violation(C) <= 1e-8
-                near = np.abs(angles[rows, idx[0]] - ts[0]) <= lower[rows] + 1e-12
-                settled[rows[ok & near]] = True
-            elif len(idx) == 2:
-                C, ok = self._curve(idx[0], ts[0], idx[1], ts[1]).nearest(Qr)
-                ok &= np.all(np.isfinite(C), axis=(1, 2))
-                ok[ok] = self._violation(C[ok]) <= 1e-8
-            else:
-                P = self._triples(idx, ts)
-                if len(P) == 0:
+        for rank in range(len(faces)):
+            for f, (idx, ts) in enumerate(faces):
+                rows = np.flatnonzero(
+                    (order[:, rank] == f) & (bound[:, f] < best_d) & (best_d > lower + 1e-12)
+                )
+                if len(rows) == 0:
                     continue
-                j = np.argmax(Qf[rows] @ P.reshape(-1, 9).T, axis=1)
-                C, ok = P[j], np.ones(len(rows), bool)
-            Cz = np.where(ok[:, None, None], C, 0.0)
-            tr = np.where(ok, np.einsum("nij,nij->n", Qr, Cz), -np.inf)
-            better = tr > best[rows]
-            best[rows[better]] = tr[better]
-            chosen[rows[better]] = C[better]
+                Qr = Q[rows]
+                if len(idx) == 1:
+                    C = OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(Qr)
+                    ok = self._violation(C) <= 1e-8
+                    dist = bound[rows, f]  # the turn of a OneAngle projection
+                elif len(idx) == 2:
+                    C, ok = self._curve(idx[0], ts[0], idx[1], ts[1]).nearest(Qr)
+                    ok[ok] = self._violation(C[ok]) <= 1e-8
+                else:
+                    P = self._triples(idx, ts)
+                    if len(P) == 0:
+                        continue
+                    T = _rows_matmul(np.ascontiguousarray(Qf[rows]), P.reshape(-1, 9).T)
+                    j = np.argmax(T, axis=1)
+                    C, val = P[j], T[np.arange(len(j)), j]
+                    ok = np.ones(len(rows), bool)
+                if len(idx) < 3:
+                    val = np.einsum("ni,ni->n", Qr.reshape(-1, 9), C.reshape(-1, 9))
+                val = np.where(ok, val, -np.inf)
+                if len(idx) > 1:
+                    dist = np.arccos(np.clip((val - 1) / 2, -1.0, 1.0))
+                better = val > best[rows]
+                where = rows[better]
+                best[where] = val[better]
+                best_d[where] = dist[better]
+                chosen[where] = C[better]
         if not np.all(np.isfinite(best)):
             from cstr.solver.errors import NoSolution
 
@@ -260,9 +280,10 @@ class AngleSet(RotationManifold):
         R = np.asarray(R, dtype=float)
         flat = R.reshape(-1, 3, 3)
         out = flat.copy()
-        todo = np.flatnonzero(self._violation(flat) > _FEASIBLE)
+        angles = self._angles(flat)
+        todo = np.flatnonzero(self._violation(flat, angles) > _FEASIBLE)
         if len(todo):
-            out[todo] = self._project_batch(flat[todo])
+            out[todo] = self._project_batch(flat[todo], angles[todo])
         return out.reshape(R.shape)
 
     def contains(self, R: np.ndarray, tol: float = 1e-9) -> np.ndarray:
