@@ -103,13 +103,16 @@ def solve_order(problem: Problem) -> list[tuple[int, list[ConstraintSpec]]]:
             them one after the other could miss solutions, so the exact solver
             refuses (the objects of the loop are named).
     """
+    fixed = problem.fixed_id
+    if len(problem.objects) == 2:  # one moving object: every constraint places it
+        (moving,) = (i for i in problem.objects if i != fixed)
+        return [(moving, list(problem.constraints))]
     neighbours: dict[int, set[int]] = {i: set() for i in problem.objects}
     for spec in problem.constraints:
         neighbours[spec.fixed_object].add(spec.constrained_object)
         neighbours[spec.constrained_object].add(spec.fixed_object)
     rank: dict[int, int] = {}
     parent: dict[int, int | None] = {}
-    fixed = problem.fixed_id
     roots = [fixed] + sorted(i for i in problem.objects if i != fixed)
     for root in roots:
         if root in rank:
@@ -530,10 +533,8 @@ def _fully_redundant(
 
 
 def _nullspace(m: PoseManifold) -> Nullspace:
-    t_info = m.translation.info()
-    params = dict(t_info.params)
-    params["anchor"] = m.anchor.tolist()
-    t_info = ManifoldInfo(t_info.name, t_info.dof, params)
+    t = m.translation  # its info() with the anchor added
+    t_info = ManifoldInfo(t.name, t.dof, {**t.params(), "anchor": m.anchor.tolist()})
     if m.rotation_invariant:
         return Nullspace(m.dof, m.rotation.info(), t_info)
     r_info = m.rotation.info()
