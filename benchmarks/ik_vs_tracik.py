@@ -46,8 +46,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{'mean ms':>9s}"
     )
     for name, entry in report["robots"].items():
-        ours = entry["cstr"]
-        print(_row(name, "cstr", ours) + f"   ({ours['failures_starved']} failures starved of CPU)")
+        for key, label in (("cstr", "cstr"), ("cstr_numerical", "cstr-num")):
+            if key in entry:
+                ours = entry[key]
+                starved = ours["failures_starved"]
+                print(_row(name, label, ours) + f"   ({starved} failures starved of CPU)")
         if "tracik" in entry:
             print(_row(name, "trac-ik", entry["tracik"]))
     if args.json_file:

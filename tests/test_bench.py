@@ -195,8 +195,9 @@ def test_missing_peers_are_skip_lines(tmp_path: Path, monkeypatch: pytest.Monkey
     assert "pink not installed: pip install .[bench]" in frameworks["skipped"]
     assert not any(r["framework"].startswith("pink") for r in frameworks["rows"])
     assert "pytracik not installed: pip install .[bench]" in ik["skipped"]
-    assert [r["solver"] for r in ik["rows"]] == ["cstr"]
-    assert 0 <= ik["rows"][0]["success (%)"] <= 100
+    # the UR5 has a closed form: cstr (closed form first) and the numerical solver alone
+    assert [r["solver"] for r in ik["rows"]] == ["cstr", "cstr, numerical only"]
+    assert all(0 <= r["success (%)"] <= 100 for r in ik["rows"])
     assert "matplotlib not installed: pip install .[bench] (no plots)" in meta["skipped"]
     assert not list(tmp_path.glob("*.png"))
     assert "pink not installed" in (tmp_path / "report.md").read_text()
@@ -207,6 +208,7 @@ def test_ik_suite_beside_tracik_and_pink(tmp_path: Path, monkeypatch: pytest.Mon
         pytest.skip("bench extra not installed")
     monkeypatch.setattr("cstr.solver.bench.ik_suite.ROBOTS", ("panda",))
     (report,), _ = run_bench(["ik"], tmp_path, samples=3, seed=2)
+    # the Panda is not SRS: no closed form, so no separate numerical row
     assert [r["solver"] for r in report["rows"]] == ["cstr", "TRAC-IK", "pink"]
     for row in report["rows"]:
         assert row["robot"] == "panda" and row["DoF"] == 7

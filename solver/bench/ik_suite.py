@@ -105,7 +105,12 @@ def run(
         if no_pink is None:
             entry["pink"] = _pink(name, samples, seed, BUDGET)
         raw[name] = entry
-        for solver, key in (("cstr", "cstr"), ("TRAC-IK", "tracik"), ("pink", "pink")):
+        for solver, key in (
+            ("cstr", "cstr"),
+            ("cstr, numerical only", "cstr_numerical"),
+            ("TRAC-IK", "tracik"),
+            ("pink", "pink"),
+        ):
             e = entry.get(key)
             if e is None or "skipped" in e:
                 continue
@@ -143,6 +148,9 @@ def run(
             f"configurations, budget {BUDGET * 1e3:g} ms, success checked by independent FK "
             f"({TOLERANCE:g} m, {TOLERANCE:g} rad, within the limits). cstr and TRAC-IK "
             "alternate pose by pose; pink runs after them on the same poses and seeds.",
+            "cstr tries the closed form first where the chain has one (UR-type 6R, SRS 7R: "
+            "ur5, iiwa14), then the numerical solver; 'cstr, numerical only' is the numerical "
+            "solver alone on the same poses and seeds.",
             "The thesis publishes no IK table; its hybrid and Exact + IK figures used an "
             "NLopt IK of the Robotics Library.",
         ],

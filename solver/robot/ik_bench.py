@@ -115,7 +115,7 @@ def run_ik_benchmark(
 ) -> dict[str, Any]:
     """IK success rate and times of cstr and TRAC-IK on random reachable poses.
 
-    The two solvers alternate pose by pose, so both see the same load of the
+    The solvers alternate pose by pose, so all see the same load of the
     machine.
 
     Args:
@@ -127,7 +127,10 @@ def run_ik_benchmark(
 
     Returns:
         ``{"samples", "seed", "budget", "robots": {name: {"frame", "dof",
-        "cstr": {...}, "tracik": {...}}}}``; each solver entry holds
+        "cstr": {...}, "cstr_numerical": {...}, "tracik": {...}}}}`` (``cstr``
+        tries the closed form first where the chain has one; ``cstr_numerical``,
+        present for those chains only, is the numerical solver alone,
+        ``IKSolver(analytic=False)``); each solver entry holds
         ``success_rate`` (0..1), ``median_ms``, ``p95_ms`` and ``mean_ms``
         (cstr's also ``mean_attempts``, ``slsqp_share`` of its solutions and
         ``failures_starved``, the failures that got less than 60 % of the budget
@@ -153,40 +156,46 @@ def run_ik_benchmark(
         for k, q in enumerate(targets):
             pin.framesForwardKinematics(model, data, q)
             poses[k] = data.oMf[fid].homogeneous
-        solver = IKSolver(model, frame, lower, upper)
+        solvers = {"cstr": IKSolver(model, frame, lower, upper)}
+        if solvers["cstr"].analytic is not None:  # the closed form's chain: numerical too
+            solvers["cstr_numerical"] = IKSolver(model, frame, lower, upper, analytic=False)
         other = _tracik(name, robot, budget) if tracik else "not requested"
         tracik_solve = other[0] if isinstance(other, tuple) else None
-        restarts = np.random.default_rng(seed + 1)
-        success = np.zeros((2, samples), dtype=bool)
-        times = np.zeros((2, samples))
-        attempts = np.zeros(samples)
-        slsqp = np.zeros(samples, dtype=bool)
-        cpu = np.zeros(samples)
+        restarts = {key: np.random.default_rng(seed + 1) for key in solvers}
+        columns = [*solvers, "tracik"]
+        success = np.zeros((len(columns), samples), dtype=bool)
+        times = np.zeros((len(columns), samples))
+        attempts = np.zeros((len(solvers), samples))
+        slsqp = np.zeros((len(solvers), samples), dtype=bool)
+        cpu = np.zeros((len(solvers), samples))
         for k in range(samples):
             T = poses[k]
-            t0, c0 = time.perf_counter(), time.thread_time()
-            result = solver.solve(T, seeds[k], budget=budget, rng=restarts)
-            times[0, k] = time.perf_counter() - t0
-            cpu[k] = time.thread_time() - c0
-            attempts[k] = result.attempts
-            slsqp[k] = result.solver == "slsqp"
-            success[0, k] = result.success and _verified(
-                model, data, fid, result.q, T, lower, upper
-            )
+            for i, (key, solver) in enumerate(solvers.items()):
+                t0, c0 = time.perf_counter(), time.thread_time()
+                result = solver.solve(T, seeds[k], budget=budget, rng=restarts[key])
+                times[i, k] = time.perf_counter() - t0
+                cpu[i, k] = time.thread_time() - c0
+                attempts[i, k] = result.attempts
+                slsqp[i, k] = result.solver == "slsqp"
+                success[i, k] = result.success and _verified(
+                    model, data, fid, result.q, T, lower, upper
+                )
             if tracik_solve is not None:
                 t0 = time.perf_counter()
                 q = tracik_solve(T, seeds[k])
-                times[1, k] = time.perf_counter() - t0
-                success[1, k] = q is not None and _verified(model, data, fid, q, T, lower, upper)
-        ours = _summary(success[0], times[0])
-        ours["mean_attempts"] = float(attempts.mean())
-        ours["slsqp_share"] = float(slsqp[success[0]].mean()) if success[0].any() else 0.0
-        # failures that ran less than 60 % of the budget on the CPU: the machine was busy
-        ours["failures_starved"] = int(np.sum(~success[0] & (cpu < 0.6 * budget)))
-        entry: dict[str, Any] = {"frame": frame, "dof": robot.nq, "cstr": ours}
+                times[-1, k] = time.perf_counter() - t0
+                success[-1, k] = q is not None and _verified(model, data, fid, q, T, lower, upper)
+        entry: dict[str, Any] = {"frame": frame, "dof": robot.nq}
+        for i, key in enumerate(solvers):
+            ours = _summary(success[i], times[i])
+            ours["mean_attempts"] = float(attempts[i].mean())
+            ours["slsqp_share"] = float(slsqp[i][success[i]].mean()) if success[i].any() else 0.0
+            # failures that ran less than 60 % of the budget on the CPU: the machine was busy
+            ours["failures_starved"] = int(np.sum(~success[i] & (cpu[i] < 0.6 * budget)))
+            entry[key] = ours
         if tracik_solve is not None:
             entry["tracik"] = {
-                **_summary(success[1], times[1]),
+                **_summary(success[-1], times[-1]),
                 "epsilon": _TOLERANCE / math.sqrt(3.0),
             }
         elif tracik:
