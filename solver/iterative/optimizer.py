@@ -31,8 +31,11 @@ for ``_STALL_EVALS`` evaluations while it exceeds ``_STALL_FAR`` row tolerances
 (far from feasible; slow convergence near a solution goes on), or for
 ``_STALL_BACKTRACKS`` SLSQP line-search points in a row (points at which it
 asks for no gradient: it is shrinking a step that did not pay), is stopped (result
-``STALLED``); the caller goes on with the task priorities (Algorithm 2),
-whose penalty runs leave such points.
+``STALLED``); the caller restores feasibility and runs again
+(:mod:`cstr.solver.iterative.restoration`), or goes on with the task
+priorities (Algorithm 2), whose penalty runs leave such points. A run may
+start from a point already evaluated (``optimise(evaluated=...)``, the
+restoration's last point): NLopt's first evaluation is then not repeated.
 """
 
 from __future__ import annotations

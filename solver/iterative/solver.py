@@ -4,7 +4,10 @@
 
 1. **Direct solve.** Minimise the distance from the initial poses subject to
    every constraint (eq. 3.5). When all constraints hold, this is also what
-   the prioritised formulation returns, so it is the whole solve.
+   the prioritised formulation returns, so it is the whole solve. SLSQP
+   starts from the initial poses, or, when the rows include bands on lengths
+   or the run from the initial poses stalls far from feasible, from a
+   feasible point near them (:mod:`cstr.solver.iterative.restoration`).
 2. **Priorities** (thesis Section 3.5.3, Algorithm 2), when some constraint
    still fails: the levels (1 = highest) are solved in turn, each from the
    previous level's solution. Level ``i`` minimises the penalty of its own
