@@ -108,6 +108,10 @@ class AngleSet(RotationManifold):
         prefix = {2: "TwoAngle", 3: "ThreeAngle"}.get(n, f"{n}Angle")
         self.name = prefix if n_eq == n else prefix + "MinMax"
         self._curves: dict = {}  # (i, ti, j, tj) -> TwoAngleCurve (input-independent)
+        k = len(self.b)
+        self._spread = np.zeros((9, 3 * k))  # R flattened -> (R b_k)_i at column i k + k'
+        for i in range(3):
+            self._spread[3 * i : 3 * i + 3, i * k : (i + 1) * k] = self.b.T
         self._points: dict = {}  # ((i, j, k), angles) -> ThreeAngle points
 
     # --- feasibility ----------------------------------------------------------------------
@@ -115,8 +119,10 @@ class AngleSet(RotationManifold):
     def _angles(self, R: np.ndarray) -> np.ndarray:
         """``angle(w_k, R b_k)`` (..., k) as ``atan2(|w x R b|, w . R b)`` (accurate near 0, pi)."""
         R = np.asarray(R, dtype=float)
-        Rb = R @ self.b.T  # (..., 3, k): column k is R b_k
-        x, y, z = Rb[..., 0, :], Rb[..., 1, :], Rb[..., 2, :]
+        shape = R.shape[:-2]
+        Rb = _rows_matmul(R.reshape(-1, 9), self._spread)  # (m, 3 k): R b_k, one product
+        k = len(self.b)
+        x, y, z = (Rb[:, i * k : (i + 1) * k].reshape(shape + (k,)) for i in range(3))
         wx, wy, wz = self.w.T
         cx, cy, cz = wy * z - wz * y, wz * x - wx * z, wx * y - wy * x
         return np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), wx * x + wy * y + wz * z)
@@ -230,11 +236,16 @@ class AngleSet(RotationManifold):
         best = np.full(n, -np.inf)  # trace(Q^T R) of the best candidate
         best_d = np.full(n, np.inf)  # its distance (rad)
         chosen = np.full(Q.shape, np.nan)
+        every = np.arange(n)
         for rank in range(len(faces)):
+            face = order[:, rank]
+            active = np.flatnonzero((bound[every, face] < best_d) & (best_d > lower + 1e-12))
+            if len(active) == 0:  # the bounds only grow with the rank
+                break
+            by_face = active[np.argsort(face[active], kind="stable")]
+            cuts = np.searchsorted(face[by_face], np.arange(len(faces) + 1))
             for f, (idx, ts) in enumerate(faces):
-                rows = np.flatnonzero(
-                    (order[:, rank] == f) & (bound[:, f] < best_d) & (best_d > lower + 1e-12)
-                )
+                rows = by_face[cuts[f] : cuts[f + 1]]
                 if len(rows) == 0:
                     continue
                 Qr = Q[rows]
