@@ -796,7 +796,7 @@ def _with_slabs(
         final_hi.append(hi)
     if not final_n:
         return _affine_result(acc)
-    return Polytope(E, x, final_n, final_lo, final_hi)
+    return Polytope.of_floats(E, x, final_n, final_lo, final_hi)
 
 
 def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, set[int]]:

@@ -210,7 +210,7 @@ def _offset_plane(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
     if lo == hi:
         return Plane((px + lo * nx, py + lo * ny, pz + lo * nz), (nx, ny, nz))
     off = nx * px + ny * py + nz * pz
-    return Polytope((), (0.0, 0.0, 0.0), [(nx, ny, nz)], [lo + off], [hi + off])
+    return Polytope.of_floats([], (0.0, 0.0, 0.0), [(nx, ny, nz)], [lo + off], [hi + off])
 
 
 def _around_point(f: Feature, spec: ConstraintSpec) -> TranslationManifold:

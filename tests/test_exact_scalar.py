@@ -68,9 +68,12 @@ def test_polytope_from_floats_equals_polytope_from_arrays(seed: int) -> None:
     a = Polytope(E, p, N, lo, hi)
     floats = ([v3.vec(e) for e in E], v3.vec(p), [v3.vec(n) for n in N], lo.tolist(), hi.tolist())
     b = Polytope(*floats)
+    c = Polytope.of_floats(*floats)
     for name in ("E", "N", "lo", "hi", "p"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        np.testing.assert_array_equal(getattr(a, name), getattr(c, name))
         assert not getattr(b, name).flags.writeable
+    assert (c.dof, c.name, c.info()) == (a.dof, a.name, a.info())
     u = rng.normal(size=(50, 3))
     np.testing.assert_array_equal(a.project(u), b.project(u))
     v = rng.normal(size=3)

@@ -130,6 +130,26 @@ class Polytope(TranslationManifold):
         self._hi = _float_list(hi)
         self.dof = 3 - len(self._E)
 
+    @classmethod
+    def of_floats(
+        cls,
+        eq_normals: list[Vec],
+        point: Vec,
+        slab_normals: list[Vec],
+        lo: list[float],
+        hi: list[float],
+    ) -> Polytope:
+        """The polytope from lists of float triples and floats, taken without conversion.
+
+        For callers that hold floats already (the exact solver's single-pose path);
+        the lists are kept, so they must not be changed afterwards.
+        """
+        out = cls.__new__(cls)
+        out._E, out._N, out._lo, out._hi = eq_normals, slab_normals, lo, hi
+        out._p = out._closest(point)
+        out.dof = 3 - len(eq_normals)
+        return out
+
     def _closest(self, p: Vec) -> Vec:
         """``E^T E p``: the affine set's point closest to the origin, from any point ``p`` on it."""
         x0 = x1 = x2 = 0.0
