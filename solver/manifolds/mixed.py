@@ -833,13 +833,14 @@ class CoaxialBands:
         k = np.arange(_FAST_GRID) - _FAST_GRID // 2
         step = 2 * np.pi / _FAST_GRID
         tg = col(t0) + k * step
-        fg, dg, gg = self._cost(tg, *args, slope=True)
+        fg, dg, _ = self._cost(tg, *args)
         local = (fg <= np.roll(fg, 1, axis=1)) & (fg <= np.roll(fg, -1, axis=1))
         order = np.argsort(np.where(local, fg, np.inf), axis=1)[:, :_BASINS]
         rows = np.arange(n)[:, None]
-        glo = gg[rows, (order - 1) % _FAST_GRID]
-        ghi = gg[rows, (order + 1) % _FAST_GRID]
         mid = tg[rows, order]
+        # slopes at both ends of each bracket only (not on the whole grid)
+        _, _, g2 = self._cost(np.concatenate([mid - step, mid + step], axis=1), *args, slope=True)
+        glo, ghi = g2[:, : order.shape[1]], g2[:, order.shape[1] :]
         refined = local[rows, order] & (glo < 0) & (ghi > 0)
         cand_t += [tg]
         cand_f += [fg]
