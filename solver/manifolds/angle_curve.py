@@ -254,6 +254,7 @@ class TwoAngleCurve:
         self._R1 = np.vstack([a[3] for a in arcs])
         self._R2 = np.vstack([a[4] for a in arcs])
         self._R3 = np.vstack([a[5] for a in arcs])
+        self._D = np.ascontiguousarray(np.stack([self._R, self._R1, self._R2, self._R3], 1))
         self._h = np.concatenate([np.full(n, a[6]) for n, a in zip(lens, arcs, strict=True)])
         self._off = np.repeat(offs, lens)
         self._len = np.repeat(lens, lens)
@@ -302,17 +303,15 @@ class TwoAngleCurve:
         table point is not taken.
         """
         n = len(k)
+        D = self._D
         for _ in range(_TABLE_STEPS):
             h = self._h[k]
-            f1 = np.einsum("ni,ni->n", Qf, self._R1[k])
-            f2 = np.einsum("ni,ni->n", Qf, self._R2[k])
+            f1, f2 = np.einsum("ni,nki->kn", Qf, D[k, 1:3])
             cap = _CAP * h
             step = np.where(f2 < -1e-12, -f1 / np.where(f2 < -1e-12, f2, -1.0), np.sign(f1) * cap)
             k = self._move(k, np.rint(np.clip(step, -cap, cap) / h).astype(int))
         h = self._h[k]
-        f1 = np.einsum("ni,ni->n", Qf, self._R1[k])
-        f2 = np.einsum("ni,ni->n", Qf, self._R2[k])
-        f3 = np.einsum("ni,ni->n", Qf, self._R3[k])
+        table, f1, f2, f3 = np.einsum("ni,nki->kn", Qf, D[k])
         concave = f2 < -1e-12
         f2s = np.where(concave, f2, -1.0)
         delta = np.where(concave, -f1 / f2s, 0.0)
@@ -323,7 +322,6 @@ class TwoAngleCurve:
         phi = self._onto(self._phi[k] + delta[:, None] * self._tan[k], _RETURN_STEPS)
         R = self.rotations(phi)
         val = np.einsum("ni,ni->n", Qf, R.reshape(n, 9))
-        table = np.einsum("ni,ni->n", Qf, self._R[k])
         worse = val < table
         if self._keep is not None:  # a step past the end of an arc leaves the other bands
             ends = np.flatnonzero(~self._periodic[k])

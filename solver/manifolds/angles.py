@@ -255,7 +255,8 @@ class AngleSet(RotationManifold):
                     dist = bound[rows, f]  # the turn of a OneAngle projection
                 elif len(idx) == 2:
                     C, ok = self._curve(idx[0], ts[0], idx[1], ts[1]).nearest(Qr)
-                    ok[ok] = self._violation(C[ok]) <= 1e-8
+                    if len(self.w) > 2:  # on the curve: only the other parts can be violated
+                        ok[ok] = self._violation(C[ok]) <= 1e-8
                 else:
                     P = self._triples(idx, ts)
                     if len(P) == 0:
