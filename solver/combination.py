@@ -315,7 +315,10 @@ def _is_parallel(theta: float) -> bool:
 
 
 def _parallel(a: v3.Vec, b: v3.Vec) -> bool:
-    return v3.norm(v3.cross(a, b)) <= ANGLE_TOL
+    """``|a x b| <= ANGLE_TOL`` for unit float triples (written out: called per part pair)."""
+    (a0, a1, a2), (b0, b1, b2) = a, b
+    c0, c1, c2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+    return math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) <= ANGLE_TOL
 
 
 def _add_rotation(

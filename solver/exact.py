@@ -494,9 +494,14 @@ def _residuals(
     if term_points is None:
         term_points = [v3.vec(tagged.item.part.q) for tagged in terms]
     out: dict[int, float] = {}
+    (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R_list
     for part, idx in zip(rot_parts, rot_owner, strict=True):
-        w, b, lo, hi = part.item  # float triples (see _compile)
-        ang = v3.angle(w, v3.matvec(R_list, b))
+        (w0, w1, w2), (b0, b1, b2), lo, hi = part.item  # float triples (see _compile)
+        a0 = r0 * b0 + r1 * b1 + r2 * b2  # a = R b, the angle is atan2(|w x a|, w . a)
+        a1 = r3 * b0 + r4 * b1 + r5 * b2
+        a2 = r6 * b0 + r7 * b1 + r8 * b2
+        c0, c1, c2 = w1 * a2 - w2 * a1, w2 * a0 - w0 * a2, w0 * a1 - w1 * a0
+        ang = math.atan2(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2), w0 * a0 + w1 * a1 + w2 * a2)
         err = lo - ang if ang < lo else ang - hi if ang > hi else 0.0
         prev = out.get(idx)
         out[idx] = err if prev is None or err > prev else prev
@@ -507,7 +512,14 @@ def _residuals(
         if term.reversed:
             err = float(shape.mapped(R, t).distance(part.q))
         else:
-            err = shape.distance_point(v3.add(v3.matvec(R_list, q), t_list))
+            x, y, z = q
+            err = shape.distance_point(
+                (
+                    r0 * x + r1 * y + r2 * z + t_list[0],
+                    r3 * x + r4 * y + r5 * z + t_list[1],
+                    r6 * x + r7 * y + r8 * z + t_list[2],
+                )
+            )
         prev = out.get(idx)
         out[idx] = err if prev is None or err > prev else prev
     return out
