@@ -9,20 +9,18 @@ applies:
 - with bands: ``TwoAngleMinMax`` / ``ThreeAngleMinMax`` (3 DoF regions, or
   1 DoF when two of the parts are equalities).
 
-The TwoAngle curve has an explicit parametrisation: ``R b_1`` runs round the
-cone of half-angle ``theta_1`` about ``w_1`` (parameter ``psi``), and for each
-``psi`` the turn about ``R b_1`` that gives the second angle has the closed
-form of :func:`cstr.solver.combination._parallel_and_angle` (two branches).
-Projection onto it (vectorised over the batch) samples the curve once on a
-fine grid (cached), finds each input's best basins by one matrix product of
-traces, and refines them by secant steps along the curve in SO(3); ThreeAngle
-points are the roots of the third angle along that curve (cached). Sets of
-three or more parts with bands keep a per-input search that refines every
-local minimum of every curve. With bands, the nearest member is the
-closest feasible candidate among: the input itself, its OneAngle projections
-onto each single bound, the local minima on each TwoAngle curve of two bounds
-and the ThreeAngle points of three bounds (the active-set enumeration of a
-small constrained problem). Inputs already inside are returned unchanged.
+The TwoAngle curve does not depend on the input: :class:`TwoAngleCurve` (module
+``angle_curve``) tabulates it once by arc length, and the nearest member to every input
+of a batch comes from one matrix product of traces and Newton steps on that table, with
+no loop over inputs. ThreeAngle points are the roots of the third angle along the curve
+of the first two (cached, found by one vectorised bisection). With bands, the nearest
+member is the closest feasible candidate among the closest points of every face set
+(parts held at a bound, Table 2.5's "closest to the input"): the OneAngle projection onto
+one bound, the nearest point of a TwoAngle curve of two bounds within the other bands,
+and the ThreeAngle points of three bounds (the active-set enumeration of a small
+constrained problem). A face set cannot bring a member closer than the largest change of
+angle it asks for, so each input visits the face sets in that order and stops when none
+can beat its best candidate. Inputs already inside are returned unchanged.
 """
 
 from __future__ import annotations
@@ -229,6 +227,14 @@ class AngleSet(RotationManifold):
         Qf = Q.reshape(n, 9)
         lower = self._violation(Q, angles)  # no member is closer than the largest violation
         faces = self._face_sets()
+        if len(faces) == 1 and len(faces[0][0]) == 2:  # TwoAngle: the curve is the set
+            (i, j), (ti, tj) = faces[0]
+            R, found = self._curve(i, ti, j, tj).nearest(Q)
+            if not found.all():
+                from cstr.solver.errors import NoSolution
+
+                raise NoSolution("no rotation satisfies the angle constraints together")
+            return R
         bound = np.stack(
             [np.abs(angles[:, list(idx)] - np.array(ts)).max(axis=1) for idx, ts in faces], 1
         )  # (n, F)
