@@ -450,6 +450,25 @@ _RETRY_STEP = 0.05  # rad or m: spread of the perturbed starts after a failed ru
 _RETRY_SEED = 20261213
 
 
+class _Clock:
+    """A solve's deadline (a ``time.perf_counter()`` value; inf: none) and whether it cut."""
+
+    def __init__(self, deadline: float | None = None) -> None:
+        self.deadline = math.inf if deadline is None else float(deadline)
+        self.cut = False  # a run was shortened or skipped for the deadline
+
+    def late(self) -> bool:
+        """Whether the deadline has passed (noted as a cut)."""
+        if self.deadline < math.inf and time.perf_counter() >= self.deadline:
+            self.cut = True
+            return True
+        return False
+
+    def left(self) -> float:
+        """Seconds to the deadline (inf: none)."""
+        return self.deadline - time.perf_counter() if self.deadline < math.inf else math.inf
+
+
 def _optimise(
     cp: ConfigurationProblem,
     q0: np.ndarray,
@@ -457,6 +476,7 @@ def _optimise(
     objective: Callable[[np.ndarray], tuple[float, np.ndarray]],
     settings: Any,
     ctol: float,
+    clock: _Clock | None = None,
 ) -> _Run:
     """:func:`_optimise_once`, retried from nearby starts when SLSQP fails at once.
 
@@ -467,15 +487,18 @@ def _optimise(
     checked = hard
     if cp.geometry is not None:
         hard = independent(cp.geometry, hard)
-    run = _optimise_once(cp, q0, hard, objective, settings, ctol)
+    clock = _Clock() if clock is None else clock
+    run = _optimise_once(cp, q0, hard, objective, settings, ctol, clock)
     rng = np.random.default_rng(_RETRY_SEED)
     for _ in range(_RETRIES):
         if run.result not in _FAILED or all(
             violation(r, run.q, lb, ub) <= ctol for r, lb, ub in checked
         ):
             break
+        if clock.late():
+            break  # no retry after the deadline
         q1 = np.clip(q0 + rng.normal(scale=_RETRY_STEP, size=len(q0)), cp.lower, cp.upper)
-        run = _optimise_once(cp, q1, hard, objective, settings, ctol)
+        run = _optimise_once(cp, q1, hard, objective, settings, ctol, clock)
     return run
 
 
@@ -486,9 +509,24 @@ def _optimise_once(
     objective: Callable[[np.ndarray], tuple[float, np.ndarray]],
     settings: Any,
     ctol: float,
+    clock: _Clock | None = None,
 ) -> _Run:
-    """Minimise ``objective`` subject to the hard rows (with these bounds) and the box of ``q``."""
+    """Minimise ``objective`` subject to the hard rows (with these bounds) and the box of ``q``.
+
+    The run's time limit is ``settings.max_time`` or the time left to the
+    clock's deadline, whichever is shorter; past the deadline no run starts
+    (the start is returned, stopped).
+    """
     import nlopt
+
+    max_time, shortened = settings.max_time, False
+    if clock is not None and clock.deadline < math.inf:
+        left = clock.left()
+        if left <= 0.0:
+            clock.cut = True
+            return _Run(np.clip(q0, cp.lower, cp.upper), "DEADLINE", True)
+        if not max_time or left < max_time:  # NLopt's 0 is no limit
+            max_time, shortened = left, True
 
     n = len(q0)
     algorithm = nlopt.LN_COBYLA if settings.algorithm == "cobyla" else nlopt.LD_SLSQP
@@ -565,7 +603,7 @@ def _optimise_once(
     opt.set_ftol_abs(settings.f_tol_abs)
     opt.set_xtol_rel(settings.x_tol)
     opt.set_xtol_abs(settings.x_tol_abs)
-    opt.set_maxtime(settings.max_time)
+    opt.set_maxtime(max_time)
     if settings.max_evals:
         opt.set_maxeval(settings.max_evals)
     if settings.algorithm == "cobyla":
@@ -580,6 +618,8 @@ def _optimise_once(
         q, code = (best["q"] if best["feasible"] else stall["q"]), -4
     if best["feasible"] and not feasible_at(q):
         q = best["q"]
+    if shortened and code == 6 and clock is not None:
+        clock.cut = True  # the run ended at the deadline, not at its own max-time
     return _Run(np.asarray(q, dtype=float), _STOPPED.get(code, str(code)), code in _STOPPED)
 
 
@@ -638,8 +678,19 @@ def _stationary(cp: ConfigurationProblem, q: np.ndarray, ctol: float) -> bool:
     return all(violation(r, q) <= 0.5 * ctol for r in cp.rows)
 
 
-def _attempt(cp: ConfigurationProblem, q_start: np.ndarray, settings: Any, ctol: float) -> tuple:
-    """One start: direct solve, else Algorithm 2's levels; then the goals in priority order."""
+def _attempt(
+    cp: ConfigurationProblem,
+    q_start: np.ndarray,
+    settings: Any,
+    ctol: float,
+    clock: _Clock | None = None,
+) -> tuple:
+    """One start: direct solve, else Algorithm 2's levels; then the goals in priority order.
+
+    Once the clock's deadline has passed no further run starts: the result is
+    the best configuration reached so far (:func:`_score`), stopped.
+    """
+    clock = _Clock() if clock is None else clock
     rows = cp.rows
     bounds = {id(r): (r.term.lower.copy(), r.term.upper.copy()) for r in rows}
     stopped = False
@@ -652,15 +703,20 @@ def _attempt(cp: ConfigurationProblem, q_start: np.ndarray, settings: Any, ctol:
         return q, False
     goal_levels = sorted({g.priority for g in cp.goals})
     first_goals = [g for g in cp.goals if g.priority == goal_levels[0]] if goal_levels else []
-    run = _optimise(cp, q, hard_of(rows), _goal_objective(first_goals), settings, ctol)
+    run = _optimise(cp, q, hard_of(rows), _goal_objective(first_goals), settings, ctol, clock)
     stopped |= run.stopped
     if any(violation(r, run.q) > ctol for r in rows):
+        direct = run.q
         # Algorithm 2: each level's own rows as penalties under the frozen levels above
         for level in sorted({r.priority for r in rows}):
+            if clock.late():
+                return _best(cp, (q_start, direct, q), ctol), True
             mine = [r for r in rows if r.priority == level]
             if any(violation(r, q, *bounds[id(r)]) > ctol for r in mine):
                 above = [r for r in rows if r.priority < level]
-                run = _optimise(cp, q, hard_of(above), _penalty(hard_of(mine)), settings, ctol)
+                run = _optimise(
+                    cp, q, hard_of(above), _penalty(hard_of(mine)), settings, ctol, clock
+                )
                 stopped |= run.stopped
                 q = run.q
             for r in mine:  # freeze what this level reached
@@ -670,7 +726,9 @@ def _attempt(cp: ConfigurationProblem, q_start: np.ndarray, settings: Any, ctol:
                     np.minimum(lb, g - 0.5 * ctol * r.slope),
                     np.maximum(ub, g + 0.5 * ctol * r.slope),
                 )
-        run = _optimise(cp, q, hard_of(rows), _goal_objective(first_goals), settings, ctol)
+        if clock.late():
+            return _best(cp, (q_start, direct, q), ctol), True
+        run = _optimise(cp, q, hard_of(rows), _goal_objective(first_goals), settings, ctol, clock)
         stopped |= run.stopped
         if all(violation(r, run.q, *bounds[id(r)]) <= ctol for r in rows):
             q = run.q
@@ -679,6 +737,8 @@ def _attempt(cp: ConfigurationProblem, q_start: np.ndarray, settings: Any, ctol:
     # the remaining goals, each frozen at its optimum for the next (lexicographic)
     frozen: list[Row] = []
     for level in goal_levels[1:]:
+        if clock.late():
+            return q, True  # the later goals are not minimised
         done = [g for g in cp.goals if g.priority < level]
         for g in done:
             value = g.objective.value(q)
@@ -687,12 +747,18 @@ def _attempt(cp: ConfigurationProblem, q_start: np.ndarray, settings: Any, ctol:
             frozen.append(Row(g.name, "goal", g.index, g.type, g.priority, term, np.ones(1)))
         mine = [g for g in cp.goals if g.priority == level]
         hard = hard_of(rows) + [(r, r.term.lower, r.term.upper) for r in frozen]
-        run = _optimise(cp, q, hard, _goal_objective(mine), settings, ctol)
+        run = _optimise(cp, q, hard, _goal_objective(mine), settings, ctol, clock)
         stopped |= run.stopped
         if all(violation(r, run.q, *bounds[id(r)]) <= ctol for r in rows):
             q = run.q
         frozen = []
     return q, stopped
+
+
+def _best(cp: ConfigurationProblem, candidates: Sequence[np.ndarray], ctol: float) -> np.ndarray:
+    """The candidate with the least :func:`_score` (the first of equal ones)."""
+    scores = [_score(cp, q, ctol) for q in candidates]
+    return candidates[scores.index(min(scores))]
 
 
 def solve(
@@ -703,6 +769,7 @@ def solve(
     initial: np.ndarray | None = None,
     details: bool = True,
     manifolds: Mapping[int, Any] | None = None,
+    deadline: float | None = None,
 ) -> Solution:
     """Solve a configuration-space problem (thesis Section 3.5.2, Algorithm 2).
 
@@ -712,6 +779,11 @@ def solve(
     skips what a control loop does not read (the DoF rank, reported as 0).
     ``manifolds`` (object id -> PoseManifold) are the tools' nullspaces when the
     caller built them already (the hybrid seed); others are built here.
+    ``deadline`` (a ``time.perf_counter()`` value) bounds the whole solve: each
+    NLopt run gets its max-time or the time left, whichever is shorter, and no
+    run (retry, priority level, goal level, restart) starts after it; the
+    result is then the best configuration reached, ``not_converged`` when it
+    violates a highest-priority constraint.
 
     Returns:
         A :class:`Solution` with each robot's configuration, the objects' poses
@@ -728,18 +800,21 @@ def solve(
     if initial is None:
         initial = cp.scene.start if cp.start is None else cp.start
     q0 = np.clip(initial, cp.lower, cp.upper)
-    q, stopped = _attempt(cp, q0, settings, ctol)
+    clock = _Clock(deadline)
+    q, stopped = _attempt(cp, q0, settings, ctol, clock)
     restarts = int(params.get("restarts", 0))
     if restarts:
         rng = np.random.default_rng(seed)
         best_score = _score(cp, q, ctol)
         for _ in range(restarts):
+            if clock.late():
+                break
             q_rand = rng.uniform(cp.lower, cp.upper)
-            other, s2 = _attempt(cp, q_rand, settings, ctol)
+            other, s2 = _attempt(cp, q_rand, settings, ctol, clock)
             score = _score(cp, other, ctol)
             if score < best_score:
                 q, best_score, stopped = other, score, s2
-    solution = _solution(cp, q, solver, stopped, ctol, details, manifolds)
+    solution = _solution(cp, q, solver, stopped, ctol, details, manifolds, cut=clock.cut)
     return solution._replace(timing={"solve_ms": (time.perf_counter() - start_time) * 1e3})
 
 
@@ -761,7 +836,15 @@ def _solution(
     ctol: float,
     details: bool = True,
     manifolds: Mapping[int, Any] | None = None,
+    violations: Sequence[float] | None = None,
+    cut: bool = False,
 ) -> Solution:
+    """The :class:`Solution` at ``q`` (its reports, poses, nullspaces and DoF).
+
+    ``violations`` are the rows' :func:`violation` at ``q`` when the caller
+    computed them already (one per row of ``cp.rows``), reused for the reports.
+    ``cut``: the solve's deadline shortened or skipped runs (said in the message).
+    """
     scene, problem = cp.scene, cp.problem
     geometric = cp.geometry.residuals(q) if cp.geometry is not None else np.zeros(0)
     poses = (
@@ -774,11 +857,11 @@ def _solution(
     )
     reports, env_reports = [], []
     violated: list[tuple[Row, float]] = []
-    for row in cp.rows:
+    for i, row in enumerate(cp.rows):
         if row.kind == "geometric":
             res = float(geometric[row.index])
         else:
-            res = violation(row, q)
+            res = violation(row, q) if violations is None else violations[i]
         ok = res <= ctol
         if not ok:
             violated.append((row, res))
@@ -813,9 +896,10 @@ def _solution(
                 "lower-priority constraints not satisfiable together with higher ones, "
                 "violation minimised: " + desc
             )
-    elif stopped:
+    elif stopped or cut:
         status = "not_converged"
-        message = "NLopt stopped at max-time/max-evals with constraints violated: " + desc
+        why = "the solve's deadline" if cut else "max-time/max-evals"
+        message = f"NLopt stopped at {why} with constraints violated: " + desc
     else:
         status = "infeasible"
         message = "no configuration satisfies constraints " + desc
@@ -887,11 +971,17 @@ def _measure(row: Row, q: np.ndarray) -> float:
 
 def _dof(cp: ConfigurationProblem, q: np.ndarray) -> int:
     """Joints minus the rank of the satisfied equality rows' Jacobian at ``q``."""
-    J = []
+    J, geometric = [], []
     for row in cp.rows:
         eq = row.term.lower == row.term.upper
         if eq.any():
-            J.append(row.term.jacobian(q)[eq])
+            if type(row.term) is GeometricTerm:  # rows of the geometry's one Jacobian
+                geometric.append(row.term.rows_idx[eq])
+            else:
+                J.append(row.term.jacobian(q)[eq])
+    if geometric:
+        assert cp.geometry is not None  # geometric rows come with it
+        J.append(cp.geometry.rows(q)[1][np.concatenate(geometric)])
     if not J:
         return cp.scene.n
     s = np.linalg.svd(np.concatenate(J), compute_uv=False)

@@ -25,7 +25,11 @@ commanded motion is always executable.
   otherwise;
 - each NLopt run of a tick is limited to ``max_time`` (default
   :data:`MAX_TIME_SHARE` of the period; ``solver-params.max-time`` when the
-  task sets it), without restarts;
+  task sets it), without restarts, and the tick's whole (non-hybrid) solve
+  has a deadline, :data:`SOLVE_SHARE` of the period less
+  :data:`LOOKAHEAD_RESERVE` when the look-ahead runs (no shorter than
+  ``max_time``): later runs (priority levels, retries, goal levels) are
+  shortened to it or skipped, keeping the best configuration reached;
 - with few DoF in the task's solution set (or when asked), the look-ahead of
   :mod:`cstr.solver.robot.lookahead` reads the obstacles' timelines ahead of
   ``t`` and, when the configuration would lose its clearance, sets a target
@@ -74,6 +78,8 @@ __all__ = [
     "MAX_TIME_SHARE",
     "LOOKAHEAD_SHARE",
     "LOOKAHEAD_MAX_DOF",
+    "SOLVE_SHARE",
+    "LOOKAHEAD_RESERVE",
     "CONTROL_SOLVERS",
     "RowInfo",
     "ControlReport",
@@ -94,6 +100,10 @@ LOOKAHEAD_SHARE = 0.4
 """Share of the period after which a tick's look-ahead draws no more seeds."""
 LOOKAHEAD_MAX_DOF = 1
 """Joint DoF of the task's solution set up to which the look-ahead runs by default."""
+SOLVE_SHARE = 0.8
+"""Share of the period a tick's (non-hybrid) solve may take in all: its deadline."""
+LOOKAHEAD_RESERVE = 0.2
+"""Share of the period kept from the tick's solve for the look-ahead, when it runs."""
 CONTROL_SOLVERS = ("quaternions", "axis-angles", "hybrid")
 """Solvers a tick may run."""
 
@@ -267,7 +277,7 @@ class Controller(NamedTuple):
     rate: float
     duration: float
     solver: str
-    solve: Callable[[ConfigurationProblem], Solution]
+    solve: Callable[..., Solution]  # (cp, deadline=None) -> Solution
     obstacles: Mapping[str, PoseTimeline]
     obstacle_names: tuple[str, ...]
     static_poses: Mapping[str, np.ndarray]
@@ -451,13 +461,17 @@ def _tick_solver(
             hybrid = None
         solve = getattr(hybrid, "solve", None)
         if solve is not None and "seed_value" in inspect.signature(solve).parameters:
-            return (lambda cp: solve(cp, seed_value=seed)), "hybrid"
+            return (lambda cp, deadline=None: solve(cp, seed_value=seed)), "hybrid"
         notes.append(
             "the hybrid solver has no per-tick solve here (cstr.solver.robot.hybrid.solve); "
             "each tick ran the configuration-space iterative solver (quaternions)"
         )
         name = "quaternions"
-    return (lambda cp: solve_configuration(cp, solver=name, seed=seed, details=False)), name
+
+    def tick(cp: ConfigurationProblem, deadline: float | None = None) -> Solution:
+        return solve_configuration(cp, solver=name, seed=seed, details=False, deadline=deadline)
+
+    return tick, name
 
 
 def _poses_at(ctl: Controller, t: float) -> dict[str, np.ndarray]:
@@ -527,6 +541,18 @@ def _tick_budget(ctl: Controller) -> float:
     """
     max_time = float((ctl.cp.problem.params or {}).get("max-time", 0.0))
     return max(LOOKAHEAD_SHARE / ctl.rate, max_time)
+
+
+def _solve_share(ctl: Controller, lookahead: bool) -> float:
+    """Time (s) from a tick's start by which its solve ends (the solve's deadline).
+
+    :data:`SOLVE_SHARE` of the period, less :data:`LOOKAHEAD_RESERVE` of it when the
+    look-ahead runs after the solve, or the NLopt time limit of a run when larger
+    (a caller that gives every run a generous limit keeps every run).
+    """
+    max_time = float((ctl.cp.problem.params or {}).get("max-time", 0.0))
+    share = SOLVE_SHARE - (LOOKAHEAD_RESERVE if lookahead else 0.0)
+    return max(share / ctl.rate, max_time)
 
 
 def _lookahead_note(stats: LookaheadStats) -> str:
@@ -605,6 +631,7 @@ def run_controller(
     if ahead is not None:
         ahead.warm_up(q_prev)
     budget = _tick_budget(ctl)
+    share = _solve_share(ctl, ahead is not None)
     for k, t in enumerate(times):
         poses = _poses_at(ctl, float(t))
         if ctl.reference is not None:
@@ -614,7 +641,7 @@ def run_controller(
         cp = cp.advanced(q_prev, poses)
         tic = time.perf_counter()
         tick_cp = ahead.goals(cp) if ahead is not None else cp
-        solution = ctl.solve(tick_cp)
+        solution = ctl.solve(tick_cp, deadline=tic + share)
         q = _configuration(scene, solution)
         if ahead is not None:
             q, solution = ahead.reseed(tick_cp, q_prev, q, solution, tic + 0.5 * budget)

@@ -165,6 +165,22 @@ class _IK:
         return out, bool(result.success)
 
 
+_INVERSES: dict[bytes, np.ndarray] = {}  # T_flange_object bytes -> its inverse; kept small
+
+
+def _flange_from_object(T_flange_obj: np.ndarray) -> np.ndarray:
+    """``inv(T_flange_object)`` (4, 4), memoised: a mount's tool offset does not change."""
+    key = T_flange_obj.tobytes()
+    inverse = _INVERSES.get(key)
+    if inverse is None:
+        if len(_INVERSES) >= _SOLVERS_SIZE:
+            _INVERSES.pop(next(iter(_INVERSES)))
+        inverse = np.linalg.inv(T_flange_obj)
+        inverse.setflags(write=False)
+        _INVERSES[key] = inverse
+    return inverse
+
+
 def seed(
     cp: ConfigurationProblem,
     q_start: np.ndarray,
@@ -216,7 +232,7 @@ def seed(
         except NoSolution as err:
             unreached[obj] = str(err)
             continue
-        T_obj_flange = np.linalg.inv(mount.T_flange_tool @ T_tool_obj)
+        T_obj_flange = _flange_from_object(mount.T_flange_tool @ T_tool_obj)
         if np.abs(om.T_solved - poses[obj]).max() <= _ON_MANIFOLD:
             q_new, ok = q, True  # already on the manifold (a warm start): nothing to seed
         else:
@@ -281,10 +297,13 @@ def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solutio
         _retarget(goal.objective, s.q)
     try:
         ctol = float(params.get("constraint-tol", 1e-6))
-        if len(default) == len(cp.goals) and all(
-            violation(r, s.q) <= ctol for r in cp.rows
-        ):  # the seed meets everything and is the goal's optimum: nothing left to iterate
-            solution = _solution(cp, s.q, "hybrid", False, ctol, manifolds=s.manifolds)
+        only_default = len(default) == len(cp.goals)
+        checks = [violation(r, s.q) for r in cp.rows] if only_default else []
+        if only_default and all(v <= ctol for v in checks):
+            # the seed meets everything and is the goal's optimum: nothing left to iterate
+            solution = _solution(
+                cp, s.q, "hybrid", False, ctol, manifolds=s.manifolds, violations=checks
+            )
         else:
             solution = solve_configuration(
                 cp, solver="hybrid", seed=seed_value, initial=s.q, manifolds=s.manifolds

@@ -141,27 +141,45 @@ class GeometricRows:
         K = len(self.model.moving)
         self.R0 = self.model.R0[:K].copy()
         self.t0 = np.stack([problem.objects[o].T_world_object[:3, 3] for o in self.model.moving])
-        self._key: bytes | None = None
+        self._key: bytes | None = None  # the configuration of the rows' values
+        self._jkey: bytes | None = None  # the configuration of their Jacobian
+        self._q = np.zeros(scene.n)
         self._G = np.zeros(self.model.n_rows)
+        self._G_list: list[float] = [0.0] * self.model.n_rows
         self._J = np.zeros((self.model.n_rows, scene.n))
         self._poses: list[np.ndarray] = []
+        self._out: list[tuple] = []  # per plan entry: (its sides, the kernel's rows)
+        self._residuals: np.ndarray | None = None
+        self._T_rel = {}  # object -> (holder, T_tool_object or None)
+        for obj in self.model.moving:
+            holder, T_rel = obj, None
+            if obj in scene.attached:
+                holder, T_rel = scene.attached[obj]
+            self._T_rel[obj] = (holder, T_rel)
 
-    def _object(self, obj: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """World pose (4, 4) of object ``obj`` and its twist Jacobian (6, n), None if static."""
+    def _pose(self, obj: int, q: np.ndarray) -> np.ndarray:
+        """World pose (4, 4) of object ``obj`` at ``q``."""
+        holder, T_rel = self._T_rel[obj]
+        mount = self.scene.bound.get(holder)
+        if mount is None:
+            return self.problem.objects[obj].T_world_object
+        entry = self.scene.robots[mount.robot]
+        T = self.kin[mount.robot].pose(q[entry.slice], mount.frame_id) @ mount.T_flange_tool
+        return T if T_rel is None else T @ T_rel
+
+    def _object_jacobian(self, k: int, obj: int, q: np.ndarray) -> np.ndarray | None:
+        """Twist Jacobian (6, n) of object ``obj`` (pose ``self._poses[k]``), None if static."""
         scene = self.scene
-        holder, T_rel = obj, np.eye(4)
-        if obj in scene.attached:
-            holder, T_rel = scene.attached[obj]
+        holder, _ = self._T_rel[obj]
         mount = scene.bound.get(holder)
         if mount is None:
-            return self.problem.objects[obj].T_world_object, None
+            return None
         entry = scene.robots[mount.robot]
         kin = self.kin[mount.robot]
         qr = q[entry.slice]
-        T_flange = kin.pose(qr, mount.frame_id)
+        p_flange = kin.placement(qr, mount.frame_id)[1]
         J6 = kin.jacobian(qr, mount.frame_id)
-        T = T_flange @ mount.T_flange_tool @ T_rel
-        lx, ly, lz = (T[:3, 3] - T_flange[:3, 3]).tolist()
+        lx, ly, lz = (self._poses[k][:3, 3] - p_flange).tolist()
         wx, wy, wz = J6[3], J6[4], J6[5]
         J = np.zeros((6, scene.n))
         cols = J[:, entry.slice]
@@ -170,18 +188,16 @@ class GeometricRows:
         cols[0] += wy * lz - wz * ly
         cols[1] += wz * lx - wx * lz
         cols[2] += wx * ly - wy * lx
-        return T, J
+        return J
 
     def update(self, q: np.ndarray) -> None:
-        """Evaluate every row and its Jacobian at ``q`` (once per distinct ``q``).
+        """Evaluate every row at ``q`` (once per distinct ``q``; the Jacobian on demand).
 
         The rows come from the model's per-block kernels in plain floats (its
         scalar plan: each block's ``g`` with the gradients against the
         constrained side's translation ``JU`` and both sides' directions
-        ``JD``); a side's twist gradient is ``[s JU, L x s JU + JD]`` with
-        ``s = +1`` for the constrained and ``-1`` for the fixed side and ``L``
-        its point's lever from the object's origin. The twists are chained with
-        the objects' Jacobians ``[J_v(o); J_w]`` (6, n).
+        ``JD``); the kernels' outputs are kept for :meth:`_jacobian` and
+        :meth:`residuals`.
         """
         key = q.tobytes()
         if key == self._key:
@@ -189,32 +205,56 @@ class GeometricRows:
         model = self.model
         K = len(model.moving)
         states = []
-        J_obj = np.zeros((6 * K, self.scene.n))
         poses = []
         for k, obj in enumerate(model.moving):
-            T, J = self._object(obj, q)
+            T = self._pose(obj, q)
             Rd = T[:3, :3] @ self.R0[k].T
             a, b, c = Rd.tolist()
             states.append(((a, b, c), tuple(T[:3, 3].tolist()), None))
             poses.append(T)
-            if J is not None:
-                J_obj[6 * k : 6 * k + 6] = J
-        M = model.n_rows
-        G = [0.0] * M
-        Jt = [[0.0] * (6 * K) for _ in range(M)]
+        G = [0.0] * model.n_rows
+        out = []
         for kernel, r0, fside, cside in model._plan:
             fs = fside[1] if fside[0] >= K else _world_side(fside, states[fside[0]])
             cs = cside[1] if cside[0] >= K else _world_side(cside, states[cside[0]])
-            for r, (g, JU, JDf, JDc) in enumerate(kernel(fs, cs), start=r0):
-                G[r] = g
+            rows = list(kernel(fs, cs))
+            for r, row in enumerate(rows, start=r0):
+                G[r] = row[0]
+            out.append((fs, cs, rows))
+        self._G, self._G_list, self._out = np.array(G), G, out
+        self._poses, self._key, self._jkey = poses, key, None
+        self._q = q.copy()
+        self._residuals = None
+
+    def _jacobian(self) -> np.ndarray:
+        """``dg/dq`` (M, n) at the configuration of the last :meth:`update`.
+
+        A side's twist gradient is ``[s JU, L x s JU + JD]`` with ``s = +1`` for
+        the constrained and ``-1`` for the fixed side and ``L`` its point's lever
+        from the object's origin; the twists are chained with the objects'
+        Jacobians ``[J_v(o); J_w]`` (6, n).
+        """
+        if self._jkey == self._key:
+            return self._J
+        model, q = self.model, self._q
+        K = len(model.moving)
+        M = model.n_rows
+        J_obj = np.zeros((6 * K, self.scene.n))
+        for k, obj in enumerate(model.moving):
+            J = self._object_jacobian(k, obj, q)
+            if J is not None:
+                J_obj[6 * k : 6 * k + 6] = J
+        Jt = [[0.0] * (6 * K) for _ in range(M)]
+        for (_, r0, fside, cside), (fs, cs, rows) in zip(model._plan, self._out, strict=True):
+            for r, (_, JU, JDf, JDc) in enumerate(rows, start=r0):
                 row = Jt[r]
                 if cside[0] < K:
                     _add_twist(row, 6 * cside[0], JU, cs.L, JDc, 1.0)
                 if fside[0] < K:
                     _add_twist(row, 6 * fside[0], JU, fs.L, JDf, -1.0)
-        self._G = np.array(G)
         self._J = np.array(Jt) @ J_obj if M else np.zeros((0, self.scene.n))
-        self._poses, self._key = poses, key
+        self._jkey = self._key
+        return self._J
 
     def _x(self) -> np.ndarray:
         """The model's variables for the poses of the last :meth:`update`."""
@@ -231,17 +271,63 @@ class GeometricRows:
     def rows(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """All rows ``g`` (M,) and ``dg/dq`` (M, n) at ``q``."""
         self.update(q)
-        return self._G, self._J
+        return self._G, self._jacobian()
+
+    def values(self, q: np.ndarray) -> np.ndarray:
+        """All rows ``g`` (M,) at ``q`` (no Jacobian)."""
+        self.update(q)
+        return self._G
+
+    def value_list(self, q: np.ndarray) -> list[float]:
+        """All rows ``g`` at ``q`` as floats (M values; do not modify)."""
+        self.update(q)
+        return self._G_list
 
     def residuals(self, q: np.ndarray) -> np.ndarray:
-        """Each geometric constraint's violation (m or rad) at ``q``."""
+        """Each geometric constraint's violation (m or rad) at ``q``.
+
+        Small models (the scalar plan) take each block's residual from the
+        sides and rows :meth:`update` computed; others evaluate the model at
+        the variables of the poses.
+        """
         self.update(q)
-        return self.model.residuals(self._x()).values
+        if self._residuals is not None:
+            return self._residuals
+        model = self.model
+        if not model.scalar:
+            self._residuals = model.residuals(self._x()).values
+            return self._residuals
+        values = [0.0] * len(self.problem.constraints)
+        best = [-1.0] * len(values)
+        lb, ub = model._lb_list, model._ub_list
+        owner, blocks = model._inst_constraint_list, model._inst_block
+        for i, ((_, r0, _, _), (fs, cs, rows)) in enumerate(
+            zip(model._plan, self._out, strict=True)
+        ):
+            pos = owner[i]
+            if pos < 0:
+                continue
+            r1 = r0 + len(rows)
+            res = blocks[i].scalar_residual(fs, cs, [r[0] for r in rows], lb[r0:r1], ub[r0:r1])
+            if res > best[pos]:
+                best[pos] = values[pos] = res
+        self._residuals = np.array(values)
+        return self._residuals
 
     def poses(self, q: np.ndarray) -> dict[int, np.ndarray]:
         """World poses of every object of the problem at ``q``."""
+        self.update(q)
+        scene = self.scene
         out = {o: spec.T_world_object for o, spec in self.problem.objects.items()}
-        out.update(self.scene.object_poses(q))
+        moved = set(scene.bound) | set(scene.attached)
+        for k, obj in enumerate(self.model.moving):
+            if obj in moved:
+                out[obj] = self._poses[k].copy()
+        missing = moved - set(self._T_rel)  # robot-moved objects without a constraint
+        if missing:
+            extra = scene.object_poses(q)
+            for obj in missing:
+                out[obj] = extra[obj]
         return out
 
 
@@ -254,7 +340,7 @@ class AllGeometricRows(Term):
         self.lower, self.upper = rows.model.lb.copy(), rows.model.ub.copy()
 
     def value(self, q: np.ndarray) -> np.ndarray:
-        return self.source.rows(q)[0]
+        return self.source.values(q)
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         return self.source.rows(q)[1]
@@ -312,10 +398,29 @@ class GeometricTerm(Term):
         self.name, self.size = name, len(self.rows_idx)
         self.lower = rows.model.lb[self.rows_idx].copy()
         self.upper = rows.model.ub[self.rows_idx].copy()
+        self._idx_list = self.rows_idx.tolist()
+        self._lower_list, self._upper_list = self.lower.tolist(), self.upper.tolist()
+        self._slope: np.ndarray | None = None
+        self._slope_list: list[float] = []
 
     def value(self, q: np.ndarray) -> np.ndarray:
         """This constraint's rows of :meth:`GeometricRows.rows`."""
-        return self.source.rows(q)[0][self.rows_idx]
+        return self.source.values(q)[self.rows_idx]
+
+    def excess(self, q: np.ndarray, slope: np.ndarray) -> float:
+        """:func:`violation` of these rows with their own bounds, in plain floats."""
+        if self._slope is not slope:
+            self._slope, self._slope_list = slope, slope.tolist()
+        g = self.source.value_list(q)
+        worst = 0.0
+        for i, lo, hi, s in zip(
+            self._idx_list, self._lower_list, self._upper_list, self._slope_list, strict=True
+        ):
+            v = g[i]
+            over = max(max(lo - v, v - hi), 0.0) / s
+            if over > worst:
+                worst = over
+        return worst
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Their Jacobian against ``q``: (size, n)."""
@@ -373,7 +478,10 @@ class CollisionTerm(Term):
         """The least distance (m, exact over every pair) and its pair at ``q``."""
         if not self.size:
             return math.inf, None
-        d = self.collision.distances(q[self.where])
+        if self.cutoff is None and q.tobytes() == self._key:
+            d = self._d  # every pair computed exactly already
+        else:
+            d = self.collision.distances(q[self.where])
         i = int(np.argmin(d.distance))
         return float(d.distance[i]), d.names[i]
 
@@ -382,6 +490,8 @@ def violation(
     row: Row, q: np.ndarray, lb: np.ndarray | None = None, ub: np.ndarray | None = None
 ) -> float:
     """Largest excess of a row over its bounds, in m or rad (row units / slope)."""
+    if lb is None and ub is None and type(row.term) is GeometricTerm:
+        return row.term.excess(q, row.slope)  # the same figure in plain floats
     g = row.term.value(q)
     lb = row.term.lower if lb is None else lb
     ub = row.term.upper if ub is None else ub
