@@ -428,11 +428,29 @@ TransRule = Callable[
 ``False`` if the two are disjoint (inconsistent), or ``None`` if it has no answer."""
 
 
-def _rows(m: TranslationManifold) -> list:
+_KINDS: Mapping[type, str] = MappingProxyType(
+    {Point: "point", Line: "line", Plane: "plane", Polytope: "slabs"}
+)
+
+
+def _kind(m: TranslationManifold) -> str:
+    """``point``, ``line``, ``plane`` (affine), ``slabs`` (a Polytope) or ``curved``.
+
+    Looked up by exact type first: ``isinstance`` against these (ABC) classes is
+    slow when it is false, and the combination asks it for every part.
+    """
+    kind = _KINDS.get(type(m))
+    if kind is None:
+        kind = next((k for t, k in _KINDS.items() if isinstance(m, t)), "curved")
+    return kind
+
+
+def _rows(m: TranslationManifold, kind: str | None = None) -> list:
     """Equations ``n . x = v`` of an affine manifold (point, line or plane)."""
-    if isinstance(m, Point):
+    kind = kind or _kind(m)
+    if kind == "point":
         return affine_rows("point", m._p, None)
-    if isinstance(m, Line):
+    if kind == "line":
         return affine_rows("line", m._p, m._a)
     return affine_rows("plane", m._p, m._n)
 
@@ -667,8 +685,6 @@ def _swap(rule: Callable) -> Callable:
     return lambda a, b: rule(b, a)
 
 
-_AFFINE = (Point, Line, Plane)
-
 TRANSLATION_RULES: Mapping[tuple[type, type], TransRule] = MappingProxyType(
     {
         (Plane, Sphere): _plane_sphere,
@@ -827,7 +843,8 @@ def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, 
     slabs: list[tuple[int, v3.Vec, float, float]] = []
     for i, part in enumerate(parts):
         m = part.item
-        if isinstance(m, Polytope):
+        kind = _kind(m)
+        if kind == "slabs":
             eq = [(e, v3.dot(e, m._p)) for e in m._E]
             status, other = acc.add(eq, part.source) if eq else ("redundant", None)
             if status == "contradicts":
@@ -836,10 +853,10 @@ def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, 
             if status == "reduced":
                 sources.append(part.source)
             continue
-        if not isinstance(m, _AFFINE):
+        if kind == "curved":
             curved.append(i)
             continue
-        status, other = acc.add(_rows(m), part.source)
+        status, other = acc.add(_rows(m, kind), part.source)
         if status == "contradicts":
             raise InconsistentConstraints(
                 other, part.source, f"their positions do not meet ({m.name} misses the others)"

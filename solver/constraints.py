@@ -305,7 +305,7 @@ def point_on(
                     c.point,
                     _point_set(c.point),
                     core_of(f),
-                    isinstance(shape, (Point, Sphere, Shell)),
+                    type(shape) in (Point, Sphere, Shell),  # built just above by shape_of
                 ),
             ),
         )
