@@ -329,10 +329,15 @@ class CoaxialBands:
                 if all(math.hypot(ex - fx, ey - fy) > _SAME_POINT for fx, fy in ends):
                     ends.append((ex, ey))
         self._vertices_1 = [(math.hypot(x, y), math.atan2(y, x)) for x, y in ends]
-        self._radial_1 = [
-            (math.hypot(row[0], row[1]), math.atan2(row[1], row[0]), row[2], row)
-            for row in self._arcs_1
-        ]
+        self._radial_1 = []  # (|centre|, its angle, radius, arc row, the wedge's two rays)
+        for row in self._arcs_1:
+            half, mid = math.acos(min(max(row[5], -1.0), 1.0)), math.atan2(row[4], row[3])
+            rays = None if half >= math.pi - 1e-12 else tuple(
+                (math.cos(ang), math.sin(ang)) for ang in (mid - half, mid + half)
+            )
+            self._radial_1.append(
+                (math.hypot(row[0], row[1]), math.atan2(row[1], row[0]), row[2], row, rays)
+            )
         self.empty = self.s_lo > self.s_hi + _SLACK or (
             len(self._cr) > 0 and len(self._arcs[0]) == 0
         )
@@ -598,7 +603,8 @@ class CoaxialBands:
         f_best = w * th0 + sqrt(delta * delta + gx0 * gx0 + gy0 * gy0)
 
         def theta(t: float) -> float:
-            return acos(min(max(alpha + beta * cos(t - t0), -1.0), 1.0))
+            c = alpha + beta * cos(t - t0)
+            return acos(-1.0 if c < -1.0 else (1.0 if c > 1.0 else c))
 
         # entries of the circle of P into S: d = 0 there
         for cx, cy, r in self._circles_1:
@@ -631,9 +637,10 @@ class CoaxialBands:
             for t, f in zip(cuts, map(sum, zip(rot, far, strict=True)), strict=True):
                 if f < f_best:  # the end point is in S: its value is attained
                     t_best, f_best = t, f
-        for D, phi_m, r, row in self._radial_1:
+        for D, phi_m, r, row, rays in self._radial_1:
             gap = max(abs(rho - D) - r, r - rho - D, 0.0)
-            pieces.append((w * th0 + sqrt(delta * delta + gap * gap), 1, D, psi - phi_m, r, row))
+            lb = w * th0 + sqrt(delta * delta + gap * gap)
+            pieces.append((lb, 1, D, psi - phi_m, r, (row, rays)))
         pieces.sort(key=lambda p: p[0])
         for lb, kind, D, tau, r, row in pieces:
             if lb >= f_best - _COST_TOL:
@@ -643,9 +650,12 @@ class CoaxialBands:
 
             def piece(t: float, rD=rD, base=base, tau=tau, r=r, kind=kind) -> tuple[float, float]:
                 dt = t - t0
-                cth = min(max(alpha + beta * cos(dt), -1.0), 1.0)
-                sth = sqrt(max(1.0 - cth * cth, 1e-300))
-                g2 = max(base - 2 * rD * cos(t - tau), 0.0)
+                cth = alpha + beta * cos(dt)
+                cth = -1.0 if cth < -1.0 else (1.0 if cth > 1.0 else cth)
+                s2 = 1.0 - cth * cth
+                sth = sqrt(s2) if s2 > 1e-300 else 1e-150
+                g2 = base - 2 * rD * cos(t - tau)
+                g2 = g2 if g2 > 0.0 else 0.0
                 g = sqrt(g2)
                 if kind == 0:  # distance to an end point
                     h = g
@@ -655,7 +665,8 @@ class CoaxialBands:
                     h = g - r
                     root = sqrt(delta * delta + h * h)
                     slope = h * rD * sin(t - tau) / (g if g > 0 else 1.0)
-                dth = min(max(beta * sin(dt) / sth, -1.0), 1.0)  # |theta'| <= 1
+                dth = beta * sin(dt) / sth
+                dth = -1.0 if dth < -1.0 else (1.0 if dth > 1.0 else dth)  # |theta'| <= 1
                 rot = w * acos(cth)
                 return rot + root, w * dth + slope / (root if root > 0 else 1.0), rot, root, h
 
@@ -663,7 +674,8 @@ class CoaxialBands:
                 spans = [(t0, t0 + _wrap_1(tau - t0))]
                 on_arc = None
             else:
-                spans = self._feet_on_arc_1(rho, psi, row)
+                row, rays = row
+                spans = self._feet_on_arc_1(rho, psi, row, rays)
                 on_arc = partial(self._on_arc_1, qx=qx, qy=qy, row=row)
             for ta, tb in spans:
                 if kind == 1 and self._span_bound(ta, tb, t0, theta, rho, D, tau, r, delta) >= (
@@ -677,21 +689,20 @@ class CoaxialBands:
                     t_best, f_best = t, f
         return t_best
 
-    def _feet_on_arc_1(self, rho: float, psi: float, row: list) -> list[tuple[float, float]]:
+    def _feet_on_arc_1(
+        self, rho: float, psi: float, row: list, rays: tuple | None
+    ) -> list[tuple[float, float]]:
         """Intervals of ``t`` where the radial foot of ``P(t)`` on arc ``row``'s circle is on it.
 
         ``P`` runs on the circle of radius ``rho``; the foot is on the arc while ``P``
         is inside the wedge from the circle's centre spanned by the arc, so the
         intervals end where ``P`` crosses the wedge's two rays (closed form).
         """
-        cx, cy, _, mx, my, ch = row[:6]
-        half = math.acos(min(max(ch, -1.0), 1.0))
-        if half >= math.pi - 1e-12:
+        if rays is None:  # a whole circle
             return [(psi - math.pi, psi + math.pi)]
-        mid = math.atan2(my, mx)
+        cx, cy = row[0], row[1]
         cuts = []
-        for ang in (mid - half, mid + half):
-            dx, dy = math.cos(ang), math.sin(ang)
+        for dx, dy in rays:  # unit directions of the wedge's rays from the centre
             b = cx * dx + cy * dy
             disc = b * b - (cx * cx + cy * cy) + rho * rho
             if disc < 0:
