@@ -44,7 +44,7 @@ __all__ = [
 ]
 
 _INSIDE = 1e-12  # slack on bounds when deciding that a candidate is feasible
-_CHUNK = 2048  # rows per block when every candidate of a batch is evaluated at once
+_CHUNK = 1 << 16  # values per block when every candidate of a batch is evaluated at once
 
 
 def _rows(a: np.ndarray) -> np.ndarray:
@@ -308,8 +308,9 @@ class Polytope(TranslationManifold):
         if S == 0:
             return q.copy()
         out = q.copy()
-        for start in range(0, len(q), _CHUNK):
-            qc = q[start : start + _CHUNK]
+        chunk = max(256, _CHUNK // M.shape[1])  # about _CHUNK values per block
+        for start in range(0, len(q), chunk):
+            qc = q[start : start + chunk]
             y = np.einsum("ni,ij->nj", qc, M)  # no BLAS call for a 3-term product
             y += off
             ok = np.ones((len(qc), S), dtype=bool)
@@ -325,7 +326,7 @@ class Polytope(TranslationManifold):
             rows = np.arange(len(qc))
             found = np.isfinite(dist[rows, k])
             pick = np.stack([y[rows, j * S + k] for j in range(3)], axis=1)
-            out[start : start + _CHUNK][found] = pick[found]
+            out[start : start + chunk][found] = pick[found]
         return out
 
     def project(self, u: np.ndarray) -> np.ndarray:
