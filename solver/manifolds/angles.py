@@ -254,6 +254,11 @@ class AngleSet(RotationManifold):
                 rows = by_face[cuts[f] : cuts[f + 1]]
                 if len(rows) == 0:
                     continue
+                if len(idx) == 1:  # the turn moves the other angles by at most itself, so a
+                    # turn smaller than another part's violation cannot be feasible
+                    rows = rows[bound[rows, f] >= lower[rows] - 1e-12]
+                    if len(rows) == 0:
+                        continue
                 Qr = Q[rows]
                 if len(idx) == 1:
                     C = OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(Qr)
