@@ -535,13 +535,12 @@ def _fully_redundant(
     """Constraints all of whose parts were found redundant."""
     if not rot_redundant and not term_redundant:
         return frozenset()
-    out = set()
-    for idx in indices:
-        mine = [k in rot_redundant for k, o in enumerate(rot_owner) if o == idx]
-        mine += [k in term_redundant for k, o in enumerate(term_owner) if o == idx]
-        if mine and all(mine):
-            out.add(idx)
-    return frozenset(out)
+    flags: dict[int, list[bool]] = {}  # constraint -> redundancy of each of its parts
+    for k, o in enumerate(rot_owner):
+        flags.setdefault(o, []).append(k in rot_redundant)
+    for k, o in enumerate(term_owner):
+        flags.setdefault(o, []).append(k in term_redundant)
+    return frozenset(idx for idx in indices if all(flags.get(idx, [False])))
 
 
 def _nullspace(m: PoseManifold) -> Nullspace:
