@@ -44,6 +44,8 @@ __all__ = [
 ]
 
 _INSIDE = 1e-12  # slack on bounds when deciding that a candidate is feasible
+_HALVINGS = 30  # Ellipse: bisection halvings of the root bracket, then Newton steps
+_NEWTON = 4
 _CHUNK = 1 << 16  # values per block when every candidate of a batch is evaluated at once
 
 
@@ -674,9 +676,10 @@ class Ellipse(TranslationManifold):
     """An ellipse (1 DoF): a plane cutting a cylinder obliquely (Table 3.2).
 
     Centre ``p``, plane normal ``n``, semi-axis ``a`` along ``u`` and ``b``
-    along ``n x u``. Projection: the closest point by bisection on the root of
-    the distance function's derivative (Eberly's method), 80 halvings, exact
-    to rounding.
+    along ``n x u``. Projection: the closest point from the root of the
+    distance function's derivative (Eberly's method): 30 bisection halvings, then
+    Newton steps from the bracket's lower end (monotone on this convex function),
+    exact to rounding.
     """
 
     name = "Ellipse"
@@ -735,14 +738,22 @@ class Ellipse(TranslationManifold):
         n0 = r0 * z0
         s0 = z1 - 1
         s1 = np.where(g < 0, 0.0, np.sqrt(n0**2 + z1**2) - 1)
-        s = np.zeros_like(y0)
-        for _ in range(80):
+        for _ in range(_HALVINGS):
             s = (s0 + s1) / 2
             ratio0 = n0 / (s + r0)
             ratio1 = z1 / (s + 1)
             gs = ratio0**2 + ratio1**2 - 1
             s0 = np.where(gs < 0, s0, s)
             s1 = np.where(gs < 0, s, s1)
+        # F(s) is convex and decreasing, F(s0) >= 0: Newton from s0 climbs to the root
+        # without overshooting (quadratically, from a bracket already 2^-30 wide)
+        s = s0
+        for _ in range(_NEWTON):
+            ratio0 = n0 / (s + r0)
+            ratio1 = z1 / (s + 1)
+            f = ratio0**2 + ratio1**2 - 1
+            df = -2 * (ratio0**2 / (s + r0) + ratio1**2 / (s + 1))
+            s = np.minimum(s - f / np.where(df < 0, df, -1.0), s1)
         t = s * e1**2
         gx0 = r0 * y0 / (t / e1**2 + r0)
         gx1 = y1 / (t / e1**2 + 1)
