@@ -973,12 +973,14 @@ def _dof(cp: ConfigurationProblem, q: np.ndarray) -> int:
     """Joints minus the rank of the satisfied equality rows' Jacobian at ``q``."""
     J, geometric = [], []
     for row in cp.rows:
-        eq = row.term.lower == row.term.upper
+        term = row.term
+        if type(term) is GeometricTerm:  # rows of the geometry's one Jacobian
+            if len(term.equality_rows):
+                geometric.append(term.equality_rows)
+            continue
+        eq = term.lower == term.upper
         if eq.any():
-            if type(row.term) is GeometricTerm:  # rows of the geometry's one Jacobian
-                geometric.append(row.term.rows_idx[eq])
-            else:
-                J.append(row.term.jacobian(q)[eq])
+            J.append(term.jacobian(q)[eq])
     if geometric:
         assert cp.geometry is not None  # geometric rows come with it
         J.append(cp.geometry.rows(q)[1][np.concatenate(geometric)])

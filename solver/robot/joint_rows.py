@@ -399,6 +399,7 @@ class GeometricTerm(Term):
         self.lower = rows.model.lb[self.rows_idx].copy()
         self.upper = rows.model.ub[self.rows_idx].copy()
         self._idx_list = self.rows_idx.tolist()
+        self.equality_rows = self.rows_idx[self.lower == self.upper]  # of the model's rows
         self._lower_list, self._upper_list = self.lower.tolist(), self.upper.tolist()
         self._slope: np.ndarray | None = None
         self._slope_list: list[float] = []
