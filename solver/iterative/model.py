@@ -465,14 +465,26 @@ class Model:
                 for r, row in enumerate(rows, start=r0):
                     G[r] = row[0]
                 continue
-            if ck < K:
-                c_col, c_lever, c_jw = ck * bs, cs.L, states[ck][2]
+            if ck < K:  # (written out: the constrained side moves in almost every block)
+                c0, c3 = ck * bs, ck * bs + 3
+                lx, ly, lz = cs.L
+                J0, J1, J2 = states[ck][2]
             if fk < K:
                 f_col, f_lever, f_jw = fk * bs, fs.L, states[fk][2]
             for r, (g, JU, JDf, JDc) in enumerate(rows, start=r0):
                 G[r] = g
-                if ck < K:
-                    _chain(J[r], c_col, nr, JU, c_lever, JDc, c_jw, 1.0)
+                if ck < K:  # the row is still 0: set [JU, (L x JU + JD_c) J_w]
+                    row = J[r]
+                    ux, uy, uz = JU
+                    px = ly * uz - lz * uy + JDc[0]
+                    py = lz * ux - lx * uz + JDc[1]
+                    pz = lx * uy - ly * ux + JDc[2]
+                    row[c0], row[c0 + 1], row[c0 + 2] = ux, uy, uz
+                    row[c3] = px * J0[0] + py * J1[0] + pz * J2[0]
+                    row[c3 + 1] = px * J0[1] + py * J1[1] + pz * J2[1]
+                    row[c3 + 2] = px * J0[2] + py * J1[2] + pz * J2[2]
+                    if nr == 4:
+                        row[c3 + 3] = px * J0[3] + py * J1[3] + pz * J2[3]
                 if fk < K:
                     _chain(J[r], f_col, nr, JU, f_lever, JDf, f_jw, -1.0)
         return G, J
