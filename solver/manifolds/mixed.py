@@ -855,26 +855,9 @@ class CoaxialBands:
         refined = local[rows, order] & (glo < 0) & (ghi > 0)
         cand_t += [tg]
         cand_f += [fg]
-        if n == 1:  # one pose: scalar regula falsi, floats only
-            params = tuple(float(v[0]) for v in (t0, alpha, beta, qx, qy, delta))
-            t_ref, f_ref = [], []
-            for j in np.flatnonzero(refined[0]).tolist():
-                m = float(mid[0, j])
-                t_j, f_j = _illinois_1(
-                    lambda t: self._cost_1(t, *params),
-                    m - step,
-                    m + step,
-                    float(glo[0, j]),
-                    float(ghi[0, j]),
-                )
-                t_ref.append(t_j)
-                f_ref.append(f_j)
-            cand_t.append(np.array([t_ref]).reshape(1, -1))
-            cand_f.append(np.array([f_ref]).reshape(1, -1))
-        else:
-            cand_t.append(mid.copy())
-            cand_f.append(np.full(mid.shape, np.inf))
-            self._illinois(mid, step, glo, ghi, refined, args, cand_t[-1], cand_f[-1])
+        cand_t.append(mid.copy())
+        cand_f.append(np.full(mid.shape, np.inf))
+        self._illinois(mid, step, glo, ghi, refined, args, cand_t[-1], cand_f[-1])
         T, F = np.concatenate(cand_t, axis=1), np.concatenate(cand_f, axis=1)
         best = np.argmin(F, axis=1)
         t_best, f_best = T[np.arange(n), best], F[np.arange(n), best]
@@ -933,19 +916,6 @@ class CoaxialBands:
             keep = (np.abs(tm - t_prev) > _PHI_TOL) & (hi - lo > _PHI_TOL) & (gm != 0)
             ia, ja, lo, hi, glo, ghi = ia[keep], ja[keep], lo[keep], hi[keep], glo[keep], ghi[keep]
             side, t_prev = side[keep], tm[keep]
-
-    def _cost_1(self, t, t0, alpha, beta, qx, qy, delta) -> tuple[float, float]:
-        """``(f, f')`` at one ``t`` for one pose, in floats (as :meth:`_cost`)."""
-        cth = min(max(alpha + beta * math.cos(t - t0), -1.0), 1.0)
-        c, sn = math.cos(t), math.sin(t)
-        px, py = c * qx + sn * qy, c * qy - sn * qx
-        x, y = self._nearest_1(px, py)
-        gx, gy = px - x, py - y
-        root = math.sqrt(delta * delta + gx * gx + gy * gy)
-        f = self.weight * math.acos(cth) + root
-        dth = beta * math.sin(t - t0) / math.sqrt(max(1.0 - cth * cth, 1e-300))
-        dth = min(max(dth, -1.0), 1.0)  # |theta'| <= 1 (a unit-speed turn)
-        return f, self.weight * dth + (px * y - py * x) / (root if root > 0 else 1.0)
 
     def _nearest_1(self, px: float, py: float) -> tuple[float, float]:
         """Nearest point of ``S`` to one planar point, in floats (as :meth:`_distance`)."""
