@@ -267,19 +267,19 @@ class CoaxialBands:
       projection admits the anchor: nothing else can cost less);
     - the points where the circle of radius ``rho`` enters ``S`` (crossings with
       the boundary circles that lie in ``S``; there ``d = 0``, exact);
-    - the stationary points of ``f`` outside ``S``: a grid of 64 values of
-      ``t`` (centred on ``t0``) brackets every local minimum of ``f`` whose
-      basin is wider than the grid step, and each of the three lowest is
-      refined by regula falsi (Illinois) on ``f'`` in closed form
-      (``d d' = P x  y* - P y x*`` with ``x*`` the nearest point of ``S``).
+    - the stationary points of ``f`` outside ``S``.
 
     ``d`` is the distance to the boundary arcs of ``S`` (each boundary circle
     cut at its crossings with the others, the pieces inside every other
-    annulus kept), computed once per manifold. A grid cell whose lower bound
-    (``w theta`` at its end nearer ``t0`` plus ``d`` less ``rho`` times half the
-    step, ``d`` being ``rho``-Lipschitz in ``t``) is below the best cost found
-    and lies outside the refined brackets is refined on a finer grid: the search
-    is certified to the grid's resolution, not only plausible.
+    annulus kept), computed once per manifold. A batch (:meth:`project`) is
+    searched on a grid of 64 values of ``t`` centred on ``t0``; the three lowest
+    grid minima are refined by regula falsi (Illinois) on ``f'`` in closed form
+    (``d d' = P_x y* - P_y x*``, ``x*`` the nearest point of ``S``). Every other
+    grid cell whose lower bound is below the best cost (``w theta`` at its point
+    nearest ``t0`` plus a bound on ``d`` from the arcs, see :meth:`_bound`) is
+    searched by branch and bound (bisection down to that bound), so a narrow
+    basin between grid values is not missed. One pose (:meth:`project_one`) is
+    searched piece by piece in floats instead (same minimum, tested).
 
     Build with :meth:`detect`, which returns None when the symmetry does not
     hold (then the caller keeps the general search :func:`minimise_on_circle`).
