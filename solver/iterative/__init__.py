@@ -12,6 +12,8 @@ Modules, from the maths to the run:
   objects jointly;
 - :mod:`~cstr.solver.iterative.reduction`: redundant rows removed before NLopt;
 - :mod:`~cstr.solver.iterative.optimizer`: one SLSQP or COBYLA run;
+- :mod:`~cstr.solver.iterative.restoration`: a feasible start near the initial
+  poses (damped Gauss-Newton) where SLSQP from the start would stall;
 - :mod:`~cstr.solver.iterative.solver`: priorities (Algorithm 2), restarts, the
   :class:`~cstr.solver.solution.Solution`.
 
