@@ -24,7 +24,7 @@ free; a translation part leaves the shape's tangent directions free).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from types import MappingProxyType
 from typing import NamedTuple
 
@@ -55,6 +55,7 @@ __all__ = [
     "DECOMPOSITIONS",
     "bounds",
     "decompose",
+    "offset_plane",
     "residual",
 ]
 
@@ -205,8 +206,19 @@ def _rot(f_dir: np.ndarray, c_dir: np.ndarray, rng: tuple[float, float]) -> tupl
 
 def _offset_plane(f: Feature, spec: ConstraintSpec) -> TranslationManifold:
     """The fixed plane moved by the signed distance, or the slab between the bounds (Fig. 3.5a)."""
+    return offset_plane(f.point.tolist(), f.axis.tolist(), spec)
+
+
+def offset_plane(
+    point: Sequence[float], normal: Sequence[float], spec: ConstraintSpec
+) -> TranslationManifold:
+    """:func:`_offset_plane` of the plane through ``point`` (3 floats) with unit ``normal``.
+
+    The exact solver's cold path calls it with the fixed plane already moved to
+    the world frame in floats (:mod:`cstr.solver.exact`).
+    """
     lo, hi = bounds(spec, signed=True) if spec.type == "distance" else (0.0, 0.0)
-    (nx, ny, nz), (px, py, pz) = f.axis.tolist(), f.point.tolist()
+    (nx, ny, nz), (px, py, pz) = normal, point
     if lo == hi:
         return Plane((px + lo * nx, py + lo * ny, pz + lo * nz), (nx, ny, nz))
     off = nx * px + ny * py + nz * pz

@@ -38,7 +38,7 @@ import numpy as np
 
 from cstr.solver.affine import AffineAccumulator
 from cstr.solver.combination import Tagged, combine_rotations, combine_translations
-from cstr.solver.constraints import AffineSet, TranslationPart, decompose
+from cstr.solver.constraints import AffineSet, TranslationPart, decompose, offset_plane
 from cstr.solver.errors import InconsistentConstraints, UnorderableObjects
 from cstr.solver.geometry import vec3 as v3
 from cstr.solver.geometry.features import Feature
@@ -151,16 +151,19 @@ def _loop(parent: dict[int, int | None], a: int, b: int) -> list[int]:
     return ca[: ca.index(common) + 1] + cb[: cb.index(common)][::-1]
 
 
-def _anchor(sets: Sequence[AffineSet]) -> tuple[v3.Vec, bool]:
+def _anchor(sets: Sequence[list[tuple[v3.Vec, float]]]) -> tuple[v3.Vec, bool]:
     """Point closest to the origin in the intersection of affine sets.
+
+    Args:
+        sets: each set's equations ``(n, v)`` (:meth:`AffineSet.rows`).
 
     Returns the point and whether every set contains it (False when the sets
     share no point: then the point satisfies the first consistent equations).
     """
     acc = AffineAccumulator()
     shared = True
-    for s in sets:
-        shared &= acc.add(s.rows(), "")[0] != "contradicts"
+    for rows in sets:
+        shared &= acc.add(rows, "")[0] != "contradicts"
     x, y, z = acc.x
     return (x, y, z), shared
 
@@ -194,7 +197,8 @@ def _compile(
     rot_owner: list[int] = []
     terms: list[Tagged] = []
     term_owner: list[int] = []
-    anchor_sets: list[AffineSet] = []
+    anchor_rows: list[list[tuple[v3.Vec, float]]] = []
+    q_floats: list[v3.Vec] = []
     pose_rows: dict[int, list[list[float]]] = {}
     for spec in specs:
         is_reversed = spec.constrained_object != object_id
@@ -202,6 +206,9 @@ def _compile(
         rows = pose_rows.get(other)
         if rows is None:
             rows = pose_rows[other] = poses[other].tolist()
+        if not is_reversed and spec.geometries == "plane_plane" and spec.type in _PLANE_PAIR:
+            _plane_pair(spec, rows, rot_parts, rot_owner, terms, term_owner, anchor_rows, q_floats)
+            continue
         if is_reversed:
             f, c = spec.fixed, _moved(spec.constrained, rows)
         else:
@@ -220,13 +227,13 @@ def _compile(
             pinned = (p.pinned_reversed if is_reversed else True) and p.shape_of is None
             terms.append(Tagged(_TransTerm(p, is_reversed, pinned), spec.name))
             term_owner.append(spec.index)
-            anchor_sets.append(p.core if is_reversed else p.slide)
+            anchor_rows.append((p.core if is_reversed else p.slide).rows())
+            q_floats.append(v3.vec(p.q))
     rotation, rot_redundant = combine_rotations(rot_parts)
-    anchor_floats, shared = _anchor(anchor_sets)
+    anchor_floats, shared = _anchor(anchor_rows)
     anchor = np.array(anchor_floats)
 
     ax, ay, az = anchor_floats
-    q_floats = [v3.vec(t.item.part.q) for t in terms]
     r_minus_q = [(ax - x, ay - y, az - z) for x, y, z in q_floats]
 
     def translation_parts(R: np.ndarray) -> list[Tagged]:
@@ -283,6 +290,61 @@ def _compile(
 
 
 _IDENTITY_ROWS = np.eye(4).tolist()
+_PLANE_PAIR = frozenset(("coincident", "distance"))
+
+
+def _plane_pair(
+    spec: ConstraintSpec,
+    T_rows: list[list[float]],
+    rot_parts: list[Tagged],
+    rot_owner: list[int],
+    terms: list[Tagged],
+    term_owner: list[int],
+    anchor_rows: list[list[tuple[v3.Vec, float]]],
+    q_floats: list[v3.Vec],
+) -> None:
+    """A plane-plane coincident/distance constraint separated in one pass, in floats.
+
+    The same parts as ``decompose`` (:func:`cstr.solver.constraints.plane_plane_coincident`)
+    with the fixed plane moved by ``T_rows`` (4 x 4 nested lists, as :func:`_moved`):
+    normals opposite (or equal with ``flip``), the constrained point on the offset
+    plane or slab. Appends them to ``_compile``'s lists without building the
+    world-frame features, the decomposition or the anchor's affine set.
+    """
+    f, c = spec.fixed, spec.constrained
+    x, y, z = f.point.tolist()
+    a0, a1, a2 = f.axis.tolist()
+    if T_rows == _IDENTITY_ROWS:
+        point, normal = (x, y, z), (a0, a1, a2)
+    else:
+        (r0, r1, r2, t0), (r3, r4, r5, t1), (r6, r7, r8, t2), _ = T_rows
+        point = (
+            r0 * x + r1 * y + r2 * z + t0,
+            r3 * x + r4 * y + r5 * z + t1,
+            r6 * x + r7 * y + r8 * z + t2,
+        )
+        normal = (
+            r0 * a0 + r1 * a1 + r2 * a2,
+            r3 * a0 + r4 * a1 + r5 * a2,
+            r6 * a0 + r7 * a1 + r8 * a2,
+        )
+    theta = 0.0 if spec.flip else math.pi  # opposite normals, the same with flip
+    q = c.point.tolist()
+    b = c.axis.tolist()
+    q0, q1, q2 = q
+    n0, n1, n2 = b
+    rot_parts.append(Tagged((normal, (n0, n1, n2), theta, theta), spec.name))
+    rot_owner.append(spec.index)
+    part = TranslationPart(
+        offset_plane(point, normal, spec),
+        c.point,
+        AffineSet("plane", c.point, c.axis),
+        AffineSet("plane", point, normal),  # type: ignore[arg-type]  (floats: rows() takes them)
+    )
+    terms.append(Tagged(_TransTerm(part, False, True), spec.name))
+    term_owner.append(spec.index)
+    anchor_rows.append([((n0, n1, n2), n0 * q0 + n1 * q1 + n2 * q2)])
+    q_floats.append((q0, q1, q2))
 _EYE3 = np.eye(3)
 _EYE3.setflags(write=False)
 
