@@ -49,6 +49,11 @@ from typing import NamedTuple
 import numpy as np
 
 from cstr.solver.geometry.rotations import rotation_angle
+from cstr.solver.geometry.vec3 import Vec
+from cstr.solver.geometry.vec3 import cross as _cross
+from cstr.solver.geometry.vec3 import dot as _dot
+from cstr.solver.geometry.vec3 import scale as _scale
+from cstr.solver.geometry.vec3 import sub as _sub
 
 __all__ = [
     "Side",
@@ -91,26 +96,13 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (S @ b[..., None])[..., 0]
 
 
-Vec = tuple[float, float, float]
 ScalarRow = tuple[float, Vec, Vec, Vec]
 """One row of one instance as plain floats: ``(g, JU, JD_f, JD_c)``."""
 _ZERO: Vec = (0.0, 0.0, 0.0)
 
 
-def _dot(a: Vec, b: Vec) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _cross(a: Vec, b: Vec) -> Vec:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _sub(a: Vec, b: Vec) -> Vec:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _scale(k: float, a: Vec) -> Vec:
-    return (k * a[0], k * a[1], k * a[2])
 
 
 def _neg(a: Vec) -> Vec:

@@ -52,7 +52,13 @@ from typing import Literal, NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from cstr.solver.errors import InputError, UnknownFrame
+from cstr.solver.errors import InputError
+from cstr.solver.geometry.vec3 import Vec
+from cstr.solver.geometry.vec3 import add as _add
+from cstr.solver.geometry.vec3 import cross as _cross
+from cstr.solver.geometry.vec3 import dot as _dot
+from cstr.solver.geometry.vec3 import sub as _sub
+from cstr.solver.robot.model import frame_index
 
 __all__ = [
     "GEOMETRY_TOLERANCE",
@@ -120,17 +126,6 @@ class AnalyticSolutions(NamedTuple):
 # ------------------------------------------------------------------ geometry
 
 
-def _frame_id(model: pin.Model, frame: int | str) -> int:
-    names = [f.name for f in model.frames]
-    if isinstance(frame, str):
-        if frame not in names:
-            raise UnknownFrame(frame, names)
-        return model.getFrameId(frame)
-    fid = int(frame)
-    if not 0 <= fid < len(names):
-        raise UnknownFrame(str(frame), names)
-    return fid
-
 
 def chain_geometry(
     model: pin.Model,
@@ -158,7 +153,7 @@ def chain_geometry(
     """
     if model.nq != model.nv:
         raise InputError(f"analytic IK needs nq == nv (got nq={model.nq}, nv={model.nv})")
-    fid = _frame_id(model, frame)
+    fid = frame_index(model, frame)
     n = model.nq
     lo = np.asarray(model.lowerPositionLimit if lower is None else lower, dtype=float).ravel()
     hi = np.asarray(model.upperPositionLimit if upper is None else upper, dtype=float).ravel()
@@ -228,7 +223,6 @@ def _line_distance(point: np.ndarray, p: np.ndarray, h: np.ndarray) -> float:
 # Scalar code on 3-tuples of floats: a solve has at most 8 branches, for which
 # Python floats are several times faster than numpy's per-call overhead.
 
-Vec = tuple[float, float, float]
 Mat = tuple[Vec, Vec, Vec]  # rows
 
 
@@ -237,20 +231,8 @@ def _v(a: np.ndarray) -> Vec:
     return (x, y, z)
 
 
-def _dot(a: Vec, b: Vec) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _cross(a: Vec, b: Vec) -> Vec:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _sub(a: Vec, b: Vec) -> Vec:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _add(a: Vec, b: Vec) -> Vec:
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
 def _scale(a: Vec, s: float) -> Vec:
@@ -820,7 +802,7 @@ def analytic_ik(
     geometry = chain_geometry(model, frame, lower, upper)
     if geometry is None:
         return None
-    fid = _frame_id(model, frame)
+    fid = frame_index(model, frame)
     lo = np.asarray(model.lowerPositionLimit if lower is None else lower, dtype=float).ravel()
     hi = np.asarray(model.upperPositionLimit if upper is None else upper, dtype=float).ravel()
     h, P = geometry.axes, geometry.points

@@ -59,9 +59,10 @@ import nlopt
 import numpy as np
 import pinocchio as pin
 
-from cstr.solver.errors import InputError, UnknownFrame
+from cstr.solver.errors import InputError
 from cstr.solver.robot.analytic_ik import analytic_ik
 from cstr.solver.robot.ik_targets import PoseTarget, as_target
+from cstr.solver.robot.model import frame_index
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -167,7 +168,7 @@ class IKSolver:
             )
         self.model = model
         self.data = model.createData()
-        self.frame_id = _frame_id(model, frame)
+        self.frame_id = frame_index(model, frame)
         n = model.nq
         lower = model.lowerPositionLimit if lower is None else lower
         upper = model.upperPositionLimit if upper is None else upper
@@ -487,18 +488,6 @@ def _use_slsqp(attempt: int) -> bool:
     """Whether attempt number ``attempt`` (0 = from the seed) is an SLSQP one."""
     return attempt % _SLSQP_EVERY == _SLSQP_EVERY - 1
 
-
-def _frame_id(model: pin.Model, frame: int | str) -> int:
-    """The id of a frame given by id or name, or :class:`UnknownFrame` listing the names."""
-    names = [f.name for f in model.frames]
-    if isinstance(frame, str):
-        if frame not in names:
-            raise UnknownFrame(frame, names)
-        return model.getFrameId(frame)
-    fid = int(frame)
-    if not 0 <= fid < len(names):
-        raise UnknownFrame(str(frame), names)
-    return fid
 
 
 def solve_ik(

@@ -41,6 +41,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pinocchio as pin
 
 __all__ = [
+    "frame_index",
     "REGISTRY_FILE",
     "Robot",
     "RobotInfo",
@@ -83,6 +84,23 @@ class RobotSpec(NamedTuple):
     flanges: tuple[str, ...]
     home: tuple[float, ...]
 
+
+
+def frame_index(model: Any, frame: int | str) -> int:
+    """The id of a frame of a pinocchio model given by id or name.
+
+    Raises:
+        UnknownFrame: no frame has that name or id (the message lists the names).
+    """
+    names = [f.name for f in model.frames]
+    if isinstance(frame, str):
+        if frame not in names:
+            raise UnknownFrame(frame, names)
+        return model.getFrameId(frame)
+    fid = int(frame)
+    if not 0 <= fid < len(names):
+        raise UnknownFrame(str(frame), names)
+    return fid
 
 def example_robot_data_dir() -> Path:
     """The ``share`` folder holding the installed ``example-robot-data/robots/`` tree.
