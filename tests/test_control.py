@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from test_scenarios import _fresh_collisions, _residuals  # fresh FK and distance queries
 
 from cstr.cli.main import main
 from cstr.schemas.loader import load_task, validate_task
@@ -362,41 +363,8 @@ SHORT_RATE = 20.0  # Hz: the whole timeline in few ticks; the velocity box scale
 GEOMETRY_TOL = 1e-6  # m or rad: the tasks' constraint-tol
 
 
-def _fresh_collisions(loaded: Any) -> list[tuple[Any, slice, float]]:
-    """(fresh RobotCollision with the tools attached, joints, d_min) per collision entry."""
-    from cstr.solver.robot.shapes import obstacle_geometry
-
-    task, scene = loaded.task, loaded.scene
-    out = []
-    for env in task.environment:
-        if env.type != "collision":
-            continue
-        entry = scene.robots[scene.robot_index(env.robot)]
-        robot = load_robot(entry.model_name, entry.robot.T_world_base)
-        obstacles = []
-        for o in task.obstacles:
-            if env.obstacles is not None and o.name not in env.obstacles:
-                continue
-            dims = {"box": lambda o: tuple(o.size), "sphere": lambda o: (o.radius,)}.get(
-                o.shape, lambda o: (o.radius, o.length)
-            )(o)
-            obstacles.append(Obstacle(o.name, o.shape, dims, np.asarray(o.transformation)))
-        check = RobotCollision(robot.model, robot.collision_model, obstacles)
-        for mount in entry.mounts:
-            for s, (shape, dims, T_shape) in enumerate(
-                mount.tool.collision_shapes if mount.tool else ()
-            ):
-                geometry = obstacle_geometry(Obstacle("tool", shape, tuple(dims), np.eye(4)))
-                T = mount.T_flange_tool @ np.asarray(T_shape, dtype=float)
-                check.attach(mount.flange, geometry, T, f"tool{mount.object_id}_{s}")
-        out.append((check, entry.slice, float(env.min)))
-    return out
-
-
 def _check_run(loaded: Any, run: Any) -> list[float]:
     """Assert the task and the speeds at every tick; the least distance per entry (m)."""
-    from test_scenarios import _residuals  # fresh FK of every object, world residuals
-
     timelines = {
         o.name: PoseTimeline.from_keys(o.timeline) for o in loaded.task.obstacles if o.timeline
     }

@@ -70,15 +70,14 @@ def _residuals(loaded: Any, q: np.ndarray) -> list[tuple[int, float]]:
     return out
 
 
-def _least_distances(loaded: Any, q: np.ndarray) -> list[tuple[float, float]]:
-    """(least distance, min) in m of every collision entry, by a fresh distance query."""
+def _fresh_collisions(loaded: Any) -> list[tuple[Any, slice, float]]:
+    """(fresh RobotCollision with the tools attached, joints, d_min) per collision entry."""
     task, scene = loaded.task, loaded.scene
     out = []
     for env in task.environment:
         if env.type != "collision":
             continue
-        r = scene.robot_index(env.robot)
-        entry = scene.robots[r]
+        entry = scene.robots[scene.robot_index(env.robot)]
         robot = load_robot(entry.model_name, entry.robot.T_world_base)
         obstacles = []
         for o in task.obstacles:
@@ -90,14 +89,20 @@ def _least_distances(loaded: Any, q: np.ndarray) -> list[tuple[float, float]]:
             obstacles.append(Obstacle(o.name, o.shape, dims, np.asarray(o.transformation)))
         check = RobotCollision(robot.model, robot.collision_model, obstacles)
         for mount in entry.mounts:
-            if mount.tool is None:
-                continue
-            for s, (shape, dims, T_tool_shape) in enumerate(mount.tool.collision_shapes):
+            for s, (shape, dims, T_shape) in enumerate(
+                mount.tool.collision_shapes if mount.tool else ()
+            ):
                 geometry = obstacle_geometry(Obstacle("tool", shape, tuple(dims), np.eye(4)))
-                T = mount.T_flange_tool @ np.asarray(T_tool_shape, dtype=float)
+                T = mount.T_flange_tool @ np.asarray(T_shape, dtype=float)
                 check.attach(mount.flange, geometry, T, f"tool{mount.object_id}_{s}")
-        out.append((check.min_distance(q[entry.slice]), float(env.min)))
+        out.append((check, entry.slice, float(env.min)))
     return out
+
+
+def _least_distances(loaded: Any, q: np.ndarray) -> list[tuple[float, float]]:
+    """(least distance, min) in m of every collision entry, by a fresh distance query."""
+    checks = _fresh_collisions(loaded)
+    return [(check.min_distance(q[where]), d_min) for check, where, d_min in checks]
 
 
 def _holds(loaded: Any, q: np.ndarray) -> None:
