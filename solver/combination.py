@@ -181,8 +181,8 @@ def _add_band(
     def inside(angle: float) -> bool:
         return lo - _SAME_ANGLE <= angle <= hi + _SAME_ANGLE
 
-    if isinstance(m, (FixedRotation, DiscreteRotations)):
-        cands = [m.R] if isinstance(m, FixedRotation) else list(m.rotations)
+    if _is(m, (FixedRotation, DiscreteRotations)):
+        cands = [m.R] if type(m) is FixedRotation else list(m.rotations)
         ok = [inside(v3.angle(w, v3.matvec(R.tolist(), b))) for R in cands]
         if all(ok):
             return state, True
@@ -192,9 +192,9 @@ def _add_band(
             )
         kept = [R for R, good in zip(cands, ok, strict=True) if good]
         man = FixedRotation(kept[0]) if len(kept) == 1 else DiscreteRotations(np.stack(kept))
-        return state._replace(manifold=man, sources=grown), False
-    if isinstance(m, (OneParallel, OneParallelArc)):
-        base = m if isinstance(m, OneParallel) else m.base
+        return _RotState(man, grown, state.w, state.b, state.parts), False
+    if _is(m, (OneParallel, OneParallelArc)):
+        base = m if _is(m, (OneParallel,)) else m.base
         w1, b1 = state.w, state.b
         if _parallel(w, w1) or _parallel(b, b1):
             if _parallel(w, w1):
@@ -209,7 +209,7 @@ def _add_band(
                 first, name, "the angle they fix together lies outside the allowed range"
             )
         arcs = _band_on_circle(base, np.array(w), np.array(b), lo, hi)
-        if isinstance(m, OneParallelArc):
+        if _is(m, (OneParallelArc,)):
             arcs = _intersect_intervals(m.intervals, arcs)
         if not arcs:
             raise InconsistentConstraints(
@@ -217,14 +217,14 @@ def _add_band(
             )
         if arcs == [(-np.pi, np.pi)]:
             return state, True
-        return state._replace(manifold=OneParallelArc(base, arcs), sources=grown), False
-    if isinstance(m, OneAngleMinMax) and _parallel(w, state.w) and _parallel(b, state.b):
+        return _RotState(OneParallelArc(base, arcs), grown, state.w, state.b, state.parts), False
+    if _is(m, (OneAngleMinMax,)) and _parallel(w, state.w) and _parallel(b, state.b):
         if v3.dot(w, state.w) > 0 and v3.dot(b, state.b) > 0:
             lo2, hi2 = max(lo, m.theta_min), min(hi, m.theta_max)
             if lo2 > hi2 + _SAME_ANGLE:
                 raise InconsistentConstraints(first, name, "their angle ranges do not overlap")
             man = OneAngleMinMax(m.w, m.b, lo2, max(lo2, hi2))
-            return state._replace(manifold=man, sources=grown), False
+            return _RotState(man, grown, state.w, state.b, state.parts), False
     return _angle_set(state, (w, b, lo, hi), name), False
 
 
@@ -310,6 +310,24 @@ def _angle_set_type() -> type:
     return AngleSet
 
 
+def _is(m: RotationManifold, classes: tuple[type, ...]) -> bool:
+    """``isinstance(m, classes)``, by exact type for the manifolds combined here.
+
+    A negative ``isinstance`` against these (ABC) classes costs about half a
+    microsecond, paid several times per rotation part on the exact solver's cold path.
+    None of the exact types below derives from another, so membership decides.
+    """
+    t = type(m)
+    if t in _ROTATION_TYPES:
+        return t in classes
+    return isinstance(m, classes)
+
+
+_ROTATION_TYPES = frozenset(
+    (SO3, OneParallel, OneParallelArc, FixedRotation, DiscreteRotations, OneAngle, OneAngleMinMax)
+)
+
+
 def _is_parallel(theta: float) -> bool:
     return abs(theta) <= ANGLE_TOL or abs(theta - np.pi) <= ANGLE_TOL
 
@@ -327,8 +345,8 @@ def _add_rotation(
     m = state.manifold
     first = state.sources[0]
     grown = state.sources + (name,)
-    if isinstance(m, (FixedRotation, DiscreteRotations)):
-        cands = [m.R] if isinstance(m, FixedRotation) else list(m.rotations)
+    if _is(m, (FixedRotation, DiscreteRotations)):
+        cands = [m.R] if type(m) is FixedRotation else list(m.rotations)
         ok = [abs(v3.angle(w, v3.matvec(R.tolist(), b)) - theta) <= _SAME_ANGLE for R in cands]
         if all(ok):
             return state, True
@@ -341,9 +359,9 @@ def _add_rotation(
             )
         kept = [R for R, good in zip(cands, ok, strict=True) if good]
         man = FixedRotation(kept[0]) if len(kept) == 1 else DiscreteRotations(np.stack(kept))
-        return state._replace(manifold=man, sources=grown), False
+        return _RotState(man, grown, state.w, state.b, state.parts), False
     w1, b1 = state.w, state.b
-    if isinstance(m, OneParallel):
+    if _is(m, (OneParallel,)):
         if _parallel(w, w1):
             # angle(w, R b) = angle(s w1, R b) = angle(s b1, b): constant on the manifold
             s = 1.0 if v3.dot(w, w1) > 0 else -1.0
@@ -372,10 +390,10 @@ def _add_rotation(
                     "between the constrained ones",
                 )
             R = v3.two_vector_pair_rotation(b1, b, w1, w)
-            return state._replace(manifold=FixedRotation(R), sources=grown), False
+            return _RotState(FixedRotation(R), grown, w1, b1, state.parts), False
         man = _parallel_and_angle(m, np.array(w), np.array(b), theta, first, name)
-        return state._replace(manifold=man, sources=grown), False
-    if isinstance(m, OneAngle):
+        return _RotState(man, grown, state.w, state.b, state.parts), False
+    if _is(m, (OneAngle,)):
         if _parallel(w, w1) and _parallel(b, b1) and v3.dot(w, w1) > 0 and v3.dot(b, b1) > 0:
             if abs(theta - m.theta) <= _SAME_ANGLE:
                 return state, True

@@ -255,11 +255,16 @@ def plane_plane_coincident(f: Feature, c: Feature, spec: ConstraintSpec) -> Deco
 
 
 def directions(theta_of: Callable[[ConstraintSpec], tuple[float, float]]) -> Rule:
-    """A rule with only a rotation part between the two features' axes."""
+    """A rule with only a rotation part between the two features' axes.
+
+    The rule keeps ``theta_of`` as its attribute, so the exact solver can build
+    the same part from floats (:mod:`cstr.solver.exact`).
+    """
 
     def rule(f: Feature, c: Feature, spec: ConstraintSpec) -> Decomposition:
         return Decomposition(_rot(f.axis, c.axis, theta_of(spec)), ())
 
+    rule.theta_of = theta_of  # type: ignore[attr-defined]  (the exact solver's float path)
     rule.__doc__ = "Rotation-only constraint between the features' directions."
     return rule
 

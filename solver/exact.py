@@ -38,7 +38,14 @@ import numpy as np
 
 from cstr.solver.affine import AffineAccumulator
 from cstr.solver.combination import Tagged, combine_rotations, combine_translations
-from cstr.solver.constraints import AffineSet, TranslationPart, decompose, offset_plane
+from cstr.solver.constraints import (
+    DECOMPOSITIONS,
+    AffineSet,
+    TranslationPart,
+    decompose,
+    offset_plane,
+    plane_plane_coincident,
+)
 from cstr.solver.errors import InconsistentConstraints, UnorderableObjects
 from cstr.solver.geometry import vec3 as v3
 from cstr.solver.geometry.features import Feature
@@ -206,8 +213,19 @@ def _compile(
         rows = pose_rows.get(other)
         if rows is None:
             rows = pose_rows[other] = poses[other].tolist()
-        if not is_reversed and spec.geometries == "plane_plane" and spec.type in _PLANE_PAIR:
+        rule = DECOMPOSITIONS.get((spec.geometries, spec.type))
+        if rule is plane_plane_coincident and not is_reversed:
             _plane_pair(spec, rows, rot_parts, rot_owner, terms, term_owner, anchor_rows, q_floats)
+            continue
+        theta_of = getattr(rule, "theta_of", None)
+        if theta_of is not None:  # directions only: one rotation part, moved in floats
+            lo, hi = theta_of(spec)
+            if is_reversed:
+                w, b = _turned(spec.constrained.axis, rows), spec.fixed.axis.tolist()
+            else:
+                w, b = _turned(spec.fixed.axis, rows), spec.constrained.axis.tolist()
+            rot_parts.append(Tagged((w, (b[0], b[1], b[2]), float(lo), float(hi)), spec.name))
+            rot_owner.append(spec.index)
             continue
         if is_reversed:
             f, c = spec.fixed, _moved(spec.constrained, rows)
@@ -290,7 +308,15 @@ def _compile(
 
 
 _IDENTITY_ROWS = np.eye(4).tolist()
-_PLANE_PAIR = frozenset(("coincident", "distance"))
+
+
+def _turned(axis: np.ndarray, T_rows: list[list[float]]) -> v3.Vec:
+    """``R axis`` as floats, ``R`` the rotation of ``T`` (4 x 4 nested lists), as :func:`_moved`."""
+    x, y, z = axis.tolist()
+    if T_rows == _IDENTITY_ROWS:
+        return (x, y, z)
+    (r0, r1, r2, _), (r3, r4, r5, _), (r6, r7, r8, _), _ = T_rows
+    return (r0 * x + r1 * y + r2 * z, r3 * x + r4 * y + r5 * z, r6 * x + r7 * y + r8 * z)
 
 
 def _plane_pair(
@@ -345,6 +371,8 @@ def _plane_pair(
     term_owner.append(spec.index)
     anchor_rows.append([((n0, n1, n2), n0 * q0 + n1 * q1 + n2 * q2)])
     q_floats.append((q0, q1, q2))
+
+
 _EYE3 = np.eye(3)
 _EYE3.setflags(write=False)
 
