@@ -69,6 +69,7 @@ __all__ = [
     "DiscreteRotations",
     "combine_rotations",
     "combine_translations",
+    "combine_slabs",
     "TRANSLATION_RULES",
 ]
 
@@ -834,6 +835,24 @@ def _with_slabs(
     if not final_n:
         return _affine_result(acc)
     return Polytope.of_floats(E, x, final_n, final_lo, final_hi)
+
+
+def combine_slabs(
+    slabs: list[tuple[int, v3.Vec, float, float]], parts: Sequence[Tagged]
+) -> tuple[TranslationManifold, set[int]]:
+    """:func:`combine_translations` of parts that are all slabs without equalities.
+
+    Args:
+        slabs: ``(part index, unit normal, lo, hi)`` for every slab of every part
+            (a Polytope with empty ``E`` gives one entry per normal), in part order.
+        parts: the parts, for their constraint names (``Tagged(anything, name)``).
+
+    Returns:
+        The same intersection and redundant parts as ``combine_translations`` of
+        those polytopes, without building them (the exact solver's cold path).
+    """
+    redundant: set[int] = set()
+    return _with_slabs(AffineAccumulator(), slabs, parts, redundant, []), redundant
 
 
 def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, set[int]]:

@@ -37,7 +37,12 @@ from typing import NamedTuple
 import numpy as np
 
 from cstr.solver.affine import AffineAccumulator
-from cstr.solver.combination import Tagged, combine_rotations, combine_translations
+from cstr.solver.combination import (
+    Tagged,
+    combine_rotations,
+    combine_slabs,
+    combine_translations,
+)
 from cstr.solver.constraints import (
     DECOMPOSITIONS,
     AffineSet,
@@ -285,7 +290,11 @@ def _compile(
     if invariant or isinstance(rotation, FixedRotation):
         invariant = True
         R_any = rotation.project(_EYE3)
-        translation, trans_redundant = combine_translations(translation_parts(R_any))
+        if _all_slabs(terms):
+            slabs = _shifted_slabs(R_any, terms, r_minus_q)
+            translation, trans_redundant = combine_slabs(slabs, terms)
+        else:
+            translation, trans_redundant = combine_translations(translation_parts(R_any))
     family = None if invariant else _band_family(terms, anchor)
     return _Compiled(
         rotation,
@@ -308,6 +317,39 @@ def _compile(
 
 
 _IDENTITY_ROWS = np.eye(4).tolist()
+
+
+def _all_slabs(terms: Sequence[Tagged]) -> bool:
+    """Every term a fixed-side Polytope of slabs only (no equalities), e.g. distance bands."""
+    for tagged in terms:
+        term: _TransTerm = tagged.item
+        shape = term.part.shape
+        if term.reversed or term.part.shape_of is not None or type(shape) is not Polytope:
+            return False
+        if shape._E:
+            return False
+    return bool(terms)
+
+
+def _shifted_slabs(
+    R: np.ndarray, terms: Sequence[Tagged], r_minus_q: Sequence[v3.Vec]
+) -> list[tuple[int, v3.Vec, float, float]]:
+    """The slabs of ``translation_parts(R)`` as ``(term, n, lo, hi)``, without the polytopes.
+
+    Each term's shape shifted by ``R (r - q)`` (as :meth:`Polytope.shifted`), for
+    :func:`~cstr.solver.combination.combine_slabs`; only when :func:`_all_slabs`.
+    """
+    (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R.tolist()
+    out = []
+    for i, (tagged, (dx, dy, dz)) in enumerate(zip(terms, r_minus_q, strict=True)):
+        shape: Polytope = tagged.item.part.shape
+        w0 = r0 * dx + r1 * dy + r2 * dz
+        w1 = r3 * dx + r4 * dy + r5 * dz
+        w2 = r6 * dx + r7 * dy + r8 * dz
+        for n, lo, hi in zip(shape._N, shape._lo, shape._hi, strict=True):
+            s = n[0] * w0 + n[1] * w1 + n[2] * w2
+            out.append((i, n, lo + s, hi + s))
+    return out
 
 
 def _turned(axis: np.ndarray, T_rows: list[list[float]]) -> v3.Vec:
@@ -577,14 +619,10 @@ def _residuals(
     the parts already separated for this object instead of separating again.
     ``term_points`` are the terms' points ``q`` as floats, if already converted.
     """
-    R, t = T[:3, :3], T[:3, 3]
-    rows = T.tolist()
-    R_list = [rows[0][:3], rows[1][:3], rows[2][:3]]
-    t_list = (rows[0][3], rows[1][3], rows[2][3])
+    (r0, r1, r2, t0), (r3, r4, r5, t1), (r6, r7, r8, t2), _ = T.tolist()
     if term_points is None:
         term_points = [v3.vec(tagged.item.part.q) for tagged in terms]
     out: dict[int, float] = {}
-    (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R_list
     for part, idx in zip(rot_parts, rot_owner, strict=True):
         (w0, w1, w2), (b0, b1, b2), lo, hi = part.item  # float triples (see _compile)
         a0 = r0 * b0 + r1 * b1 + r2 * b2  # a = R b, the angle is atan2(|w x a|, w . a)
@@ -598,16 +636,16 @@ def _residuals(
     for tagged, idx, q in zip(terms, term_owner, term_points, strict=True):
         term: _TransTerm = tagged.item
         part = term.part
-        shape = part.shape if part.shape_of is None else term.shape_at(R)
+        shape = part.shape if part.shape_of is None else term.shape_at(T[:3, :3])
         if term.reversed:
-            err = float(shape.mapped(R, t).distance(part.q))
+            err = float(shape.mapped(T[:3, :3], T[:3, 3]).distance(part.q))
         else:
             x, y, z = q
             err = shape.distance_point(
                 (
-                    r0 * x + r1 * y + r2 * z + t_list[0],
-                    r3 * x + r4 * y + r5 * z + t_list[1],
-                    r6 * x + r7 * y + r8 * z + t_list[2],
+                    r0 * x + r1 * y + r2 * z + t0,
+                    r3 * x + r4 * y + r5 * z + t1,
+                    r6 * x + r7 * y + r8 * z + t2,
                 )
             )
         prev = out.get(idx)
@@ -625,12 +663,16 @@ def _fully_redundant(
     """Constraints all of whose parts were found redundant."""
     if not rot_redundant and not term_redundant:
         return frozenset()
-    flags: dict[int, list[bool]] = {}  # constraint -> redundancy of each of its parts
+    # owners of a redundant part, less those that also own a part that is not
+    owners = {rot_owner[k] for k in rot_redundant}
+    owners.update(term_owner[k] for k in term_redundant)
     for k, o in enumerate(rot_owner):
-        flags.setdefault(o, []).append(k in rot_redundant)
+        if o in owners and k not in rot_redundant:
+            owners.discard(o)
     for k, o in enumerate(term_owner):
-        flags.setdefault(o, []).append(k in term_redundant)
-    return frozenset(idx for idx in indices if all(flags.get(idx, [False])))
+        if o in owners and k not in term_redundant:
+            owners.discard(o)
+    return frozenset(owners.intersection(indices))
 
 
 def _nullspace(m: PoseManifold) -> Nullspace:
