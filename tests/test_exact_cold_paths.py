@@ -1,0 +1,90 @@
+"""The exact solver's float paths give the parts and manifolds of the general path.
+
+The cold solve builds plane-plane and direction-only constraints straight from
+floats, and combines slab-only translation parts from their shifted bounds;
+these tests compare each with the catalogue's decomposition and the general
+combination, for random poses of the fixed object.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cstr.schemas.loader import load_task
+from cstr.solver import exact
+from cstr.solver.bench.scenarios import TASKS_DIR
+from cstr.solver.combination import combine_slabs, combine_translations
+from cstr.solver.constraints import decompose
+from cstr.solver.geometry.rotations import make_pose, random_rotations
+from cstr.solver.problem import build_problem
+
+
+def _problem(name: str):
+    loaded = load_task(TASKS_DIR / name)
+    return build_problem(loaded.task, loaded.path)
+
+
+def _pose(rng: np.random.Generator) -> np.ndarray:
+    return make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
+
+
+@pytest.mark.parametrize("name", ["tray_grasp.json", "woodworking_panel.json"])
+def test_plane_pair_parts_are_the_decomposition(name: str) -> None:
+    rng = np.random.default_rng(7)
+    for spec in _problem(name).constraints:
+        for _ in range(5):
+            T = _pose(rng)
+            rot, rot_owner, terms, term_owner, rows, qs = [], [], [], [], [], []
+            exact._plane_pair(spec, T.tolist(), rot, rot_owner, terms, term_owner, rows, qs)
+            ref = decompose(spec, spec.fixed.transformed(T), spec.constrained)
+            (w, b, lo, hi) = rot[0].item
+            (r,) = ref.rotation
+            np.testing.assert_allclose(w, r.v_fixed, atol=1e-12)
+            np.testing.assert_allclose(b, r.v_constrained, atol=0)
+            assert (lo, hi) == (r.lo, r.hi)
+            (t,) = ref.translation
+            part = terms[0].item.part
+            assert part.shape.name == t.shape.name
+            x = rng.normal(size=(20, 3))
+            np.testing.assert_allclose(part.shape.project(x), t.shape.project(x), atol=1e-12)
+            np.testing.assert_allclose(qs[0], t.q, atol=0)
+            (n, v), (n_ref, v_ref) = rows[0][0], t.slide.rows()[0]
+            np.testing.assert_allclose(n, n_ref, atol=1e-12)
+            assert v == pytest.approx(v_ref, abs=1e-12)
+            assert rot_owner == term_owner == [spec.index]
+
+
+def test_direction_parts_are_the_decomposition() -> None:
+    rng = np.random.default_rng(8)
+    problem = _problem("cylinder_grasp.json")
+    for _ in range(5):
+        T = _pose(rng)
+        poses = {0: T}
+        k = exact._compile(1, problem.constraints, poses)
+        rot = [p.item for p in k.rot_parts]
+        ref = []
+        for spec in problem.constraints:
+            for p in decompose(spec, spec.fixed.transformed(T), spec.constrained).rotation:
+                ref.append((p.v_fixed, p.v_constrained, p.lo, p.hi))
+        assert len(rot) == len(ref)
+        for (w, b, lo, hi), (w2, b2, lo2, hi2) in zip(rot, ref, strict=True):
+            np.testing.assert_allclose(w, w2, atol=1e-12)
+            np.testing.assert_allclose(b, b2, atol=1e-12)
+            assert (lo, hi) == (lo2, hi2)
+
+
+def test_slab_combination_is_the_general_one() -> None:
+    rng = np.random.default_rng(9)
+    problem = _problem("tray_grasp.json")
+    for _ in range(5):
+        k = exact._compile(1, problem.constraints, {0: _pose(rng)})
+        assert exact._all_slabs(k.terms)
+        R = random_rotations(1, rng)[0]
+        r_minus_q = [tuple(k.anchor - t.item.part.q) for t in k.terms]
+        fast, fast_red = combine_slabs(exact._shifted_slabs(R, k.terms, r_minus_q), k.terms)
+        ref, ref_red = combine_translations(k.translation_parts(R))
+        assert fast_red == ref_red
+        assert fast.name == ref.name == "Box"
+        x = rng.normal(size=(50, 3))
+        np.testing.assert_allclose(fast.project(x), ref.project(x), atol=1e-12)
