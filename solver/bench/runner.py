@@ -131,7 +131,13 @@ def run_bench(
     else:
         outcomes = [_run_plan(plan, progress, done) for plan in plans]
     reports = []
-    for plan, (report, seconds) in zip(plans, outcomes, strict=True):
+    failure: BaseException | None = None
+    for plan, outcome in zip(plans, outcomes, strict=True):
+        if isinstance(outcome, BaseException):  # a suite that raised (parallel runs)
+            meta["skipped"].append(f"suite {plan.name} failed: {type(outcome).__name__}: {outcome}")
+            failure = failure or outcome
+            continue
+        report, seconds = outcome
         meta["samples"][plan.name] = plan.samples
         meta["seconds"][plan.name] = seconds
         reports.append(report)
@@ -141,6 +147,8 @@ def run_bench(
     meta["skipped"] += skipped
     write_markdown(folder / "report.md", reports, meta)
     write_json(folder / "report.json", reports, meta)
+    if failure is not None:  # the other suites' report is written; the error still surfaces
+        raise failure
     return reports, meta
 
 
@@ -198,8 +206,10 @@ def _run_parallel(
     jobs: int,
     progress: Progress | None,
     done: Callable[[dict[str, Any]], None] | None,
-) -> list[tuple[dict[str, Any], float]]:
+) -> list[tuple[dict[str, Any], float] | BaseException]:
     """Run the plans in ``jobs`` worker processes (spawned); results in plan order.
+
+    A suite that raises gives its exception in its place, and the others run on.
 
     The longest suites (by default sample count times a rough cost) start
     first so that the processes finish at about the same time.
@@ -212,7 +222,7 @@ def _run_parallel(
     manager = context.Manager()
     channel = manager.Queue()
     order = sorted(range(len(plans)), key=lambda i: -_COST.get(plans[i].name, 1.0))
-    results: dict[int, tuple[dict[str, Any], float]] = {}
+    results: dict[int, tuple[dict[str, Any], float] | BaseException] = {}
     try:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
             futures = {pool.submit(_worker, plans[i], channel): i for i in order}
@@ -227,6 +237,10 @@ def _run_parallel(
                     if progress:
                         progress(name, k, total)
                 for future in finished:
+                    error = future.exception()
+                    if error is not None:  # the others go on; run_bench raises after the report
+                        results[futures[future]] = error
+                        continue
                     results[futures[future]] = future.result()
                     if done:
                         done(results[futures[future]][0])

@@ -245,6 +245,9 @@ class _Problem:
         return self._full
 
     def objective(self, x: np.ndarray, grad: np.ndarray) -> float:
+        if not np.isfinite(x).all():  # a degenerate SLSQP step: keep the best point so far
+            self.opt.force_stop()
+            return math.inf
         if self.watch_edge and self.model.param.near_edge(x.tolist(), self.model.block_size):
             self.edge_x = x.copy()
             self.opt.force_stop()

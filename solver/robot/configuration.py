@@ -563,7 +563,14 @@ def _optimise_once(
     def feasible_at(q: np.ndarray) -> bool:
         return violation_at(q) <= ctol
 
+    def finite(x: np.ndarray) -> None:
+        """Stop the run when SLSQP's step leaves the reals (a degenerate QP gives NaN)."""
+        if not np.isfinite(x).all():
+            stall["nan"] = True
+            raise nlopt.ForcedStop
+
     def f(x: np.ndarray, grad: np.ndarray) -> float:
+        finite(x)
         value, g = objective(x)
         if grad.size:
             grad[:] = g
@@ -585,6 +592,7 @@ def _optimise_once(
         tol = (0.5 * ctol * row.slope[idx]).tolist()
 
         def c(result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
+            finite(x)
             result[:] = s * (row.term.value(x)[idx] - b)
             if grad.size:
                 grad[:] = s * row.term.jacobian(x)[idx]
@@ -613,7 +621,9 @@ def _optimise_once(
         q = opt.optimize(start)
         code = opt.last_optimize_result()
     except nlopt.ForcedStop:
-        q, code = stall["q"], -5
+        # stalled (-5), or a non-finite step: failed (-4), retried from a perturbed start
+        q = best["q"] if best["feasible"] else stall["q"]
+        code = -4 if stall.get("nan") else -5
     except (nlopt.exception, RuntimeError, ValueError, nlopt.RoundoffLimited):
         q, code = (best["q"] if best["feasible"] else stall["q"]), -4
     if best["feasible"] and not feasible_at(q):

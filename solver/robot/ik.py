@@ -463,6 +463,8 @@ class _Run:
         found: list[np.ndarray] = []
 
         def objective(x: np.ndarray, grad: np.ndarray) -> float:
+            if not np.isfinite(x).all():  # a degenerate SLSQP step: this attempt is over
+                raise _Stop
             e, Je, E = self._evaluate(x)
             if self._solved(e):
                 found.append(x.copy())
