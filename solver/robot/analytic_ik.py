@@ -421,6 +421,19 @@ class AnalyticIK:
         """
         raise NotImplementedError
 
+    def nearest(self, T_world_frame: np.ndarray, seed: np.ndarray) -> np.ndarray | None:
+        """The first solution of ``solve(T_world_frame, seed, limit=1)``, or None without one.
+
+        Args:
+            T_world_frame: (4, 4) target pose of the frame in the world (m).
+            seed: (n,) configuration (as in :meth:`solve`).
+
+        Returns:
+            (n,) the verified solution within the limits nearest the seed, or None.
+        """
+        found = self.solve(T_world_frame, seed, limit=1)
+        return found.q[0] if found.q.shape[0] else None
+
     # shared steps ----------------------------------------------------------
 
     def _target(self, T_world_frame: np.ndarray) -> tuple[Mat, Vec]:

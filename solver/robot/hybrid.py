@@ -154,12 +154,16 @@ class _IK:
                 self._solvers.pop(next(iter(self._solvers)))
             self._solvers[key] = solver
         self.calls += 1
-        # a closed form that finds no solution ends the solve: the caller draws another pose
-        rng = self.rng() if solver.analytic is None else None  # only the numerical IK draws
-        result = solver.solve(
-            T_flange, np.clip(q_r, lo, hi), budget=self.budget, rng=rng, fallback=False
-        )
         out = q.copy()
+        if solver.analytic is not None:
+            # a closed form that finds no solution ends the solve: the caller draws another pose
+            found = solver.closed_form(T_flange, np.clip(q_r, lo, hi))
+            if found is not None:
+                out[where] = found
+            return out, found is not None
+        result = solver.solve(
+            T_flange, np.clip(q_r, lo, hi), budget=self.budget, rng=self.rng(), fallback=False
+        )
         if result.success:
             out[where] = result.q
         return out, bool(result.success)

@@ -61,7 +61,7 @@ import pinocchio as pin
 
 from cstr.solver.errors import InputError
 from cstr.solver.robot.analytic_ik import analytic_ik
-from cstr.solver.robot.ik_targets import PoseTarget, as_target
+from cstr.solver.robot.ik_targets import PoseTarget, _check_pose, as_target
 from cstr.solver.robot.model import frame_index
 
 __all__ = [
@@ -320,6 +320,32 @@ class IKSolver:
             attempts=attempts,
             solver=best_solver,
         )
+
+    def closed_form(self, T_world_frame: np.ndarray, seed: np.ndarray) -> np.ndarray | None:
+        """The closed-form solution nearest the seed, or None: :meth:`solve` without a fallback.
+
+        For a full-pose target this is the ``q`` of ``solve(T_world_frame, seed,
+        fallback=False)`` when it succeeds, and None when it does not, without
+        that result's bookkeeping (its errors need one more forward
+        kinematics): the hybrid seed (thesis Algorithm 4) calls it for every
+        projected or sampled pose.
+
+        Args:
+            T_world_frame: (4, 4) target pose of the frame (m).
+            seed: (n,) finite start configuration (clipped into the limits).
+
+        Returns:
+            (n,) the solution, or None when the closed form has none within the limits.
+
+        Raises:
+            InputError: the chain has no closed form (:attr:`analytic` is None), or
+                ``T_world_frame`` is not a finite (4, 4) pose with a rotation.
+        """
+        if self.analytic is None:
+            raise InputError("this frame's chain has no closed-form inverse kinematics")
+        T = np.array(T_world_frame, dtype=float)
+        _check_pose(T)
+        return self.analytic.nearest(T, np.clip(seed, self.lower, self.upper))
 
     def _fk(self, q: np.ndarray) -> np.ndarray:
         """(4, 4) pose of the frame at ``q`` (computed with this solver's data)."""

@@ -65,6 +65,19 @@ def _is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
     return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0
 
 
+def _check_pose(T: np.ndarray, rotation: bool = True) -> None:
+    """Raise InputError unless ``T`` is a finite (4, 4) matrix (with a rotation block).
+
+    Args:
+        T: the target pose.
+        rotation: also require ``T[:3, :3]`` to be a rotation (a full-pose target).
+    """
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise InputError(f"target pose must be a finite (4, 4) matrix, got shape {T.shape}")
+    if rotation and not _is_rotation(T[:3, :3]):
+        raise InputError("target pose rotation is not a rotation matrix")
+
+
 def _unit(vector: np.ndarray, name: str) -> np.ndarray:
     norm = float(np.linalg.norm(vector))
     if not np.isfinite(norm) or norm < 1e-12:
@@ -105,11 +118,8 @@ class PoseTarget:
         direction: np.ndarray | None = None,
     ) -> None:
         T = np.array(T_world_target, dtype=float)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise InputError(f"target pose must be a finite (4, 4) matrix, got shape {T.shape}")
+        _check_pose(T, rotation == "full")
         R = T[:3, :3]
-        if rotation == "full" and not _is_rotation(R):
-            raise InputError("target pose rotation is not a rotation matrix")
         if rotation not in _ROTATIONS:
             raise InputError(f"unknown rotation '{rotation}'; available: " + ", ".join(_ROTATIONS))
         if not position and rotation == "none":
