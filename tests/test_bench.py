@@ -250,3 +250,35 @@ def test_scenario_files_match_thesis_rows(tmp_path: Path) -> None:
         "other": "table47_other.json",
     }
     assert len(skipped) == 3
+
+
+def test_environment_tracking_runs_start_from_each_solvers_previous_solution() -> None:
+    """A scenario whose obstacle has a timeline is a tracking run (Section 4.7.2.1)."""
+    import numpy as np
+
+    from cstr.solver.bench import robot_suites
+    from cstr.solver.robot.hybrid import solve as solve_hybrid
+
+    scenarios = find_robot_scenarios("4.6")[0]
+    scenario = next(s for s in scenarios if s.path.name == "table46_cylinder_collision.json")
+    seen: list[tuple[np.ndarray, np.ndarray, str]] = []
+
+    def recording(cp: Any, seed: int) -> Any:
+        solution = solve_hybrid(cp, seed_value=seed)
+        seen.append((np.array(cp.start), robot_suites._configuration(solution), solution.status))
+        return solution
+
+    result = robot_suites._run_scenario(
+        scenario, {"hybrid": recording}, 4, 0, None, lambda: None, 0.1, tracking=True
+    )
+    assert result["tracking"] is True
+    # warm-up + 4 timed samples, each from the solution of the one before
+    assert len(seen) == 5 and all(status == "solved" for _, _, status in seen)
+    for (_, q_before, _), (start, _, _) in zip(seen[:-1], seen[1:], strict=True):
+        assert np.array_equal(start, q_before)
+    slack = result["solvers"]["hybrid"]["collision_slack_m"]
+    assert len(slack) == 4 and min(slack) >= -1e-6  # the 30 mm clearance holds along the path
+    plain = next(s for s in scenarios if s.path.name == "table46_plane_distance.json")
+    assert robot_suites._run_scenario(
+        plain, {"hybrid": recording}, 1, 0, None, lambda: None, 0.1, tracking=True
+    )["tracking"] is False  # no timeline: random starts

@@ -12,7 +12,13 @@ turns start by start; each is warmed up on starts that are not recorded.
   and the hybrid solver (SLSQP stage). Scenarios with a collision entry are
   also split like the thesis: "obstacle far" samples, whose least distance at
   the solution is more than :data:`ACTIVE_MARGIN` above the entry's ``min``,
-  and "collision active" samples, the others.
+  and "collision active" samples, the others. A scenario whose obstacles
+  have a timeline is a tracking run instead of random starts (the thesis
+  moves the colliding object along a predefined trajectory and re-solves,
+  Section 4.7.2.1, Fig. 4.22): each solver starts from the task's start
+  configuration (moved onto the task first, as the controller settles it)
+  and then from its own previous solution, with the obstacles at sample
+  ``k``'s time, as a controller does tick by tick.
 - ``convergence``: the configuration-space solver (SLSQP) and the hybrid
   solver; convergence is the share of starts whose solution is ``solved``
   (every priority-1 constraint within its tolerance), the runtime the mean
@@ -68,6 +74,29 @@ def _starts(cp: Any, task: Any, n: int, seed: int) -> list[tuple[np.ndarray, dic
     return out
 
 
+def _configuration(solution: Any) -> np.ndarray:
+    """(n,) scene joint vector of a joint-space solution (its robots in scene order)."""
+    return np.concatenate([np.asarray(r.configuration, dtype=float) for r in solution.robots])
+
+
+def _settled_starts(
+    cp: Any, poses: dict, solvers: dict[str, Callable[[Any, int], Any]], seed: int
+) -> dict[str, np.ndarray]:
+    """Every solver's first start of a tracking run: the task's start, moved onto the task.
+
+    One untimed hybrid solve at the first obstacle poses, as the controller
+    settles a start that violates the task; the task's start configuration
+    itself when that solve does not succeed.
+    """
+    from cstr.solver.robot.hybrid import solve as solve_hybrid
+
+    q0 = np.array(cp.start, dtype=float)
+    solution = solve_hybrid(cp.advanced(q0, poses), seed_value=seed)
+    if solution.status == "solved" and solution.robots:
+        q0 = _configuration(solution)
+    return {name: q0.copy() for name in solvers}
+
+
 def _run_scenario(
     scenario: RobotScenario,
     solvers: dict[str, Callable[[Any, int], Any]],
@@ -76,11 +105,14 @@ def _run_scenario(
     max_seconds: float | None,
     tick: Callable[[], None],
     solve_max_time: float | None = None,
+    tracking: bool = False,
 ) -> dict[str, Any]:
     """Time every solver on the scenario's starts; raw per-sample figures.
 
     ``solve_max_time`` (s) replaces the task's ``max-time`` (the time limit of
-    each NLopt run of a solve) when given.
+    each NLopt run of a solve) when given. ``tracking``: when the scenario's
+    obstacles have timelines, every solver starts from the task's start
+    configuration and then from its own previous solution (module docstring).
     """
     task, cp = load_robot_problem(scenario.path)
     if solve_max_time is not None:
@@ -88,13 +120,19 @@ def _run_scenario(
         cp = cp._replace(problem=cp.problem._replace(params=params))
     n = samples + WARMUP
     starts = _starts(cp, task, n, seed)
+    tracking = tracking and any(o.timeline for o in task.obstacles) and cp.start is not None
+    previous = _settled_starts(cp, starts[0][1], solvers, seed) if tracking else {}
     raw: dict[str, Any] = {
         name: {"times_ms": [], "status": [], "collision_slack_m": []} for name in solvers
     }
     for k in sample_starts(len(starts), WARMUP, max_seconds, tick):
-        cpk = cp.advanced(*starts[k])
+        cpk = None if tracking else cp.advanced(*starts[k])
         for name, fn in solvers.items():
+            if tracking:  # advanced() moves the shared terms: once per solver, before its solve
+                cpk = cp.advanced(previous[name], starts[k][1])
             solution, dt = timed(fn, cpk, seed + k)
+            if tracking and solution.robots:
+                previous[name] = _configuration(solution)
             if k < WARMUP:
                 continue
             raw[name]["times_ms"].append(dt * 1e3)
@@ -109,6 +147,7 @@ def _run_scenario(
         "dimensions": dims,
         "levels": levels,
         "collision": collision,
+        "tracking": tracking,
         "solvers": raw,
     }
 
@@ -155,6 +194,7 @@ def _loop(
     max_seconds: float | None,
     tasks_dir: str | Path | None,
     solve_max_time: float | None,
+    tracking: bool = False,
 ) -> tuple[list[tuple[RobotScenario, dict]], list[str]]:
     scenarios, skipped = find_robot_scenarios(table, tasks_dir)
     solvers = _solver_functions(algorithms)
@@ -165,7 +205,14 @@ def _loop(
             (
                 scenario,
                 _run_scenario(
-                    scenario, solvers, samples, seed, max_seconds, progress.step, solve_max_time
+                    scenario,
+                    solvers,
+                    samples,
+                    seed,
+                    max_seconds,
+                    progress.step,
+                    solve_max_time,
+                    tracking,
                 ),
             )
         )
@@ -186,7 +233,7 @@ def run_environment(
     """Run the Table 4.6 suite (arguments as :func:`cstr.solver.bench.exact_suite.run`)."""
     algorithms = {"SLSQP": "slsqp", "COBYLA": "cobyla", "hybrid": None}
     results, skipped = _loop(
-        "4.6", algorithms, samples, seed, on_step, max_seconds, tasks_dir, solve_max_time
+        "4.6", algorithms, samples, seed, on_step, max_seconds, tasks_dir, solve_max_time, True
     )
     rows, raw = [], {}
     for scenario, result in results:
@@ -243,6 +290,10 @@ def run_environment(
         "notes": [
             "Time cells: median (p25-p75) in ms per solve from random start configurations "
             "(uniform within the joint limits); the solvers take turns start by start.",
+            "Scenarios with a moving obstacle (the collision ones) are tracking runs instead, as "
+            "the thesis' (Section 4.7.2.1): sample k puts the obstacle at k/(n-1) of its "
+            "timeline, and each solver starts from its own previous solution (the first from "
+            "the task's start configuration moved onto the task by one untimed hybrid solve).",
             "Ratios: of medians measured in this run (ours), of the thesis' means (thesis).",
             "'rows' counts our constraint rows (geometric + environment); the thesis counts "
             "constraint dimensions. Our hybrid runs SLSQP after the seed; the thesis' hybrid "
