@@ -99,7 +99,8 @@ def _max_seconds(values: tuple[str, ...], suites: Any) -> float | dict[str, floa
     type=click.IntRange(min=1),
     default=1,
     show_default=True,
-    help="Run the suites side by side in this many processes (they then share the cores).",
+    help="Run the suites side by side in this many processes, the joint-space suites split "
+    "by scenario (their timings then share the cores).",
 )
 @click.option(
     "--tasks",

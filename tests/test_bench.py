@@ -169,7 +169,8 @@ def test_parallel_suites_match_serial_and_state_the_limits(
     )
     # same suites in the asked order, same rows and (seeded) convergence outcomes
     assert [r["suite"] for r in parallel] == names
-    assert rows(parallel) == rows(serial)
+    assert rows(parallel) == rows(serial)  # convergence ran in 2 parts, merged
+    assert parallel[0]["skipped"] == serial[0]["skipped"]
     assert meta["jobs"] == 2 and meta["solve_max_time"] == 0.5
     assert set(meta["seconds"]) == set(names)
     md = (tmp_path / "parallel" / "report.md").read_text()

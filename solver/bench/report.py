@@ -102,7 +102,10 @@ def write_markdown(
             "(the tasks' own max-time otherwise)"
         )
     if meta.get("jobs", 1) > 1:
-        out.append(f"- Suites ran in {meta['jobs']} processes side by side")
+        out.append(
+            f"- Suites ran in {meta['jobs']} processes side by side (the environment and "
+            "convergence suites split by scenario)"
+        )
     limit = meta.get("max_seconds")
     if isinstance(limit, dict) and limit:
         out.append(

@@ -36,7 +36,7 @@ import numpy as np
 from cstr.solver.bench.scenarios import RobotScenario, find_robot_scenarios, load_robot_problem
 from cstr.solver.bench.stats import Progress, Step, ratio, sample_starts, summarize, timed
 
-__all__ = ["ACTIVE_MARGIN", "WARMUP", "run_environment", "run_convergence"]
+__all__ = ["ACTIVE_MARGIN", "WARMUP", "run_environment", "run_convergence", "merge"]
 
 ACTIVE_MARGIN = 1e-3
 """m: a collision constraint is active at a solution whose least distance is within this of min."""
@@ -195,8 +195,13 @@ def _loop(
     tasks_dir: str | Path | None,
     solve_max_time: float | None,
     tracking: bool = False,
+    part: tuple[int, int] | None = None,
 ) -> tuple[list[tuple[RobotScenario, dict]], list[str]]:
+    """Measure the scenarios of ``table`` (or of one ``part`` of them); results, skip lines."""
     scenarios, skipped = find_robot_scenarios(table, tasks_dir)
+    if part is not None:  # scenarios i, i + n, ...; part 0 carries the skip lines
+        index, count = part
+        scenarios, skipped = scenarios[index::count], skipped if index == 0 else []
     solvers = _solver_functions(algorithms)
     progress = Progress(max(len(scenarios) * samples, 1), on_step)
     results = []
@@ -229,12 +234,34 @@ def run_environment(
     max_seconds: float | None = None,
     tasks_dir: str | Path | None = None,
     solve_max_time: float | None = None,
+    part: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
-    """Run the Table 4.6 suite (arguments as :func:`cstr.solver.bench.exact_suite.run`)."""
+    """Run the Table 4.6 suite (arguments as :func:`cstr.solver.bench.exact_suite.run`).
+
+    ``part=(i, n)`` measures scenarios ``i, i + n, ...`` only; :func:`merge`
+    joins the parts' reports into the whole table.
+    """
     algorithms = {"SLSQP": "slsqp", "COBYLA": "cobyla", "hybrid": None}
     results, skipped = _loop(
-        "4.6", algorithms, samples, seed, on_step, max_seconds, tasks_dir, solve_max_time, True
+        "4.6",
+        algorithms,
+        samples,
+        seed,
+        on_step,
+        max_seconds,
+        tasks_dir,
+        solve_max_time,
+        True,
+        part,
     )
+    return _environment_report(results, skipped, samples)
+
+
+def _environment_report(
+    results: list[tuple[RobotScenario, dict]], skipped: list[str], samples: int
+) -> dict[str, Any]:
+    """The Table 4.6 report of measured scenarios."""
+    algorithms = ("SLSQP", "COBYLA", "hybrid")
     rows, raw = [], {}
     for scenario, result in results:
         r, s = scenario.row, result["solvers"]
@@ -315,12 +342,28 @@ def run_convergence(
     max_seconds: float | None = None,
     tasks_dir: str | Path | None = None,
     solve_max_time: float | None = None,
+    part: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
-    """Run the Table 4.7 suite (arguments as :func:`cstr.solver.bench.exact_suite.run`)."""
+    """Run the Table 4.7 suite (arguments as :func:`run_environment`)."""
     algorithms = {"iterative": "slsqp", "hybrid": None}
     results, skipped = _loop(
-        "4.7", algorithms, samples, seed, on_step, max_seconds, tasks_dir, solve_max_time
+        "4.7",
+        algorithms,
+        samples,
+        seed,
+        on_step,
+        max_seconds,
+        tasks_dir,
+        solve_max_time,
+        part=part,
     )
+    return _convergence_report(results, skipped, samples)
+
+
+def _convergence_report(
+    results: list[tuple[RobotScenario, dict]], skipped: list[str], samples: int
+) -> dict[str, Any]:
+    """The Table 4.7 report of measured scenarios."""
     rows, raw = [], {}
     for scenario, result in results:
         r = scenario.row
@@ -369,3 +412,17 @@ def run_convergence(
         ],
         "raw": raw,
     }
+
+
+def merge(reports: list[dict[str, Any]], tasks_dir: str | Path | None = None) -> dict[str, Any]:
+    """One suite report from the reports of its parts (``part=(i, n)``, ``i = 0 .. n - 1``).
+
+    The scenarios come back in the table's order; the skip lines are part 0's.
+    """
+    table = reports[0]["table"].removeprefix("Table ")
+    raw = {label: result for report in reports for label, result in report["raw"].items()}
+    scenarios, _ = find_robot_scenarios(table, tasks_dir)
+    results = [(s, raw[s.label]) for s in scenarios if s.label in raw]
+    skipped = [line for report in reports for line in report["skipped"]]
+    tabulate = _environment_report if table == "4.6" else _convergence_report
+    return tabulate(results, skipped, reports[0]["samples"])

@@ -37,6 +37,15 @@ class Suite(NamedTuple):
         """Whether the suite's solves are joint-space ones (``solve_max_time`` applies)."""
         return self.function in ("run_environment", "run_convergence")
 
+    @property
+    def divisible(self) -> bool:
+        """Whether parts of the suite's scenarios can run in separate processes.
+
+        Its run function then takes ``part=(i, n)`` and its module has
+        ``merge(reports, tasks_dir)``.
+        """
+        return self.joint_space
+
 
 SUITES: dict[str, Suite] = {
     "exact": Suite("cstr.solver.bench.exact_suite", "run", "Table 4.5", 200),
@@ -83,7 +92,8 @@ def run_bench(
             suites (environment, convergence), replacing the tasks' ``max-time``;
             None: the tasks' own.
         jobs: suites run side by side in this many worker processes (1: in
-            this process, one after the other). Timings then share the cores.
+            this process, one after the other); the joint-space suites are
+            split by scenario into ``jobs`` parts. Timings then share the cores.
 
     Returns:
         ``(reports, meta)`` as written to ``report.json``.
@@ -125,9 +135,9 @@ def run_bench(
         )
         for name in names
     ]
-    if jobs > 1 and len(plans) > 1:
-        outcomes = _run_parallel(plans, jobs, progress, done)
-        meta["jobs"] = min(jobs, len(plans))
+    if jobs > 1:
+        outcomes = _run_split(plans, jobs, progress, done)
+        meta["jobs"] = jobs
     else:
         outcomes = [_run_plan(plan, progress, done) for plan in plans]
     reports = []
@@ -161,6 +171,7 @@ class _Plan(NamedTuple):
     max_seconds: float | None
     tasks_dir: str | Path | None
     solve_max_time: float | None
+    part: tuple[int, int] | None = None  # (i, n): scenarios i, i + n, ... of the suite
 
 
 def _run_plan(
@@ -179,6 +190,8 @@ def _run_plan(
     options: dict[str, Any] = {}
     if suite.joint_space and plan.solve_max_time is not None:
         options["solve_max_time"] = plan.solve_max_time
+    if plan.part is not None:
+        options["part"] = plan.part
     report = suite.load()(
         plan.samples,
         plan.seed,
@@ -194,11 +207,57 @@ def _run_plan(
 
 def _worker(plan: _Plan, queue: Any) -> tuple[dict[str, Any], float]:
     """A worker process's suite run; progress goes through ``queue``."""
+    part = plan.part[0] if plan.part is not None else 0
 
     def forward(name: str, k: int, total: int) -> None:
-        queue.put((name, k, total))
+        queue.put((name, part, k, total))
 
     return _run_plan(plan, forward)
+
+
+Outcome = tuple[dict[str, Any], float] | BaseException
+
+
+def _run_split(
+    plans: list[_Plan],
+    jobs: int,
+    progress: Progress | None,
+    done: Callable[[dict[str, Any]], None] | None,
+) -> list[Outcome]:
+    """Run the plans in ``jobs`` processes, divisible suites in ``jobs`` parts; joined.
+
+    A suite run in parts gets the merged report of its parts and the longest
+    part's wall time; when a part raises, the suite's outcome is that error.
+    """
+    parts: list[_Plan] = []
+    owner: list[int] = []
+    for i, plan in enumerate(plans):
+        pieces = jobs if SUITES[plan.name].divisible else 1
+        for k in range(pieces):
+            parts.append(plan._replace(part=(k, pieces)) if pieces > 1 else plan)
+            owner.append(i)
+
+    def finished(report: dict[str, Any]) -> None:  # a part's report waits for the others
+        if done and not SUITES[report["suite"]].divisible:
+            done(report)
+
+    outcomes = _run_parallel(parts, jobs, progress, finished)
+    joined: list[Outcome] = []
+    for i, plan in enumerate(plans):
+        mine = [o for o, j in zip(outcomes, owner, strict=True) if j == i]
+        errors = [o for o in mine if isinstance(o, BaseException)]
+        if errors:
+            joined.append(errors[0])
+            continue
+        if len(mine) == 1:
+            joined.append(mine[0])
+        else:
+            module = importlib.import_module(SUITES[plan.name].module)
+            report = module.merge([o[0] for o in mine], plan.tasks_dir)
+            joined.append((report, max(o[1] for o in mine)))
+        if done and SUITES[plan.name].divisible:
+            done(joined[-1][0])
+    return joined
 
 
 def _run_parallel(
@@ -221,8 +280,12 @@ def _run_parallel(
     context = multiprocessing.get_context("spawn")
     manager = context.Manager()
     channel = manager.Queue()
-    order = sorted(range(len(plans)), key=lambda i: -_COST.get(plans[i].name, 1.0))
+    order = sorted(
+        range(len(plans)),
+        key=lambda i: -_COST.get(plans[i].name, 1.0) / (plans[i].part or (0, 1))[1],
+    )
     results: dict[int, tuple[dict[str, Any], float] | BaseException] = {}
+    counts: dict[str, dict[int, tuple[int, int]]] = {}  # suite -> part -> (done, total)
     try:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
             futures = {pool.submit(_worker, plans[i], channel): i for i in order}
@@ -231,11 +294,13 @@ def _run_parallel(
                 finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
                 while True:
                     try:
-                        name, k, total = channel.get_nowait()
+                        name, part, k, total = channel.get_nowait()
                     except queues.Empty:
                         break
-                    if progress:
-                        progress(name, k, total)
+                    counts.setdefault(name, {})[part] = (k, total)
+                    if progress:  # a suite in parts: the sum of its parts
+                        mine = counts[name].values()
+                        progress(name, sum(d for d, _ in mine), sum(t for _, t in mine))
                 for future in finished:
                     error = future.exception()
                     if error is not None:  # the others go on; run_bench raises after the report
