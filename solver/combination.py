@@ -70,6 +70,7 @@ __all__ = [
     "combine_rotations",
     "combine_translations",
     "combine_slabs",
+    "combine_affine",
     "TRANSLATION_RULES",
 ]
 
@@ -136,19 +137,25 @@ def combine_rotations(
         The manifold and the indices (into ``parts``) of redundant parts.
     """
     redundant: set[int] = set()
-
-    def rank(i: int) -> int:
-        _, _, lo, hi = parts[i].item
-        if hi - lo > ANGLE_TOL:
-            return 2
-        return 0 if _is_parallel(lo) else 1
-
+    order: Sequence[int] = range(len(parts))
+    if len(parts) > 1:  # equalities first: parallel pairs (0), angles (1), then bands (2)
+        ranks = [
+            2
+            if hi - lo > ANGLE_TOL
+            else 0
+            if abs(lo) <= ANGLE_TOL or abs(lo - np.pi) <= ANGLE_TOL
+            else 1
+            for _, _, lo, hi in (p.item for p in parts)
+        ]
+        order = sorted(order, key=ranks.__getitem__)
     state: _RotState | None = None
-    for i in sorted(range(len(parts)), key=rank):
-        w_arr, b_arr, lo, hi = parts[i].item
-        w, b = v3.vec(w_arr), v3.vec(b_arr)
+    for i in order:
+        (w, b, lo, hi), name = parts[i]
+        if type(w) is not tuple:
+            w = v3.vec(w)
+        if type(b) is not tuple:
+            b = v3.vec(b)
         lo, hi = float(lo), float(hi)
-        name = parts[i].source
         if hi - lo > ANGLE_TOL:
             if lo <= 0.0 and hi >= np.pi:
                 redundant.add(i)  # every angle is allowed
@@ -347,8 +354,12 @@ def _add_rotation(
     first = state.sources[0]
     grown = state.sources + (name,)
     if _is(m, (FixedRotation, DiscreteRotations)):
-        cands = [m.R] if type(m) is FixedRotation else list(m.rotations)
-        ok = [abs(v3.angle(w, v3.matvec(R.tolist(), b)) - theta) <= _SAME_ANGLE for R in cands]
+        if type(m) is FixedRotation:
+            cands = [m.R]
+            ok = [abs(v3.angle(w, v3.matvec(m.rows, b)) - theta) <= _SAME_ANGLE]
+        else:
+            cands = list(m.rotations)
+            ok = [abs(v3.angle(w, v3.matvec(R.tolist(), b)) - theta) <= _SAME_ANGLE for R in cands]
         if all(ok):
             return state, True
         if not any(ok):
@@ -853,6 +864,39 @@ def combine_slabs(
     """
     redundant: set[int] = set()
     return _with_slabs(AffineAccumulator(), slabs, parts, redundant, []), redundant
+
+
+def combine_affine(
+    rows: Sequence[list[tuple[v3.Vec, float]]],
+    parts: Sequence[Tagged],
+    shape_name: Callable[[object], str] = lambda item: item.name,
+) -> tuple[TranslationManifold, set[int]]:
+    """:func:`combine_translations` of affine parts (points, lines, planes) given as equations.
+
+    Args:
+        rows: each part's equations ``(n, v)`` (``n . x = v``, orthonormal ``n`` within a
+            part, as :func:`~cstr.solver.affine.affine_rows`), in part order.
+        parts: the parts (``Tagged(item, constraint name)``), for their names.
+        shape_name: the manifold's name of a part's ``item``, for a message.
+
+    Returns:
+        The same intersection and redundant parts as ``combine_translations`` of the
+        manifolds, without building them (the exact solver's cold path).
+    """
+    redundant: set[int] = set()
+    acc = AffineAccumulator()
+    for i, eqs in enumerate(rows):
+        part = parts[i]
+        status, other = acc.add(eqs, part.source)
+        if status == "contradicts":
+            raise InconsistentConstraints(
+                other,
+                part.source,
+                f"their positions do not meet ({shape_name(part.item)} misses the others)",
+            )
+        if status == "redundant":
+            redundant.add(i)
+    return _affine_result(acc), redundant
 
 
 def combine_translations(parts: Sequence[Tagged]) -> tuple[TranslationManifold, set[int]]:

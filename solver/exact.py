@@ -39,6 +39,7 @@ import numpy as np
 from cstr.solver.affine import AffineAccumulator
 from cstr.solver.combination import (
     Tagged,
+    combine_affine,
     combine_rotations,
     combine_slabs,
     combine_translations,
@@ -58,8 +59,8 @@ from cstr.solver.geometry.tolerances import ANGLE_TOL, LENGTH_TOL
 from cstr.solver.manifolds.bounded import Polytope, ThickCylinder
 from cstr.solver.manifolds.mixed import CylinderBandFamily
 from cstr.solver.manifolds.pose import PoseManifold
-from cstr.solver.manifolds.rotation import FixedRotation, RotationManifold
-from cstr.solver.manifolds.translation import R3, TranslationManifold
+from cstr.solver.manifolds.rotation import SO3, FixedRotation, OneParallel, RotationManifold
+from cstr.solver.manifolds.translation import R3, Line, Plane, Point, TranslationManifold
 from cstr.solver.problem import ConstraintSpec, Problem
 from cstr.solver.solution import (
     ConstraintReport,
@@ -290,7 +291,11 @@ def _compile(
     if invariant or isinstance(rotation, FixedRotation):
         invariant = True
         R_any = rotation.project(_EYE3)
-        if _all_slabs(terms):
+        affine = _affine_rows(terms)
+        if affine is not None:
+            rows = _shifted_rows(R_any, affine, r_minus_q)
+            translation, trans_redundant = combine_affine(rows, terms, _shape_name)
+        elif _all_slabs(terms):
             slabs = _shifted_slabs(R_any, terms, r_minus_q)
             translation, trans_redundant = combine_slabs(slabs, terms)
         else:
@@ -317,6 +322,57 @@ def _compile(
 
 
 _IDENTITY_ROWS = np.eye(4).tolist()
+
+
+_UNIT_ROWS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def _affine_rows(terms: Sequence[Tagged]) -> list[list[tuple[v3.Vec, float]]] | None:
+    """Each term's equations ``(n, v)`` if every term is a fixed-side point, line or plane.
+
+    The rows of :func:`~cstr.solver.affine.affine_rows` for the term's shape (world
+    frame, before the shift by ``R (r - q)``); None if any term is something else.
+    """
+    out = []
+    for tagged in terms:
+        term: _TransTerm = tagged.item
+        part = term.part
+        if term.reversed or part.shape_of is not None:
+            return None
+        shape = part.shape
+        kind = type(shape)
+        if kind is Plane:
+            out.append([(shape._n, shape._d)])
+        elif kind is Line:
+            p0, p1, p2 = shape._p
+            out.append(
+                [(m, m[0] * p0 + m[1] * p1 + m[2] * p2) for m in v3.perpendicular_basis(shape._a)]
+            )
+        elif kind is Point:
+            out.append(list(zip(_UNIT_ROWS, shape._p, strict=True)))
+        else:
+            return None
+    return out or None
+
+
+def _shifted_rows(
+    R: np.ndarray,
+    rows: Sequence[list[tuple[v3.Vec, float]]],
+    r_minus_q: Sequence[v3.Vec],
+) -> list[list[tuple[v3.Vec, float]]]:
+    """The rows of :func:`_affine_rows` for the shapes shifted by ``R (r - q)`` (floats)."""
+    (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R.tolist()
+    out = []
+    for eqs, (dx, dy, dz) in zip(rows, r_minus_q, strict=True):
+        w0 = r0 * dx + r1 * dy + r2 * dz
+        w1 = r3 * dx + r4 * dy + r5 * dz
+        w2 = r6 * dx + r7 * dy + r8 * dz
+        out.append([(n, v + n[0] * w0 + n[1] * w1 + n[2] * w2) for n, v in eqs])
+    return out
+
+
+def _shape_name(term: _TransTerm) -> str:
+    return term.part.shape.name
 
 
 def _all_slabs(terms: Sequence[Tagged]) -> bool:
@@ -518,12 +574,13 @@ def object_manifold(
         InconsistentConstraints, UnsupportedCombination.
     """
     k = compiled if compiled is not None else _compile(object_id, specs, poses)
-    R_ref = k.rotation.project(T_init[:3, :3])
+    T_rows = None
     if k.invariant:
         translation, trans_redundant = k.translation, k.trans_redundant
-        manifold = PoseManifold(k.rotation, k.translation_at, k.anchor, R_ref, True, translation)
-        # one pose: the anchor in floats (project_point), T_solved built once
-        (r0, r1, r2, t0), (r3, r4, r5, t1), (r6, r7, r8, t2), _ = T_init.tolist()
+        # one pose: rotation and anchor in floats (project_point), T_solved built once
+        init = T_init.tolist()
+        (r0, r1, r2, t0), (r3, r4, r5, t1), (r6, r7, r8, t2), _ = init
+        row0, row1, row2 = _project_rows(k.rotation, T_init, init)
         ax, ay, az = k.anchor_floats
         u = translation.project_point(
             (
@@ -532,16 +589,18 @@ def object_manifold(
                 r6 * ax + r7 * ay + r8 * az + t2,
             )
         )
-        row0, row1, row2 = R_ref.tolist()
-        T_solved = np.array(
-            [
-                row0 + [u[0] - (row0[0] * ax + row0[1] * ay + row0[2] * az)],
-                row1 + [u[1] - (row1[0] * ax + row1[1] * ay + row1[2] * az)],
-                row2 + [u[2] - (row2[0] * ax + row2[1] * ay + row2[2] * az)],
-                [0.0, 0.0, 0.0, 1.0],
-            ]
+        T_rows = [
+            row0 + [u[0] - (row0[0] * ax + row0[1] * ay + row0[2] * az)],
+            row1 + [u[1] - (row1[0] * ax + row1[1] * ay + row1[2] * az)],
+            row2 + [u[2] - (row2[0] * ax + row2[1] * ay + row2[2] * az)],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+        T_solved = np.array(T_rows)
+        manifold = PoseManifold(
+            k.rotation, k.translation_at, k.anchor, T_solved[:3, :3], True, translation
         )
     else:
+        R_ref = k.rotation.project(T_init[:3, :3])
         batch = None if k.family is None else k.family.project
         probe = PoseManifold(
             k.rotation, k.translation_at, k.anchor, R_ref, False, R3(), anchors_at=batch
@@ -569,9 +628,29 @@ def object_manifold(
         k.indices, k.rot_owner, k.rot_redundant, k.term_owner, trans_redundant
     )
     residuals = _residuals(
-        T_solved, k.rot_parts, k.rot_owner, k.terms, k.term_owner, k.term_points
+        T_solved, k.rot_parts, k.rot_owner, k.terms, k.term_owner, k.term_points, T_rows
     )
     return ObjectManifold(object_id, manifold, redundant, T_solved, residuals)
+
+
+def _project_rows(
+    rotation: RotationManifold, T: np.ndarray, T_rows: list[list[float]]
+) -> list[list[float]]:
+    """``rotation.project(T[:3, :3])`` as nested lists (3 x 3); ``T_rows`` is ``T.tolist()``.
+
+    The common manifolds project one rotation in floats already; their result is
+    taken before it becomes an array (the same numbers).
+    """
+    kind = type(rotation)
+    if kind is FixedRotation:
+        return [row[:] for row in rotation.rows]
+    if kind is SO3:
+        return [row[:3] for row in T_rows[:3]]
+    if kind is OneParallel:
+        R_list = [row[:3] for row in T_rows[:3]]
+        a = v3.matvec(R_list, rotation._b)
+        return v3.matmul(v3.minimal_rotation(a, rotation._w), R_list)
+    return rotation.project(T[:3, :3]).tolist()
 
 
 _CACHE: OrderedDict[tuple, tuple[_Compiled, tuple]] = OrderedDict()
@@ -612,14 +691,18 @@ def _residuals(
     terms: Sequence[Tagged],
     term_owner: Sequence[int],
     term_points: Sequence[v3.Vec] | None = None,
+    T_rows: list[list[float]] | None = None,
 ) -> dict[int, float]:
     """Each constraint's violation at pose ``T``: the largest over its parts.
 
     The same quantities as :func:`cstr.solver.constraints.residual`, evaluated on
     the parts already separated for this object instead of separating again.
-    ``term_points`` are the terms' points ``q`` as floats, if already converted.
+    ``term_points`` are the terms' points ``q`` as floats, if already converted, and
+    ``T_rows`` is ``T.tolist()`` if already at hand.
     """
-    (r0, r1, r2, t0), (r3, r4, r5, t1), (r6, r7, r8, t2), _ = T.tolist()
+    (r0, r1, r2, t0), (r3, r4, r5, t1), (r6, r7, r8, t2), _ = (
+        T.tolist() if T_rows is None else T_rows
+    )
     if term_points is None:
         term_points = [v3.vec(tagged.item.part.q) for tagged in terms]
     out: dict[int, float] = {}
@@ -641,13 +724,18 @@ def _residuals(
             err = float(shape.mapped(T[:3, :3], T[:3, 3]).distance(part.q))
         else:
             x, y, z = q
-            err = shape.distance_point(
-                (
-                    r0 * x + r1 * y + r2 * z + t0,
-                    r3 * x + r4 * y + r5 * z + t1,
-                    r6 * x + r7 * y + r8 * z + t2,
-                )
+            u = (
+                r0 * x + r1 * y + r2 * z + t0,
+                r3 * x + r4 * y + r5 * z + t1,
+                r6 * x + r7 * y + r8 * z + t2,
             )
+            if type(shape) is Polytope and not shape._E and len(shape._N) == 1:
+                # one slab (a distance band): how far n . u lies outside [lo, hi]
+                (n0, n1, n2), lo, hi = shape._N[0], shape._lo[0], shape._hi[0]
+                v = n0 * u[0] + n1 * u[1] + n2 * u[2]
+                err = lo - v if v < lo else v - hi if v > hi else 0.0
+            else:
+                err = shape.distance_point(u)
         prev = out.get(idx)
         out[idx] = err if prev is None or err > prev else prev
     return out

@@ -210,6 +210,7 @@ class FixedRotation(RotationManifold):
     def __init__(self, R: np.ndarray, name: str = "TwoParallel") -> None:
         self.R = _mat(R)
         self.name = name
+        self.rows: list[list[float]] = self.R.tolist()  # the member as nested lists (3 x 3)
 
     def tangent(self, R: np.ndarray) -> np.ndarray:
         """No axis."""
