@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cstr.solver.affine import AffineAccumulator
+from cstr.solver.affine import AffineAccumulator, affine_rows
 from cstr.solver.combination import (
     Tagged,
     combine_affine,
@@ -48,6 +48,7 @@ from cstr.solver.constraints import (
     DECOMPOSITIONS,
     AffineSet,
     TranslationPart,
+    axis_coincident,
     decompose,
     offset_plane,
     plane_plane_coincident,
@@ -220,9 +221,17 @@ def _compile(
         if rows is None:
             rows = pose_rows[other] = poses[other].tolist()
         rule = DECOMPOSITIONS.get((spec.geometries, spec.type))
-        if rule is plane_plane_coincident and not is_reversed:
-            _plane_pair(spec, rows, rot_parts, rot_owner, terms, term_owner, anchor_rows, q_floats)
-            continue
+        if not is_reversed:
+            if rule is plane_plane_coincident:
+                _plane_pair(
+                    spec, rows, rot_parts, rot_owner, terms, term_owner, anchor_rows, q_floats
+                )
+                continue
+            if rule is axis_coincident or rule in _POINT_ON_FLAT:
+                _float_part(
+                    spec, rule, rows, rot_parts, rot_owner, terms, term_owner, anchor_rows, q_floats
+                )
+                continue
         theta_of = getattr(rule, "theta_of", None)
         if theta_of is not None:  # directions only: one rotation part, moved in floats
             lo, hi = theta_of(spec)
@@ -468,6 +477,82 @@ def _plane_pair(
     terms.append(Tagged(_TransTerm(part, False, True), spec.name))
     term_owner.append(spec.index)
     anchor_rows.append([((n0, n1, n2), n0 * q0 + n1 * q1 + n2 * q2)])
+    q_floats.append((q0, q1, q2))
+
+
+_POINT_ON_FLAT = frozenset(
+    DECOMPOSITIONS[key]
+    for key in (
+        ("line_point", "coincident"),
+        ("plane_point", "coincident"),
+        ("plane_point", "distance"),
+    )
+)
+"""Point-on rules whose shape (a line, or an offset plane or slab) :func:`_float_part` builds."""
+
+
+def _point_axis(f: Feature, T_rows: list[list[float]]) -> tuple[v3.Vec, v3.Vec]:
+    """``f``'s point and axis moved by ``T`` (4 x 4 nested lists) as floats, as :func:`_moved`."""
+    x, y, z = f.point.tolist()
+    a0, a1, a2 = f.axis.tolist()
+    if T_rows == _IDENTITY_ROWS:
+        return (x, y, z), (a0, a1, a2)
+    (r0, r1, r2, t0), (r3, r4, r5, t1), (r6, r7, r8, t2), _ = T_rows
+    return (
+        r0 * x + r1 * y + r2 * z + t0,
+        r3 * x + r4 * y + r5 * z + t1,
+        r6 * x + r7 * y + r8 * z + t2,
+    ), (
+        r0 * a0 + r1 * a1 + r2 * a2,
+        r3 * a0 + r4 * a1 + r5 * a2,
+        r6 * a0 + r7 * a1 + r8 * a2,
+    )
+
+
+def _float_part(
+    spec: ConstraintSpec,
+    rule: object,
+    T_rows: list[list[float]],
+    rot_parts: list[Tagged],
+    rot_owner: list[int],
+    terms: list[Tagged],
+    term_owner: list[int],
+    anchor_rows: list[list[tuple[v3.Vec, float]]],
+    q_floats: list[v3.Vec],
+) -> None:
+    """An axis-coincident or point-on-line/plane constraint separated in floats.
+
+    The parts of ``decompose`` (:func:`cstr.solver.constraints.axis_coincident`, the
+    ``point_on`` rules of ``line_point coincident`` and ``plane_point
+    coincident/distance``) with the fixed feature moved by ``T_rows`` (as
+    :func:`_moved`), appended to ``_compile``'s lists as :func:`_plane_pair` does.
+    """
+    f, c = spec.fixed, spec.constrained
+    point, axis = _point_axis(f, T_rows)
+    q = c.point.tolist()
+    q0, q1, q2 = q
+    if rule is axis_coincident:  # axes the same (or opposite with flip), c's point on f's axis
+        b = c.axis.tolist()
+        theta = math.pi if spec.flip else 0.0
+        rot_parts.append(Tagged((axis, (b[0], b[1], b[2]), theta, theta), spec.name))
+        rot_owner.append(spec.index)
+        shape: TranslationManifold = Line(point, axis)
+        slide = AffineSet("line", c.point, c.axis)
+        core = AffineSet("line", point, axis)  # type: ignore[arg-type]  (floats: rows() takes them)
+        anchor_rows.append(affine_rows("line", (q0, q1, q2), (b[0], b[1], b[2])))
+    else:  # c's point on f's line, or on f's plane moved by the distance (or between bounds)
+        if spec.geometries == "line_point":
+            shape = Line(point, axis)
+            core = AffineSet("line", point, axis)  # type: ignore[arg-type]
+        else:
+            shape = offset_plane(point, axis, spec)
+            core = AffineSet("plane", point, axis)  # type: ignore[arg-type]
+        slide = AffineSet("point", c.point)
+        anchor_rows.append([((1.0, 0.0, 0.0), q0), ((0.0, 1.0, 0.0), q1), ((0.0, 0.0, 1.0), q2)])
+    terms.append(
+        Tagged(_TransTerm(TranslationPart(shape, c.point, slide, core), False, True), spec.name)
+    )
+    term_owner.append(spec.index)
     q_floats.append((q0, q1, q2))
 
 
@@ -786,7 +871,9 @@ def solve(problem: Problem, *, reuse: bool = True) -> Solution:
 
     With ``reuse`` (default) an object's separated and combined constraints
     are kept and reused while its constraints and the poses they refer to are
-    unchanged, so re-solving from other initial poses only projects.
+    unchanged, so re-solving from other initial poses only projects. An object
+    placed on another that keeps free DoF (whose solved pose follows its
+    initial pose) is combined afresh without being kept.
 
     Returns a solved :class:`Solution`; contradictions and unsupported sets
     raise :class:`~cstr.solver.errors.NoSolution` subclasses naming the
@@ -795,12 +882,23 @@ def solve(problem: Problem, *, reuse: bool = True) -> Solution:
     start = time.perf_counter()
     poses = {problem.fixed_id: problem.objects[problem.fixed_id].T_world_object}
     manifolds: dict[int, ObjectManifold] = {}
+    moving: set[int] = set()  # objects whose solved pose follows their initial pose
     for obj_id, specs in solve_order(problem):
         T0 = problem.objects[obj_id].T_world_object
-        compiled = _compiled_for(obj_id, specs, poses) if reuse else None
+        compiled = None
+        if reuse:
+            others = {s.fixed_object for s in specs} | {s.constrained_object for s in specs}
+            # an object placed on one that keeps free DoF sees it elsewhere on the next
+            # solve: its combined constraints would never be reused, so none are kept
+            if moving.isdisjoint(others):
+                compiled = _compiled_for(obj_id, specs, poses)
+            else:
+                moving.add(obj_id)
         om = object_manifold(obj_id, specs, poses, T0, compiled)
         manifolds[obj_id] = om
         poses[obj_id] = om.T_solved
+        if reuse and om.manifold.dof > 0:
+            moving.add(obj_id)
     solve_ms = (time.perf_counter() - start) * 1e3
     return _solution(problem, poses, manifolds, solve_ms)
 
