@@ -19,10 +19,11 @@ Jacobian of the body carrying x at the witness point p (obstacles are fixed).
 
 Speed: a full query is one ``pin.computeDistances`` call (forward kinematics,
 placements, every pair in C++) and a read-back of one witness point and the
-normal per pair. With ``cutoff``, pairs whose bounding spheres are farther apart
-are skipped and only pairs within the cutoff are read back; that pays off when
-most pairs are far (cluttered scenes), not for a robot next to one box
-(benchmarks/test_bench_collision.py).
+normal per pair. The read-back costs more than coal's distances on the convex
+shapes (a few microseconds for twenty pairs near the previous configuration,
+where GJK starts from its cached guess), so with ``cutoff`` every pair is
+still computed but only the pairs within the cutoff are read back; the
+others are inactive rows with a zero gradient.
 """
 
 from __future__ import annotations
@@ -40,7 +41,6 @@ import pinocchio as pin
 from cstr.solver.errors import InputError, UnknownFrame
 from cstr.solver.robot.shapes import (
     Obstacle,
-    bounding_radius,
     bvh_hull,
     convex_from_hull,
     mesh_hull,
@@ -219,7 +219,6 @@ class RobotCollision:
             return False  # a robot geometry of that name, not an obstacle
         placement = _se3(T_world_obstacle, f"obstacle '{name}'")
         gm.geometryObjects[index].placement = placement
-        self._centre[index] = placement.translation
         return True
 
     def attach(
@@ -274,7 +273,7 @@ class RobotCollision:
         return lj not in self._ignore[i] and li not in self._ignore[j]
 
     def _build(self) -> None:
-        """Pairs, geometry data, cached result handles and bounding spheres."""
+        """Pairs, geometry data and cached result handles."""
         gm, model = self._gm, self._model
         gm.removeAllCollisionPairs()
         robot = [i for i, moving in enumerate(self._moving) if moving]
@@ -292,7 +291,6 @@ class RobotCollision:
             request.epa_tolerance = GJK_TOLERANCE
         # handles into the geometry data's storage, updated in place by each query
         self._results = [self._gd.distanceResults[k] for k in range(len(pairs))]
-        self._placements = [(i, self._gd.oMg[i]) for i in robot]
         names = [go.name for go in gm.geometryObjects]
         self._pairs = tuple((names[i], names[j]) for i, j in pairs)
         self._first = np.array([i for i, _ in pairs], dtype=np.int64)
@@ -300,11 +298,7 @@ class RobotCollision:
         joints = np.array([go.parentJoint for go in gm.geometryObjects], dtype=np.int64)
         self._joint_a = joints[self._first]
         self._joint_b = joints[self._second]
-        self._radius = np.array([bounding_radius(go.geometry) for go in gm.geometryObjects])
         self._robot = robot
-        self._centre = np.array([go.placement.translation for go in gm.geometryObjects])
-        self._centre = self._centre.reshape(-1, 3)
-        self._all_active = True
         # support[j, k]: velocity k moves the body of joint j
         support = np.zeros((model.njoints, model.nv), dtype=bool)
         for j in range(1, model.njoints):
@@ -313,8 +307,6 @@ class RobotCollision:
                     start = model.idx_vs[s]
                     support[j, start : start + model.nvs[s]] = True
         self._sign = support[self._joint_a].astype(float) - support[self._joint_b]
-        self._radius_sum = self._radius[self._first] + self._radius[self._second]
-        self._mask = np.zeros((gm.ngeoms, gm.ngeoms), dtype=bool)
 
     @property
     def pairs(self) -> tuple[tuple[str, str], ...]:
@@ -356,15 +348,6 @@ class RobotCollision:
         np.negative(normal, out=normal)
         return distance, point_a, point_a - distance[:, None] * normal, normal
 
-    def _bounds(self, rows: np.ndarray) -> np.ndarray:
-        """Bounding-sphere lower bounds of the distances of ``rows`` (placements updated)."""
-        centre = self._centre
-        for i, placement in self._placements:
-            centre[i] = placement.translation
-        a, b = self._first[rows], self._second[rows]
-        gap = centre[a] - centre[b]
-        return np.sqrt(np.einsum("ij,ij->i", gap, gap)) - self._radius_sum[rows]
-
     def distances(
         self, q: np.ndarray, cutoff: float | None = None, pairs: np.ndarray | None = None
     ) -> Distances:
@@ -372,12 +355,12 @@ class RobotCollision:
 
         Args:
             q: (nq,) joint positions.
-            cutoff: if given, only pairs closer than ``cutoff`` m get exact
-                results. A pair whose bounding spheres (centred on the shape
-                frames) are farther apart than ``cutoff`` is not computed, and a
-                computed pair farther than ``cutoff`` is not read back: such rows
-                have ``exact`` False, a distance > ``cutoff`` that is a lower bound
-                (the sphere bound, or coal's distance) and nan witness points.
+            cutoff: if given, only pairs closer than ``cutoff`` m get witness
+                points and normals. Every pair's distance is computed (coal, in
+                C++: cheap on convex shapes, and faster than reading results
+                back into Python); the pairs farther than ``cutoff`` are not read
+                back: such rows have ``exact`` False, coal's distance (> ``cutoff``)
+                and nan witness points.
             pairs: indices into :attr:`pairs` to compute (default: all), in order.
 
         Returns:
@@ -399,30 +382,22 @@ class RobotCollision:
                 raise InputError(f"pairs: indices must be below {count}, got {rows.tolist()}")
             rows = rows % max(count, 1)
             names = tuple(self._pairs[k] for k in rows)
+        if pairs is None:
+            pin.computeDistances(model, data, gm, gd, q)
+        else:
+            pin.forwardKinematics(model, data, q)
+            pin.updateGeometryPlacements(model, data, gm, gd)
+            for k in rows:
+                pin.computeDistance(gm, gd, int(k))
         if cutoff is None:
-            if pairs is None:
-                if not self._all_active:
-                    self._set_active(rows)
-                pin.computeDistances(model, data, gm, gd, q)
-            else:
-                pin.forwardKinematics(model, data, q)
-                pin.updateGeometryPlacements(model, data, gm, gd)
-                for k in rows:
-                    pin.computeDistance(gm, gd, int(k))
             distance, point_a, point_b, normal = self._read(None if pairs is None else rows)
             return Distances(
                 names, rows, distance, point_a, point_b, normal, np.ones(rows.size, dtype=bool)
             )
-        pin.forwardKinematics(model, data, q)
-        pin.updateGeometryPlacements(model, data, gm, gd)
-        distance = self._bounds(rows)
-        computed = np.flatnonzero(distance <= cutoff)
-        self._set_active(rows[computed])
-        pin.computeDistances(gm, gd)
         results = self._results
-        coal_distance = np.array([results[k].min_distance for k in rows[computed]])
-        distance[computed] = coal_distance
-        near = computed[coal_distance <= cutoff]
+        chosen = results if pairs is None else [results[k] for k in rows]
+        distance = np.array([r.min_distance for r in chosen])
+        near = np.flatnonzero(distance <= cutoff)
         exact = np.zeros(rows.size, dtype=bool)
         point_a = np.full((rows.size, 3), np.nan)
         point_b = np.full((rows.size, 3), np.nan)
@@ -432,23 +407,79 @@ class RobotCollision:
             _, point_a[near], point_b[near], normal[near] = self._read(rows[near])
         return Distances(names, rows, distance, point_a, point_b, normal, exact)
 
-    def _set_active(self, rows: np.ndarray) -> None:
-        """Make exactly the pairs ``rows`` active for ``pin.computeDistances``."""
-        mask = self._mask
-        mask[:] = False
-        a, b = self._first[rows], self._second[rows]
-        mask[a, b] = True
-        mask[b, a] = True
-        self._gd.setActiveCollisionPairs(self._gm, mask)
-        self._all_active = rows.size == len(self._pairs)
+    def distance_rows(
+        self, q: np.ndarray, cutoff: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every pair's distance and gradient at ``q`` in one pass (a solver's rows).
+
+        The same figures as :meth:`distances` followed by :meth:`gradient`, without
+        the witness points that a solver does not read: one coal query for every
+        pair, and the normals and witness points read back only for the pairs
+        within ``cutoff`` (all without it).
+
+        Args:
+            q: (nq,) joint positions.
+            cutoff: pairs farther than this (m) get a zero gradient row.
+
+        Returns:
+            ``(distance, gradient, exact)``: (P,) signed distances (m, coal's for
+            every pair), (P, nv) their gradient (m per unit of joint velocity;
+            zero rows beyond the cutoff) and the (P,) mask of the rows within it.
+
+        Raises:
+            InputError: ``q`` has the wrong length or is not finite.
+        """
+        q = self._q(q)
+        model, data = self._model, self._data
+        count = len(self._pairs)
+        if not count:
+            return np.zeros(0), np.zeros((0, model.nv)), np.zeros(0, dtype=bool)
+        pin.computeDistances(model, data, self._gm, self._gd, q)
+        results = self._results
+        distance = np.array([r.min_distance for r in results])
+        if cutoff is None:
+            near, chosen = None, results
+            exact = np.ones(count, dtype=bool)
+        else:
+            exact = distance <= cutoff
+            near = np.flatnonzero(exact)
+            chosen = [results[k] for k in near]
+        if not chosen:
+            return distance, np.zeros((count, model.nv)), exact
+        p = np.concatenate([r.getNearestPoint1() for r in chosen]).reshape(-1, 3)
+        n = np.concatenate([r.normal for r in chosen]).reshape(-1, 3)
+        np.negative(n, out=n)  # coal's normal points from a to b
+        J = pin.computeJointJacobians(model, data, q)
+        row = self._rows(J, p, n, self._sign if near is None else self._sign[near])
+        if near is None:
+            return distance, row, exact
+        out = np.zeros((count, model.nv))
+        out[near] = row
+        return distance, out, exact
+
+    @staticmethod
+    def _rows(J: np.ndarray, p: np.ndarray, n: np.ndarray, sign: np.ndarray) -> np.ndarray:
+        """Distance gradient rows ``n . J_a(p)`` (k, nv) from witness points and normals (k, 3).
+
+        A body point p moves at v + w x p (J's linear rows are the velocity of the
+        body point at the world origin), so n . v_p = n . v + (p x n) . w. The
+        same joint moves both witness points of a pair with the same
+        (p_b x n = p_a x n as p_a - p_b is along n) and cancels: ``sign`` keeps
+        the joints moving only a (+1) or only b (-1).
+        """
+        arm = np.empty_like(p)
+        arm[:, 0] = p[:, 1] * n[:, 2] - p[:, 2] * n[:, 1]
+        arm[:, 1] = p[:, 2] * n[:, 0] - p[:, 0] * n[:, 2]
+        arm[:, 2] = p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]
+        row = n @ J[:3] + arm @ J[3:]
+        row *= sign
+        return row
 
     def min_distance(self, q: np.ndarray) -> float:
         """Smallest signed distance over all pairs at ``q`` in m (inf without pairs)."""
         q = self._q(q)
         if not self._pairs:
             return float("inf")
-        if not self._all_active:
-            self._set_active(np.arange(len(self._pairs)))
         pin.computeDistances(self._model, self._data, self._gm, self._gd, q)
         return min(r.min_distance for r in self._results)
 
@@ -469,19 +500,13 @@ class RobotCollision:
         q = self._q(q)
         J = pin.computeJointJacobians(self._model, self._data, q)  # world frame, (6, nv)
         exact = distances.exact
-        n, p = distances.normal, distances.point_a
-        if not exact.all():
-            n = np.where(exact[:, None], n, 0.0)
-            p = np.where(exact[:, None], p, 0.0)
-        # A body point p moves at v + w x p (J's linear rows are the velocity of the
-        # body point at the world origin), so n . v_p = n . v + (p x n) . w. The
-        # same joint moves both witness points of a pair with the same
-        # (p_b x n = p_a x n as p_a - p_b is along n) and cancels: keep the sign
-        # of the joints moving only a (+1) or only b (-1).
-        arm = np.empty_like(p)
-        arm[:, 0] = p[:, 1] * n[:, 2] - p[:, 2] * n[:, 1]
-        arm[:, 1] = p[:, 2] * n[:, 0] - p[:, 0] * n[:, 2]
-        arm[:, 2] = p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]
-        row = n @ J[:3] + arm @ J[3:]
-        row *= self._sign[distances.pair]
-        return row
+        n, p, pair = distances.normal, distances.point_a, distances.pair
+        rows = None if exact.all() else np.flatnonzero(exact)
+        if rows is not None:
+            n, p, pair = n[rows], p[rows], pair[rows]
+        row = self._rows(J, p, n, self._sign[pair])
+        if rows is None:
+            return row
+        out = np.zeros((exact.size, J.shape[1]))
+        out[rows] = row
+        return out

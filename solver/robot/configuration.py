@@ -515,7 +515,10 @@ def _optimise_once(
 
     The run's time limit is ``settings.max_time`` or the time left to the
     clock's deadline, whichever is shorter; past the deadline no run starts
-    (the start is returned, stopped).
+    (the start is returned, stopped), and a run the deadline shortened stops
+    before an evaluation that would end past it (:class:`_Pace`). The rows are
+    evaluated once per configuration for the objective and both constraints
+    (:class:`_HardRows`).
     """
     import nlopt
 
@@ -534,48 +537,22 @@ def _optimise_once(
     lo, hi = cp.lower, cp.upper
     opt.set_lower_bounds(lo.tolist())
     opt.set_upper_bounds(hi.tolist())
-    eq_rows, in_rows = [], []  # (row, local indices, bound, sign)
-    for row, lb, ub in hard:
-        eq = np.flatnonzero(lb == ub)
-        if len(eq):
-            eq_rows.append((row, eq, lb[eq]))
-        up = np.flatnonzero((ub < np.inf) & (lb != ub))
-        down = np.flatnonzero((lb > -np.inf) & (lb != ub))
-        if len(up):
-            in_rows.append((row, up, ub[up], 1.0))
-        if len(down):
-            in_rows.append((row, down, lb[down], -1.0))
+    rows = _HardRows(hard, ctol)
     best: dict[str, Any] = {"q": q0.copy(), "f": math.inf, "feasible": False}
     # the least violation seen, and at which evaluation it last fell by a tenth
     stall = {"v": math.inf, "q": q0.copy(), "at": 0, "evals": 0}
     window = _STALL_EVALS * (10 if settings.algorithm == "cobyla" else 1)
-
-    def violation_at(q: np.ndarray) -> float:
-        """Largest excess over a hard row's bound, in m or rad."""
-        worst = 0.0
-        for row, idx, b in eq_rows:
-            worst = max(worst, float((np.abs(row.term.value(q)[idx] - b) / row.slope[idx]).max()))
-        for row, idx, b, s in in_rows:
-            over = s * (row.term.value(q)[idx] - b) / row.slope[idx]
-            worst = max(worst, float(over.max()))
-        return worst
-
-    def feasible_at(q: np.ndarray) -> bool:
-        return violation_at(q) <= ctol
-
-    def finite(x: np.ndarray) -> None:
-        """Stop the run when SLSQP's step leaves the reals (a degenerate QP gives NaN)."""
-        if not np.isfinite(x).all():
-            stall["nan"] = True
-            raise nlopt.ForcedStop
+    # a deadline-bound run stops before an evaluation that would end past the deadline
+    pace = _Pace(clock.deadline if clock is not None and shortened else math.inf)
 
     def f(x: np.ndarray, grad: np.ndarray) -> float:
-        finite(x)
+        pace.check()
+        rows.at(x)  # every hard row at x, once (the constraints below read them)
         value, g = objective(x)
         if grad.size:
             grad[:] = g
         stall["evals"] += 1
-        v = violation_at(x)
+        v = rows.violation()
         if v <= ctol and (value < best["f"] or not best["feasible"]):
             best.update(q=x.copy(), f=value, feasible=True)
         if v < 0.9 * stall["v"]:
@@ -588,24 +565,22 @@ def _optimise_once(
             raise nlopt.ForcedStop  # stalled far from feasible: more time will not help
         return value
 
-    def add(kind: str, row: Row, idx: np.ndarray, b: np.ndarray, s: float) -> None:
-        tol = (0.5 * ctol * row.slope[idx]).tolist()
+    def c_eq(result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
+        rows.at(x)
+        result[:] = rows.eq_values
+        if grad.size:
+            grad[:] = rows.eq_jacobian()
 
-        def c(result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
-            finite(x)
-            result[:] = s * (row.term.value(x)[idx] - b)
-            if grad.size:
-                grad[:] = s * row.term.jacobian(x)[idx]
+    def c_in(result: np.ndarray, x: np.ndarray, grad: np.ndarray) -> None:
+        rows.at(x)
+        result[:] = rows.in_values
+        if grad.size:
+            grad[:] = rows.in_jacobian()
 
-        if kind == "eq":
-            opt.add_equality_mconstraint(c, tol)
-        else:
-            opt.add_inequality_mconstraint(c, tol)
-
-    for row, idx, b in eq_rows:
-        add("eq", row, idx, b, 1.0)
-    for row, idx, b, s in in_rows:
-        add("in", row, idx, b, s)
+    if rows.eq_tol:
+        opt.add_equality_mconstraint(c_eq, rows.eq_tol)
+    if rows.in_tol:
+        opt.add_inequality_mconstraint(c_in, rows.in_tol)
     opt.set_min_objective(f)
     opt.set_ftol_rel(settings.f_tol)
     opt.set_ftol_abs(settings.f_tol_abs)
@@ -621,16 +596,161 @@ def _optimise_once(
         q = opt.optimize(start)
         code = opt.last_optimize_result()
     except nlopt.ForcedStop:
-        # stalled (-5), or a non-finite step: failed (-4), retried from a perturbed start
+        # stalled (-5), or a non-finite step: failed (-4), retried from a perturbed start;
+        # or the deadline is too near for another evaluation: stopped at max-time (6)
         q = best["q"] if best["feasible"] else stall["q"]
-        code = -4 if stall.get("nan") else -5
+        code = 6 if pace.stopped else (-4 if rows.nan else -5)
     except (nlopt.exception, RuntimeError, ValueError, nlopt.RoundoffLimited):
         q, code = (best["q"] if best["feasible"] else stall["q"]), -4
-    if best["feasible"] and not feasible_at(q):
+    if best["feasible"] and rows.violation_at(q) > ctol:
         q = best["q"]
     if shortened and code == 6 and clock is not None:
         clock.cut = True  # the run ended at the deadline, not at its own max-time
     return _Run(np.asarray(q, dtype=float), _STOPPED.get(code, str(code)), code in _STOPPED)
+
+
+class _Pace:
+    """Stops a run before an evaluation that would end past the deadline (``perf_counter``).
+
+    NLopt checks its time limit after each evaluation, so a run may end one
+    evaluation past it. This keeps the mean time between the objective's calls
+    (an SLSQP iteration: objective, constraints and NLopt's own work) and, when
+    less than that is left before the deadline, stops the run before the next
+    evaluation (``nlopt.ForcedStop`` with ``stopped`` set).
+    """
+
+    def __init__(self, deadline: float) -> None:
+        self.deadline, self.stopped = deadline, False
+        self._first = 0.0
+        self._count = 0
+
+    def check(self) -> None:
+        """At an objective call: stop the run when the evaluation would not end in time."""
+        if self.deadline == math.inf:
+            return
+        now = time.perf_counter()
+        if self._count:
+            mean = (now - self._first) / self._count
+            if now + mean > self.deadline:
+                import nlopt
+
+                self.stopped = True
+                raise nlopt.ForcedStop
+        else:
+            self._first = now
+        self._count += 1
+
+
+class _HardRows:
+    """The hard rows of one NLopt run, evaluated together once per configuration.
+
+    The objective, the equality and the inequality constraints of SLSQP are
+    separate callbacks at the same ``x``; each row's term is evaluated once
+    there (its values on the first callback, its Jacobian on the first that
+    asks for gradients). The equality rows form one NLopt constraint and the
+    inequality rows another, in the order of ``hard`` (upper bounds before
+    lower bounds of each row), so SLSQP sees the same rows as one constraint
+    per row and bound would give it.
+
+    Args:
+        hard: (row, lb, ub) with the bounds of each hard row for this run.
+        ctol: constraint tolerance (m or rad); NLopt's tolerance of a row is half of it.
+    """
+
+    def __init__(self, hard: Sequence[tuple[Row, np.ndarray, np.ndarray]], ctol: float) -> None:
+        self.terms = [row.term for row, _, _ in hard]
+        self.eq: list[tuple[int, np.ndarray, np.ndarray]] = []  # (term, rows, bound)
+        self.ineq: list[tuple[int, np.ndarray, np.ndarray, float]] = []  # (..., sign)
+        eq_slope, in_slope = [], []
+        self.eq_tol: list[float] = []
+        self.in_tol: list[float] = []
+        for k, (row, lb, ub) in enumerate(hard):
+            eq = np.flatnonzero(lb == ub)
+            if len(eq):
+                self.eq.append((k, eq, lb[eq]))
+                eq_slope.append(row.slope[eq])
+                self.eq_tol += (0.5 * ctol * row.slope[eq]).tolist()
+            for idx, b, s in (
+                (np.flatnonzero((ub < np.inf) & (lb != ub)), ub, 1.0),
+                (np.flatnonzero((lb > -np.inf) & (lb != ub)), lb, -1.0),
+            ):
+                if len(idx):
+                    self.ineq.append((k, idx, b[idx], s))
+                    in_slope.append(row.slope[idx])
+                    self.in_tol += (0.5 * ctol * row.slope[idx]).tolist()
+        self._slope = np.concatenate(eq_slope + in_slope) if eq_slope or in_slope else None
+        ends = np.cumsum([len(e[1]) for e in self.eq] + [len(e[1]) for e in self.ineq]).tolist()
+        self._groups = list(zip([0, *ends][: len(ends)], ends, strict=True))
+        self._m_eq = len(self.eq_tol)
+        self._key: bytes | None = None
+        self._x = np.zeros(0)
+        self.nan = False
+        self.eq_values = np.zeros(0)
+        self.in_values = np.zeros(0)
+        self._jacobians: list[np.ndarray | None] = []
+        self._violation: float | None = None
+
+    def at(self, x: np.ndarray) -> None:
+        """Evaluate every row at ``x`` unless it is the last configuration.
+
+        Raises:
+            nlopt.ForcedStop: ``x`` is not finite (SLSQP's degenerate QP gives NaN).
+        """
+        key = x.tobytes()
+        if key == self._key:
+            return
+        if not np.isfinite(x).all():
+            import nlopt
+
+            self.nan = True
+            raise nlopt.ForcedStop
+        values = [term.value(x) for term in self.terms]
+        if self.eq:
+            self.eq_values = np.concatenate([values[k][idx] - b for k, idx, b in self.eq])
+        if self.ineq:
+            self.in_values = np.concatenate(
+                [s * (values[k][idx] - b) for k, idx, b, s in self.ineq]
+            )
+        self._key, self._x = key, x.copy()
+        self._jacobians = [None] * len(self.terms)
+        self._violation = None
+
+    def _jacobian(self, k: int) -> np.ndarray:
+        J = self._jacobians[k]
+        if J is None:
+            J = self._jacobians[k] = self.terms[k].jacobian(self._x)
+        return J
+
+    def eq_jacobian(self) -> np.ndarray:
+        """Gradients (m_eq, n) of the equality rows at the last configuration."""
+        return np.concatenate([self._jacobian(k)[idx] for k, idx, _ in self.eq])
+
+    def in_jacobian(self) -> np.ndarray:
+        """Gradients (m_in, n) of the inequality rows (``<= 0`` form) at the last configuration."""
+        return np.concatenate([s * self._jacobian(k)[idx] for k, idx, _, s in self.ineq])
+
+    def violation(self) -> float:
+        """Largest excess over a hard row's bound at the last configuration, in m or rad."""
+        if self._violation is None:
+            if self._slope is None:
+                self._violation = 0.0
+            else:
+                m = self._m_eq
+                scaled = np.concatenate([np.abs(self.eq_values[:m]), self.in_values])
+                scaled = scaled / self._slope
+                worst = 0.0
+                for a, b in self._groups:  # per row and bound, as max() of floats would
+                    worst = max(worst, float(scaled[a:b].max()))
+                self._violation = worst
+        return self._violation
+
+    def violation_at(self, x: np.ndarray) -> float:
+        """:meth:`violation` at ``x`` (inf where ``x`` is not finite)."""
+        x = np.asarray(x, dtype=float)
+        if not np.isfinite(x).all():
+            return math.inf
+        self.at(x)
+        return self.violation()
 
 
 def _penalty(rows: Sequence[tuple[Row, np.ndarray, np.ndarray]]) -> Callable:

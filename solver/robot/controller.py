@@ -81,6 +81,7 @@ __all__ = [
     "SOLVE_SHARE",
     "LOOKAHEAD_RESERVE",
     "CONTROL_SOLVERS",
+    "COLLISION_MARGIN",
     "RowInfo",
     "ControlReport",
     "ControlRun",
@@ -106,6 +107,9 @@ LOOKAHEAD_RESERVE = 0.2
 """Share of the period kept from the tick's solve for the look-ahead, when it runs."""
 CONTROL_SOLVERS = ("quaternions", "axis-angles", "hybrid")
 """Solvers a tick may run."""
+COLLISION_MARGIN = 0.1
+"""Distance (m) beyond a collision entry's ``min`` up to which a tick reads a pair's
+witness points and gradient back; farther pairs are inactive rows with coal's distance."""
 
 _TICK_EPS = 1e-9  # s: a duration within this of a whole number of periods gets its last tick
 
@@ -361,6 +365,11 @@ def build_controller(
     problem = problem._replace(params=params)
     cp = build_configuration_problem(problem, scene, task.environment, task.obstacles, loaded.path)
 
+    for term in cp.collisions:
+        # a tick moves the robot by one period's joint steps: pairs farther than the
+        # margin cannot become active in one solve, their distances suffice
+        if term.cutoff is None:
+            term.cutoff = float(term.lower.min(initial=0.0)) + COLLISION_MARGIN
     velocity = _velocity_limits(task, scene)
     cp = cp._replace(steps=velocity * period)
     for e, env in enumerate(task.environment):

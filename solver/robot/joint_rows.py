@@ -44,7 +44,7 @@ __all__ = [
 ]
 
 _COLLISION_MARGIN = 0.1  # m beyond d_min within which pair distances are computed exactly
-_COLLISION_CUTOFF_PAIRS = 40  # from this many pairs on, far pairs report cheap bounds
+_COLLISION_CUTOFF_PAIRS = 40  # from this many pairs on, far pairs have no witness points
 
 
 class Row(NamedTuple):
@@ -437,34 +437,35 @@ class CollisionTerm(Term):
         self.size = len(collision.pairs)
         self.lower = np.full(self.size, float(minimum))
         self.upper = np.full(self.size, np.inf)
-        # bounding-sphere bounds pay off for many pairs only (measured: benchmarks/
-        # test_bench_collision.py); a small scene computes every pair exactly
+        # far pairs without witness points pay off for many pairs; a small scene reads
+        # every pair back (the controller sets a cutoff: its steps are small)
         many = self.size >= _COLLISION_CUTOFF_PAIRS
-        self.cutoff = float(minimum) + _COLLISION_MARGIN if many else None
+        self.cutoff: float | None = float(minimum) + _COLLISION_MARGIN if many else None
         self._key: bytes | None = None
 
     def _update(self, q: np.ndarray) -> None:
         key = q.tobytes()
         if key != self._key:
-            qr = q[self.where]
-            # pairs whose bounding spheres are farther than this report a lower bound
-            # (inactive rows, zero gradient) instead of coal's exact distance
-            d = self.collision.distances(qr, cutoff=self.cutoff)
-            self._d = d
-            self._J = self.collision.gradient(qr, d)
-            self._key = key
+            # pairs farther than the cutoff: coal's distance, no witness points (inactive
+            # rows, zero gradient)
+            d, G, exact = self.collision.distance_rows(q[self.where], self.cutoff)
+            J = np.zeros((self.size, self.n))
+            J[:, self.where] = G
+            J.flags.writeable = False
+            self._distance, self._J, self._exact, self._key = d, J, exact, key
 
     def value(self, q: np.ndarray) -> np.ndarray:
-        """Every pair's signed distance (m; a lower bound beyond the cutoff)."""
+        """Every pair's signed distance (m)."""
         self._update(q)
-        return self._d.distance
+        return self._distance
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """The distances' gradient in the robot's columns (zero rows beyond the cutoff)."""
+        """The distances' gradient (size, n) in the robot's columns.
+
+        Rows beyond the cutoff are zero; the array is read-only, cached for ``q``.
+        """
         self._update(q)
-        J = np.zeros((self.size, self.n))
-        J[:, self.where] = self._J
-        return J
+        return self._J
 
     def forget(self) -> None:
         """Drop the distances cached for the last configuration (the obstacles moved)."""
@@ -473,18 +474,15 @@ class CollisionTerm(Term):
     def exact(self, q: np.ndarray) -> np.ndarray:
         """(size,) mask of the pairs computed exactly at ``q`` (the others are bounds)."""
         self._update(q)
-        return self._d.exact
+        return self._exact
 
     def closest(self, q: np.ndarray) -> tuple[float, tuple[str, str] | None]:
         """The least distance (m, exact over every pair) and its pair at ``q``."""
         if not self.size:
             return math.inf, None
-        if self.cutoff is None and q.tobytes() == self._key:
-            d = self._d  # every pair computed exactly already
-        else:
-            d = self.collision.distances(q[self.where])
-        i = int(np.argmin(d.distance))
-        return float(d.distance[i]), d.names[i]
+        self._update(q)  # every pair's distance is coal's, also beyond the cutoff
+        i = int(np.argmin(self._distance))
+        return float(self._distance[i]), self.collision.pairs[i]
 
 
 def violation(
