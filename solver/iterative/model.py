@@ -67,9 +67,11 @@ _COMPILED_ATTRS = (
     "_row0",
     "selections",
     "_goals",
+    "_fixed_sides",
 )
 """What :meth:`Model._compiled` shares between models of one constraint set (read-only)."""
 
+_FIXED_SIDES_SIZE = 8  # fixed-object poses whose plan sides are kept per constraint set
 SCALAR_MAX_INSTANCES = 32
 """Up to this many blocks, rows are evaluated in plain floats (numpy's per-call cost would
 dominate); beyond, in batched numpy."""
@@ -187,6 +189,7 @@ class Model:
         self._row0 = [int(rows[0]) for rows in self.instance_rows]
         self.selections: dict = {}
         self._goals: dict[int, np.ndarray] = {}
+        self._fixed_sides: dict[tuple, list] = {}
         _COMPILED[key] = (problem.constraints, {k: self.__dict__[k] for k in _COMPILED_ATTRS})
         if len(_COMPILED) > _COMPILED_SIZE:
             _COMPILED.popitem(last=False)
@@ -299,13 +302,18 @@ class Model:
 
         A side on a moving object holds its point and directions turned by the object's
         initial rotation (the solver applies ``R_delta`` and the reference point); one on
-        the fixed object holds its world data.
+        the fixed object holds its world data. Those depend only on the fixed object's pose
+        and the constraints, so the full plan's are kept with the compiled rows (starts
+        that move only the moving objects share them).
         """
         K, N = len(self.moving), self.n_instances
         which = list(which)
         n = len(which)
+        fixed = None
         if n == N:  # every instance, in order (the model's own plan)
             slots, p_rel, D_body = self._side_obj, self._p_rel, self._D_body
+            key = (self.R0[K].tobytes(), self.u0[K].tobytes(), D_body.tobytes())
+            fixed = self._fixed_sides.get(key)
         else:
             idx = which + [i + N for i in which]
             slots, p_rel, D_body = self._side_obj[idx], self._p_rel[idx], self._D_body[idx]
@@ -318,11 +326,17 @@ class Model:
         blocks = [self._inst_block[i] for i in which]
         sides = []
         for k, (slot, pk, Dk) in enumerate(zip(slots, p, D, strict=True)):
-            rows = tuple(map(tuple, Dk))
             if slot < K:
-                sides.append((slot, tuple(pk), rows[: blocks[k % n].reads[k // n]]))
+                read = blocks[k % n].reads[k // n]
+                sides.append((slot, tuple(pk), tuple(map(tuple, Dk[:read]))))
+            elif fixed is not None:
+                sides.append(fixed[k])
             else:
-                sides.append((slot, ScalarSide(tuple(P[k]), tuple(pk), rows)))
+                sides.append((slot, ScalarSide(tuple(P[k]), tuple(pk), tuple(map(tuple, Dk)))))
+        if n == N and fixed is None:
+            if len(self._fixed_sides) >= _FIXED_SIDES_SIZE:
+                self._fixed_sides.clear()
+            self._fixed_sides[key] = [side if side[0] >= K else None for side in sides]
         return [
             (block.scalar_rows, self._row0[i], sides[j], sides[n + j])
             for j, (i, block) in enumerate(zip(which, blocks, strict=True))

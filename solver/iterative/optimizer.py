@@ -245,19 +245,20 @@ class _Problem:
         return self._full
 
     def objective(self, x: np.ndarray, grad: np.ndarray) -> float:
-        if not np.isfinite(x).all():  # a degenerate SLSQP step: keep the best point so far
-            self.opt.force_stop()
-            return math.inf
-        if self.watch_edge and self.model.param.near_edge(x.tolist(), self.model.block_size):
-            self.edge_x = x.copy()
-            self.opt.force_stop()
-        self._gradient_asked = grad.size > 0
-        f, fgrad, G, J = self.full(x, grad.size > 0)
+        if x.tobytes() != self._key:  # a new point (NLopt asks for the objective first)
+            if not math.isfinite(x @ x):  # a degenerate SLSQP step: keep the best point so far
+                self.opt.force_stop()
+                return math.inf
+            if self.watch_edge and self.model.param.near_edge(x.tolist(), self.model.block_size):
+                self.edge_x = x.copy()
+                self.opt.force_stop()
+        asked = grad.size > 0
+        self._gradient_asked = asked
+        f, fgrad, G, J = self.full(x, asked)
         if self.penalty is None:  # NLopt minimises _DISTANCE_SCALE ||delta x||**2
             self._f = f
-            if grad.size:
-                grad[:] = fgrad
-                grad *= _DISTANCE_SCALE
+            if asked:
+                np.multiply(fgrad, _DISTANCE_SCALE, out=grad)
             if not self.eq and not self.ineq:
                 self._note(x, 0.0)
             return _DISTANCE_SCALE * f

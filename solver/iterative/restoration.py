@@ -28,7 +28,11 @@ turn; the same rotations).
 
 Cup grasp from 200 random starts: feasible after 5-6 steps (median), then 7
 SLSQP evaluations; the direct run took 10 before it stalled, and Algorithm 2's
-runs after it about 27 more.
+runs after it about 27 more. The last steps only shrink a small violation
+(the damping makes them converge linearly), which SLSQP, started within a
+thousand row tolerances, removes as it converges anyway: the solver passes
+``near`` (:data:`~cstr.solver.iterative.solver.RESTORED_NEAR`) and the restoration stops
+there, one evaluation fewer (median) with the same optima.
 """
 
 from __future__ import annotations
@@ -56,7 +60,8 @@ class Restored(NamedTuple):
     Attributes:
         x: (n,) the least violating point visited.
         evaluations: row (and Jacobian) evaluations made.
-        feasible: whether every selected row is within its tolerance at ``x``.
+        feasible: whether every selected row is within ``near`` times its tolerance at
+            ``x`` (``near = 1``: feasible).
         evaluated: :meth:`~cstr.solver.iterative.model.Model.evaluate_lists` at ``x``
             (with the Jacobian, on the selection's instances), for the SLSQP run that
             starts there; None if no point had finite rows.
@@ -73,6 +78,7 @@ def restore(
     selection: Selection,
     x_start: np.ndarray,
     constraint_tol: float,
+    near: float = 1.0,
 ) -> Restored:
     """Damped Gauss-Newton steps from ``x_start`` until the selected rows hold.
 
@@ -82,6 +88,8 @@ def restore(
         x_start: (n,) start point.
         constraint_tol: ``constraint-tol`` (m or rad); a row holds within NLopt's
             tolerance of it (:func:`~cstr.solver.iterative.optimizer.row_tolerances`).
+        near: stop once every selected row is within this many of its tolerances (1:
+            feasible; the solver stops earlier and lets SLSQP close the rest).
 
     Returns:
         The least violating point visited, in units of the rows' tolerances.
@@ -126,7 +134,7 @@ def restore(
                 r.append(v + m)
         if viol < best:
             best_x, best, best_full = x, viol, full
-        if viol <= 1.0 or evaluations > _MAX_STEPS:
+        if viol <= near or evaluations > _MAX_STEPS:
             break
         step = _least_norm_step(A, r)
         if step is None:
@@ -134,7 +142,7 @@ def restore(
         x = [a - d for a, d in zip(x, step, strict=True)]
         for k in range(bs - nr, len(x), bs):  # the same rotations, in canonical parameters
             x[k : k + nr] = canonical(x[k : k + nr])
-    return Restored(np.array(best_x), evaluations, best <= 1.0, best_full)
+    return Restored(np.array(best_x), evaluations, best <= near, best_full)
 
 
 def _least_norm_step(A: list[list[float]], r: list[float]) -> list[float] | None:

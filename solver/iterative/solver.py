@@ -49,6 +49,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
+from scipy.linalg.lapack import dgesdd
 
 from cstr.solver.errors import UnsupportedCombination
 from cstr.solver.geometry.rotations import matrix_to_rotvec, random_rotations
@@ -61,12 +62,15 @@ from cstr.solver.iterative.restoration import restore
 from cstr.solver.problem import Problem
 from cstr.solver.solution import ConstraintReport, ObjectSolution, Solution
 
-__all__ = ["Attempt", "settings_from", "solve"]
+__all__ = ["Attempt", "RESTORED_NEAR", "settings_from", "solve"]
 
 _RANK_TOL = 1e-7  # singular values below this (relative) do not count in the DoF rank
 _SAME_DISTANCE = 1e-6  # relative: restarts nearer by less than this (+ constraint-tol) tie
 _REFINE_TOL = 1e-10  # relative f and x tolerances of the run that refines a winning restart
 _MIN_SPREAD = 0.1  # m, least translation spread of the restarts' random starts
+RESTORED_NEAR = 1e3
+"""The restoration stops within this many row tolerances of feasible (restoration.py);
+SLSQP, which never stalls that near (``_STALL_FAR`` of optimizer.py), does the rest."""
 
 
 class Attempt(NamedTuple):
@@ -116,14 +120,14 @@ def _attempt(
     """
     ctol = settings.constraint_tol
     everything = range(len(priorities))
-    levels = np.unique(priorities)
+    levels = sorted(set(priorities.tolist()))
     stopped = False
     direct = None
     if len(levels) == 1:
         sel = select_rows(model, everything)
         start, known, restored = x_start, None, None
         if sel.curved_bands:  # SLSQP from a feasible point near the start (restoration.py)
-            restored = restore(model, sel, x_start, ctol)
+            restored = restore(model, sel, x_start, ctol, RESTORED_NEAR)
             if restored.feasible:
                 start, known = restored.x, restored.evaluated
         direct = optimise(model, sel, start, settings, evaluated=known)
@@ -131,7 +135,7 @@ def _attempt(
         if done.violation.max(initial=0.0) <= ctol:
             return done
         if direct.result == "STALLED" and restored is None:  # the same, after all
-            restored = restore(model, sel, x_start, ctol)
+            restored = restore(model, sel, x_start, ctol, RESTORED_NEAR)
             if restored.feasible:
                 run = optimise(model, sel, restored.x, settings, evaluated=restored.evaluated)
                 again = _finish(model, run.x, run.result in STOPPED_EARLY, run)
@@ -305,7 +309,7 @@ def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | No
         J = J[np.any(J, axis=1)]
         if not len(J):
             return free
-        s = np.linalg.svd(J, compute_uv=False)
+        s = _singular_values(J)
         return free - int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
     rows = np.flatnonzero(
         equal & (model.row_constraint >= 0) & satisfied[np.maximum(model.row_constraint, 0)]
@@ -320,9 +324,18 @@ def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | No
             J[missing] = model.evaluate_full(x, True, active)[3][rows[missing]]
     else:
         J = model.evaluate_full(x)[3][rows]
-    s = np.linalg.svd(J, compute_uv=False)
+    s = _singular_values(J)
     rank = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
     return free - rank
+
+
+def _singular_values(J: np.ndarray) -> np.ndarray:
+    """Singular values of ``J`` (k, n), largest first: LAPACK's ``gesdd`` as numpy calls it.
+
+    Called directly, it costs a third of :func:`numpy.linalg.svd` on the few rows here.
+    """
+    _, s, _, info = dgesdd(J, compute_uv=0)
+    return s if info == 0 else np.linalg.svd(J, compute_uv=False)
 
 
 def _describe(problem: Problem, which: Sequence[int], res: np.ndarray, units: Sequence[str]) -> str:
