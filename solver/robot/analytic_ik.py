@@ -46,7 +46,10 @@ a numerical refinement) and make the result not ``certain``.
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
+from collections.abc import Callable
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -76,6 +79,8 @@ GEOMETRY_TOLERANCE = 1e-9
 VERIFY_TOLERANCE = 1e-9
 
 _TWO_PI = 2.0 * math.pi
+_VERIFY_LOW = (0.9 * VERIFY_TOLERANCE) ** 2  # squared errors below: within the tolerance
+_VERIFY_HIGH = (1.1 * VERIFY_TOLERANCE) ** 2  # above: not (between: log3 decides)
 _MARGINAL = 1e-6  # |cos| within this of 1: a solution may be lost to round-off (not certain)
 _CLIP = _MARGINAL  # |cos| up to 1 + this is taken as 1 (the FK check rejects what misses)
 _DEGENERATE = 1e-9  # amplitudes below this: the angle is free or undefined
@@ -124,7 +129,6 @@ class AnalyticSolutions(NamedTuple):
 
 
 # ------------------------------------------------------------------ geometry
-
 
 
 def chain_geometry(
@@ -229,10 +233,6 @@ Mat = tuple[Vec, Vec, Vec]  # rows
 def _v(a: np.ndarray) -> Vec:
     x, y, z = (float(c) for c in a)
     return (x, y, z)
-
-
-
-
 
 
 def _scale(a: Vec, s: float) -> Vec:
@@ -434,6 +434,47 @@ class AnalyticIK:
         found = self.solve(T_world_frame, seed, limit=1)
         return found.q[0] if found.q.shape[0] else None
 
+    def _first_verified(
+        self, groups: list[tuple[float, Callable[[], list]]], base: np.ndarray, T: np.ndarray
+    ) -> np.ndarray | None:
+        """:meth:`_finish`'s first verified solution, expanding branch groups lazily.
+
+        Branch and bound on :meth:`_finish`'s order: a group's ``bound`` is at most
+        the squared seed distance of each of its branches, so a group whose bound
+        exceeds the best branch found so far cannot hold an earlier one and stays
+        unexpanded. A best branch that misses the FK check is dropped and the
+        search goes on (as :meth:`_finish` goes on to the next).
+
+        Args:
+            groups: ``(bound, expand)`` pairs; ``expand()`` gives the group's branches
+                as ``(key, q)``, ``key = (distance, *enumeration index)`` (distinct
+                keys: ties keep the enumeration order) and ``q`` the chain joints.
+            base: (n,) the seed with the locked joints at their values.
+            T: (4, 4) the target pose.
+
+        Returns:
+            (n,) the first verified solution in the order of the keys, or None.
+        """
+        groups = sorted(groups, key=lambda g: g[0])  # stable: enumeration order on ties
+        found: list[tuple[tuple, list[float]]] = []
+        least = math.inf  # the least distance in found (inf: found is empty)
+        g = 0
+        while True:
+            while g < len(groups) and groups[g][0] <= least:
+                branches = groups[g][1]()
+                found.extend(branches)
+                least = min(least, min((key[0] for key, _ in branches), default=math.inf))
+                g += 1
+            if not found:
+                return None
+            best = min(found)
+            full = base.copy()
+            full[self.geometry.joints] = best[1]
+            if self._verify(full, T):
+                return full
+            found.remove(best)
+            least = min((key[0] for key, _ in found), default=math.inf)
+
     # shared steps ----------------------------------------------------------
 
     def _target(self, T_world_frame: np.ndarray) -> tuple[Mat, Vec]:
@@ -495,8 +536,31 @@ class AnalyticIK:
         return AnalyticSolutions(_rows(verified, n), certain, _rows(near, n))
 
     def _verify(self, q: np.ndarray, T: np.ndarray) -> bool:
-        pin.framesForwardKinematics(self.model, self.data, q)
-        M = self.data.oMf[self.frame_id]
+        """Whether the frame's pose at ``q`` is ``T`` within :data:`VERIFY_TOLERANCE`.
+
+        Decided in floats from the rotation's antisymmetric part (``|phi| ~ sin |phi|``
+        at these angles) and the squared distance, except within 10 % of the
+        tolerance, where pinocchio's ``log3`` decides as it always did.
+        """
+        pin.forwardKinematics(self.model, self.data, q)
+        M = pin.updateFramePlacement(self.model, self.data, self.frame_id)  # as framesFK's
+        (a, b, c, x), (d, e, f, y), (g, h, i, z), _ = M.homogeneous.tolist()
+        (A, B, C, X), (D, E, F, Y), (G, H, K, Z), _ = T.tolist()
+        dx, dy, dz = x - X, y - Y, z - Z
+        p2 = dx * dx + dy * dy + dz * dz
+        if p2 > _VERIFY_HIGH:
+            return False
+        if p2 < _VERIFY_LOW:
+            # R_M R_T^T: its trace and its antisymmetric part (sin of the angle)
+            trace = a * A + b * B + c * C + d * D + e * E + f * F + g * G + h * H + i * K
+            wx = (g * D + h * E + i * F) - (d * G + e * H + f * K)
+            wy = (a * G + b * H + c * K) - (g * A + h * B + i * C)
+            wz = (d * A + e * B + f * C) - (a * D + b * E + c * F)
+            s2 = 0.25 * (wx * wx + wy * wy + wz * wz)
+            if trace < 2.5 or s2 > _VERIFY_HIGH:
+                return False  # an angle above 0.7 rad, or above 1.1 x the tolerance
+            if s2 < _VERIFY_LOW:
+                return True
         dp = M.translation - T[:3, 3]
         if float(dp @ dp) > VERIFY_TOLERANCE**2:
             return False
@@ -528,16 +592,61 @@ class _UR6(AnalyticIK):
     def solve(self, T_world_frame, seed, limit=None) -> AnalyticSolutions:  # noqa: D102
         T = np.asarray(T_world_frame, dtype=float)
         base = self._base(seed)
+        sd = base[self.geometry.joints].tolist()
+        RG, tG = self._target(T)
+        wrists, marginal = self._wrists(RG, tG, sd)
+        branches: list[list[float]] = []
+        for wrist in wrists:
+            marginal |= self._joints_234(branches, RG, tG, *wrist, sd)
+        return self._finish(branches, base, T, not marginal, limit)
+
+    def nearest(self, T_world_frame, seed) -> np.ndarray | None:  # noqa: D102
+        # a wrist triple's squared distance over joints 1, 5, 6, summed in joint order
+        # as _finish sums all six, bounds its branches' distances from below (a float
+        # sum of non-negative terms only grows as terms are added)
+        T = np.asarray(T_world_frame, dtype=float)
+        base = self._base(seed)
+        sd = base[self.geometry.joints].tolist()
+        RG, tG = self._target(T)
+        wrists, _ = self._wrists(RG, tG, sd)
+        s0, s4, s5 = sd[0], sd[4], sd[5]
+
+        def expand(i: int) -> list:
+            branches: list[list[float]] = []
+            self._joints_234(branches, RG, tG, *wrists[i], sd)
+            return [
+                ((sum((a - b) ** 2 for a, b in zip(q, sd, strict=True)), i, j), q)
+                for j, q in enumerate(branches)
+            ]
+
+        groups = [
+            ((r1 - s0) ** 2 + (r5 - s4) ** 2 + (r6 - s5) ** 2, functools.partial(expand, i))
+            for i, (_, _, _, r1, r5, r6) in enumerate(wrists)
+        ]
+        return self._first_verified(groups, base, T)
+
+    def _wrists(
+        self, RG: Mat, tG: Vec, sd: list[float]
+    ) -> tuple[list[tuple[float, float, float, float, float, float]], bool]:
+        """Joints 1, 5 and 6 of every branch within the limits, in enumeration order.
+
+        Args:
+            RG: rows of the rotation of ``G = T T_ref^-1``.
+            tG: its translation (m).
+            sd: the seed's chain joints.
+
+        Returns:
+            ``(triples, marginal)``: each ``(q1, q5, q6, r1, r5, r6)`` (angles and their
+            in-limit values) and whether a subproblem was marginal.
+        """
         h, P, W = self._h, self._p, self._W
         u = h[1]
-        sd = base[self.geometry.joints].tolist()
         into = self._in
-        RG, tG = self._target(T)
         W_d = _add(_mv(RG, W), tG)
         RGh6 = _mv(RG, h[5])
         # joint 1: u . (e1^-1 W_d) = u . W (joints 2-4 keep u-coordinates, 5-6 keep W)
         q1s, marginal = _sp4(u, _scale(h[0], -1.0), _sub(W_d, P[0]), _dot(u, _sub(W, P[0])))
-        branches: list[list[float]] = []
+        out = []
         for q1 in q1s:
             r1 = into(0, q1, sd[0])
             if r1 is None:
@@ -564,8 +673,8 @@ class _UR6(AnalyticIK):
                 for q6 in q6s:
                     r6 = into(5, q6, sd[5])
                     if r6 is not None:
-                        marginal |= self._joints_234(branches, RG, tG, q1, q5, q6, r1, r5, r6, sd)
-        return self._finish(branches, base, T, not marginal, limit)
+                        out.append((q1, q5, q6, r1, r5, r6))
+        return out, marginal
 
     def _joints_234(self, branches, RG, tG, q1, q5, q6, r1, r5, r6, sd) -> bool:
         """Append the solutions for joints 1, 5, 6 (angles; ``r``: in-limit values).
@@ -660,19 +769,64 @@ class _SRS7(AnalyticIK):
         r, rs = self._frame(b)
         return math.atan2(_dot(elbow, rs), _dot(elbow, r))
 
+    def _seed_psi(self, T: np.ndarray, seed: np.ndarray) -> float:
+        """The seed's arm angle about the target's shoulder-wrist line (0 if degenerate)."""
+        _, _, bvec, blen = self._wrist_line(T)
+        if blen < _DEGENERATE:
+            return 0.0
+        return self._psi(seed[self.geometry.joints].tolist(), _scale(bvec, 1.0 / blen))
+
     def solve(self, T_world_frame, seed, limit=None) -> AnalyticSolutions:  # noqa: D102
         T = np.asarray(T_world_frame, dtype=float)
         seed = np.asarray(seed, dtype=float)
-        _, _, bvec, blen = self._wrist_line(T)
-        psi = (
-            0.0
-            if blen < _DEGENERATE
-            else self._psi(seed[self.geometry.joints].tolist(), _scale(bvec, 1.0 / blen))
-        )
+        psi = self._seed_psi(T, seed)
         first = self.solve_arm_angles(T, [psi], seed, limit)
         if first.q.shape[0] or first.certain:
             return first
         return self.solve_arm_angles(T, _arm_angle_sweep(psi), seed, limit, first_only=True)
+
+    def nearest(self, T_world_frame, seed) -> np.ndarray | None:  # noqa: D102
+        # solve()'s first solution: the nearest verified branch at the first arm angle
+        # (the seed's, then the sweep) that has one; an elbow's least squared distance
+        # over joints 1-4 (the prefix of _finish's sum) bounds its branches' from below,
+        # so an elbow farther than the best branch found is not split into wrist angles
+        T = np.asarray(T_world_frame, dtype=float)
+        seed = np.asarray(seed, dtype=float)
+        state = self._elbows(T, seed)
+        if state.elbows is None:
+            return None  # out of reach or of joint 4's limits: at every arm angle
+        qs = state.qs
+        psi = self._psi(qs, state.bh)  # the seed's arm angle (_seed_psi)
+
+        def expand(e: int, elbow: tuple, R123: Mat, shoulder: list) -> list:
+            out = []
+            for w, (r5, r6, r7) in enumerate(self._wrist_angles(state, elbow, R123)):
+                for j, (r1, r2, r3) in enumerate(shoulder):
+                    q = [r1, r2, r3, elbow[0], r5, r6, r7]
+                    out.append(
+                        ((sum((a - b) ** 2 for a, b in zip(q, qs, strict=True)), e, w, j), q)
+                    )
+            return out
+
+        sweep = (psi + k * _SWEEP_STEP for k in _SWEEP)  # _arm_angle_sweep(psi), when needed
+        for p in itertools.chain((psi,), sweep):
+            groups = []
+            for e, elbow in enumerate(state.elbows):
+                R123, shoulder = self._shoulders(state, elbow, p)
+                if shoulder:
+                    q4 = elbow[0]
+                    bound = min(
+                        (r1 - qs[0]) ** 2
+                        + (r2 - qs[1]) ** 2
+                        + (r3 - qs[2]) ** 2
+                        + (q4 - qs[3]) ** 2
+                        for r1, r2, r3 in shoulder
+                    )
+                    groups.append((bound, functools.partial(expand, e, elbow, R123, shoulder)))
+            found = self._first_verified(groups, state.base, T)
+            if found is not None:
+                return found
+        return None
 
     def solve_arm_angles(
         self,
@@ -700,8 +854,40 @@ class _SRS7(AnalyticIK):
             (no arm angle has a solution).
         """
         T = np.asarray(T_world_frame, dtype=float)
-        base = self._base(seed)
+        state = self._elbows(T, seed)
+        base = state.base
         n = base.size
+        if state.elbows is None:
+            return AnalyticSolutions(np.empty((0, n)), state.certain, np.empty((0, n)))
+        parts, near = [], []
+        count = 0
+        for p in psi:
+            branches = []
+            for elbow in state.elbows:
+                R123, shoulder = self._shoulders(state, elbow, p)
+                if not shoulder:
+                    continue
+                for r5, r6, r7 in self._wrist_angles(state, elbow, R123):
+                    for r1, r2, r3 in shoulder:
+                        branches.append([r1, r2, r3, elbow[0], r5, r6, r7])
+            left = None if limit is None else limit - count
+            res = self._finish(branches, base, T, False, left)
+            parts.append(res.q)
+            near.append(res.near)
+            count += res.q.shape[0]
+            if (limit is not None and count >= limit) or (first_only and count):
+                break
+        return AnalyticSolutions(np.concatenate(parts), False, np.concatenate(near))
+
+    def _elbows(self, T: np.ndarray, seed: np.ndarray) -> _SRSState:
+        """The arm-angle-free part of a solve: joint 4's solutions and the shoulder-wrist line.
+
+        Returns:
+            The state; its ``elbows`` is None when no arm angle has a solution (the
+            wrist out of the elbow's reach or joint 4's limits), ``certain`` then
+            telling whether round-off could change that.
+        """
+        base = self._base(seed)
         h, P = self._h, self._p
         S, W, E0 = self._S, self._W, self._E
         qs = base[self.geometry.joints].tolist()
@@ -711,7 +897,7 @@ class _SRS7(AnalyticIK):
         a4, c4 = _sub(W, P[3]), _sub(S, P[3])
         q4s, m4 = _sp4(c4, h[3], a4, 0.5 * (_dot(a4, a4) + _dot(c4, c4) - blen * blen))
         if not q4s or blen < _DEGENERATE:
-            return AnalyticSolutions(np.empty((0, n)), not m4, np.empty((0, n)))
+            return _SRSState(base, qs, RG, None, None, None, None, not m4)
         bh = _scale(bvec, 1.0 / blen)
         r, rs = self._frame(bh)
         C = _sub(E0, S)  # the elbow point is on axis 4: e4 keeps it
@@ -733,56 +919,75 @@ class _SRS7(AnalyticIK):
             cy = _scale(cy, 1.0 / ny)
             elbows.append((r4, A, cy, _cross(A, cy), _mat_rot(h[3], q4)))
         if outside == len(q4s):
-            return AnalyticSolutions(np.empty((0, n)), not m4, np.empty((0, n)))
-        parts, near = [], []
-        count = 0
-        for p in psi:
-            d = _add(_scale(r, math.cos(p)), _scale(rs, math.sin(p)))
-            bd = _cross(bh, d)
-            branches = []
-            for q4, A, cy, az, R4 in elbows:
-                # R123 maps (A, cy, A x cy) to (bh, d, bh x d)
-                R123 = tuple(
-                    tuple(bh[i] * A[j] + d[i] * cy[j] + bd[i] * az[j] for j in range(3))
-                    for i in range(3)
-                )
-                shoulder, _ = _split_rotation(h[0], h[1], h[2], R123, qs[0])
-                shoulder = [
-                    (r1, r2, r3)
-                    for r1, r2, r3 in (
-                        (into(0, a, qs[0]), into(1, b, qs[1]), into(2, c, qs[2]))
-                        for a, b, c in shoulder
-                    )
-                    if r1 is not None and r2 is not None and r3 is not None
-                ]
-                if not shoulder:
-                    continue
-                R1234 = tuple(zip(*(_mv(R123, c) for c in zip(*R4, strict=True)), strict=True))
-                R567 = _mtm(R1234, RG)
-                wrist, _ = _split_rotation(h[4], h[5], h[6], R567, qs[4])
-                for a, b, c in wrist:
-                    r5, r6, r7 = into(4, a, qs[4]), into(5, b, qs[5]), into(6, c, qs[6])
-                    if r5 is None or r6 is None or r7 is None:
-                        continue
-                    for r1, r2, r3 in shoulder:
-                        branches.append([r1, r2, r3, q4, r5, r6, r7])
-            left = None if limit is None else limit - count
-            res = self._finish(branches, base, T, False, left)
-            parts.append(res.q)
-            near.append(res.near)
-            count += res.q.shape[0]
-            if (limit is not None and count >= limit) or (first_only and count):
-                break
-        return AnalyticSolutions(np.concatenate(parts), False, np.concatenate(near))
+            return _SRSState(base, qs, RG, None, None, None, None, not m4)
+        return _SRSState(base, qs, RG, bh, r, rs, elbows, False)
+
+    def _shoulders(
+        self, state: _SRSState, elbow: tuple, p: float
+    ) -> tuple[Mat, list[tuple[float, float, float]]]:
+        """The shoulder rotation at arm angle ``p`` and its joint triples within the limits."""
+        bh, qs, into = state.bh, state.qs, self._in
+        h = self._h
+        d = _add(_scale(state.r, math.cos(p)), _scale(state.rs, math.sin(p)))
+        bd = _cross(bh, d)
+        _, A, cy, az, _ = elbow
+        # R123 maps (A, cy, A x cy) to (bh, d, bh x d)
+        R123 = tuple(
+            tuple(bh[i] * A[j] + d[i] * cy[j] + bd[i] * az[j] for j in range(3)) for i in range(3)
+        )
+        shoulder, _ = _split_rotation(h[0], h[1], h[2], R123, qs[0])
+        inside = [
+            (r1, r2, r3)
+            for r1, r2, r3 in (
+                (into(0, a, qs[0]), into(1, b, qs[1]), into(2, c, qs[2])) for a, b, c in shoulder
+            )
+            if r1 is not None and r2 is not None and r3 is not None
+        ]
+        return R123, inside  # type: ignore[return-value]
+
+    def _wrist_angles(
+        self, state: _SRSState, elbow: tuple, R123: Mat
+    ) -> list[tuple[float, float, float]]:
+        """Joints 5-7 within the limits for an elbow and its shoulder rotation ``R123``."""
+        h, qs, into = self._h, state.qs, self._in
+        R4 = elbow[4]
+        R1234 = tuple(zip(*(_mv(R123, c) for c in zip(*R4, strict=True)), strict=True))
+        R567 = _mtm(R1234, state.RG)
+        wrist, _ = _split_rotation(h[4], h[5], h[6], R567, qs[4])
+        out = []
+        for a, b, c in wrist:
+            r5, r6, r7 = into(4, a, qs[4]), into(5, b, qs[5]), into(6, c, qs[6])
+            if r5 is None or r6 is None or r7 is None:
+                continue
+            out.append((r5, r6, r7))
+        return out
+
+
+class _SRSState(NamedTuple):
+    """The arm-angle-free part of an SRS solve (:meth:`_SRS7._elbows`)."""
+
+    base: np.ndarray  # (n,) the seed with the locked joints at their values
+    qs: list[float]  # the seed's chain joints
+    RG: Mat  # rows of the rotation of G = T T_ref^-1
+    bh: Vec | None  # unit shoulder-wrist direction
+    r: Vec | None  # arm angle 0 direction
+    rs: Vec | None  # arm angle pi/2 direction
+    elbows: list[tuple] | None  # (r4, A, cy, A x cy, Rot(h4, q4)) per in-limit elbow; None: none
+    certain: bool  # with elbows None: whether no solution can be missing
+
+
+_SWEEP = [
+    k if k <= _ARM_ANGLES // 2 else k - _ARM_ANGLES
+    for k in sorted(
+        range(1, _ARM_ANGLES), key=lambda k: (k % _ARM_COARSE != 0, min(k, _ARM_ANGLES - k))
+    )
+]  # the sweep's steps from the seed's arm angle, in the order tried
+_SWEEP_STEP = _TWO_PI / _ARM_ANGLES
 
 
 def _arm_angle_sweep(psi: float) -> list[float]:
     """The other arm angles to try after ``psi``: a coarse ring nearest first, then the rest."""
-    step = _TWO_PI / _ARM_ANGLES
-    ks = sorted(
-        range(1, _ARM_ANGLES), key=lambda k: (k % _ARM_COARSE != 0, min(k, _ARM_ANGLES - k))
-    )
-    return [psi + (k if k <= _ARM_ANGLES // 2 else k - _ARM_ANGLES) * step for k in ks]
+    return [psi + k * _SWEEP_STEP for k in _SWEEP]
 
 
 def analytic_ik(
