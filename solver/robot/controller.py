@@ -47,6 +47,7 @@ do better than the task's start.
 
 from __future__ import annotations
 
+import gc
 import inspect
 import math
 import time
@@ -370,6 +371,7 @@ def build_controller(
         # margin cannot become active in one solve, their distances suffice
         if term.cutoff is None:
             term.cutoff = float(term.lower.min(initial=0.0)) + COLLISION_MARGIN
+        term.remember = True  # a tick returns to configurations it evaluated
     velocity = _velocity_limits(task, scene)
     cp = cp._replace(steps=velocity * period)
     for e, env in enumerate(task.environment):
@@ -641,32 +643,38 @@ def run_controller(
         ahead.warm_up(q_prev)
     budget = _tick_budget(ctl)
     share = _solve_share(ctl, ahead is not None)
-    for k, t in enumerate(times):
-        poses = _poses_at(ctl, float(t))
-        if ctl.reference is not None:
-            assert ctl.reference_timeline is not None and ref_poses is not None
-            ref_poses[k] = ctl.reference_timeline.pose(float(t))
-            ctl.reference.move(ref_poses[k])
-        cp = cp.advanced(q_prev, poses)
-        tic = time.perf_counter()
-        tick_cp = ahead.goals(cp) if ahead is not None else cp
-        solution = ctl.solve(tick_cp, deadline=tic + share)
-        q = _configuration(scene, solution)
-        if ahead is not None:
-            q, solution = ahead.reseed(tick_cp, q_prev, q, solution, tic + 0.5 * budget)
-            ahead.plan(cp, q, float(t), tic + budget)
-        solve_times[k] = time.perf_counter() - tic
-        qs[k] = q
-        statuses.append(solution.status)
-        residuals[k], satisfied[k] = _row_values(cp, solution)
-        dist[k] = _distances(cp, q)
-        for m, (_, mount) in enumerate(mounts):
-            tools[k, m] = scene.tool_pose(mount, q)
-        for o, name in enumerate(ctl.obstacle_names):
-            obstacles[k, o] = poses.get(name, ctl.static_poses[name])
-        if ref_error is not None and ctl.reference is not None:
-            ref_error[k] = ctl.reference.error(q)
-        q_prev = q
+    # what the run built so far lives on: the garbage collector's passes in the
+    # ticks (a full pass over the models and task is milliseconds) skip it
+    gc.freeze()
+    try:
+        for k, t in enumerate(times):
+            poses = _poses_at(ctl, float(t))
+            if ctl.reference is not None:
+                assert ctl.reference_timeline is not None and ref_poses is not None
+                ref_poses[k] = ctl.reference_timeline.pose(float(t))
+                ctl.reference.move(ref_poses[k])
+            cp = cp.advanced(q_prev, poses)
+            tic = time.perf_counter()
+            tick_cp = ahead.goals(cp) if ahead is not None else cp
+            solution = ctl.solve(tick_cp, deadline=tic + share)
+            q = _configuration(scene, solution)
+            if ahead is not None:
+                q, solution = ahead.reseed(tick_cp, q_prev, q, solution, tic + 0.5 * budget)
+                ahead.plan(cp, q, float(t), tic + budget)
+            solve_times[k] = time.perf_counter() - tic
+            qs[k] = q
+            statuses.append(solution.status)
+            residuals[k], satisfied[k] = _row_values(cp, solution)
+            dist[k] = _distances(cp, q)
+            for m, (_, mount) in enumerate(mounts):
+                tools[k, m] = scene.tool_pose(mount, q)
+            for o, name in enumerate(ctl.obstacle_names):
+                obstacles[k, o] = poses.get(name, ctl.static_poses[name])
+            if ref_error is not None and ctl.reference is not None:
+                ref_error[k] = ctl.reference.error(q)
+            q_prev = q
+    finally:
+        gc.unfreeze()
     if ahead is not None and ahead.stats().threatened_ticks:
         notes.append(_lookahead_note(ahead.stats()))
     rows = tuple(RowInfo(r.name, r.kind, r.index, r.type, r.priority, r.unit) for r in ctl.cp.rows)

@@ -44,6 +44,7 @@ __all__ = [
 ]
 
 _COLLISION_MARGIN = 0.1  # m beyond d_min within which pair distances are computed exactly
+_KEEP = 32  # configurations whose rows a term keeps (see _remember)
 _COLLISION_CUTOFF_PAIRS = 40  # from this many pairs on, far pairs have no witness points
 
 
@@ -150,6 +151,8 @@ class GeometricRows:
         self._poses: list[np.ndarray] = []
         self._out: list[tuple] = []  # per plan entry: (its sides, the kernel's rows)
         self._residuals: np.ndarray | None = None
+        self._cache: dict[bytes, tuple] = {}  # earlier configurations' rows (_remember)
+        self._plan: tuple = ()
         self._T_rel = {}  # object -> (holder, T_tool_object or None)
         for obj in self.model.moving:
             holder, T_rel = obj, None
@@ -203,6 +206,18 @@ class GeometricRows:
         if key == self._key:
             return
         model = self.model
+        if self._key is not None:  # keep the last configuration's rows for a return to it
+            _remember(self._cache, self._key, self._state())
+        hit = self._cache.get(key)
+        # the rows of the model's plan at its entries then (a rotation goal may re-plan)
+        plan = tuple(model._plan)
+        if hit is not None and all(a is b for a, b in zip(hit[-1], plan, strict=True)):
+            G, G_list, out, poses, q_hit, residuals, J, has_jacobian, _ = hit
+            self._G, self._G_list, self._out, self._poses = G, G_list, out, poses
+            self._q, self._residuals, self._J, self._key = q_hit, residuals, J, key
+            self._jkey = key if has_jacobian else None
+            self._plan = plan
+            return
         K = len(model.moving)
         states = []
         poses = []
@@ -225,6 +240,21 @@ class GeometricRows:
         self._poses, self._key, self._jkey = poses, key, None
         self._q = q.copy()
         self._residuals = None
+        self._plan = plan
+
+    def _state(self) -> tuple:
+        """What :meth:`update` computed at the current configuration (and the lazy parts)."""
+        return (
+            self._G,
+            self._G_list,
+            self._out,
+            self._poses,
+            self._q,
+            self._residuals,
+            self._J,
+            self._jkey == self._key,
+            self._plan,
+        )
 
     def _jacobian(self) -> np.ndarray:
         """``dg/dq`` (M, n) at the configuration of the last :meth:`update`.
@@ -441,18 +471,30 @@ class CollisionTerm(Term):
         # every pair back (the controller sets a cutoff: its steps are small)
         many = self.size >= _COLLISION_CUTOFF_PAIRS
         self.cutoff: float | None = float(minimum) + _COLLISION_MARGIN if many else None
+        # keep earlier configurations' distances too (False: the last only). Coal's GJK
+        # starts from the previous query's guess, so a distance computed again differs
+        # within its tolerance (1e-10 m); a solve that must repeat exactly keeps one.
+        self.remember = False
         self._key: bytes | None = None
+        self._cache: dict[bytes, tuple] = {}  # earlier configurations' rows (_remember)
 
     def _update(self, q: np.ndarray) -> None:
         key = q.tobytes()
-        if key != self._key:
+        if key == self._key:
+            return
+        hit = self._cache.get(key)
+        if hit is None:
             # pairs farther than the cutoff: coal's distance, no witness points (inactive
             # rows, zero gradient)
             d, G, exact = self.collision.distance_rows(q[self.where], self.cutoff)
             J = np.zeros((self.size, self.n))
             J[:, self.where] = G
             J.flags.writeable = False
-            self._distance, self._J, self._exact, self._key = d, J, exact, key
+            hit = (d, J, exact)
+            if self.remember:
+                _remember(self._cache, key, hit)
+        self._distance, self._J, self._exact = hit
+        self._key = key
 
     def value(self, q: np.ndarray) -> np.ndarray:
         """Every pair's signed distance (m)."""
@@ -468,8 +510,9 @@ class CollisionTerm(Term):
         return self._J
 
     def forget(self) -> None:
-        """Drop the distances cached for the last configuration (the obstacles moved)."""
+        """Drop the distances cached for earlier configurations (the obstacles moved)."""
         self._key = None
+        self._cache.clear()
 
     def exact(self, q: np.ndarray) -> np.ndarray:
         """(size,) mask of the pairs computed exactly at ``q`` (the others are bounds)."""
@@ -483,6 +526,19 @@ class CollisionTerm(Term):
         self._update(q)  # every pair's distance is coal's, also beyond the cutoff
         i = int(np.argmin(self._distance))
         return float(self._distance[i]), self.collision.pairs[i]
+
+
+def _remember(cache: dict[bytes, tuple], key: bytes, value: tuple) -> None:
+    """Keep ``value`` for configuration ``key``, forgetting the oldest beyond :data:`_KEEP`.
+
+    A solve returns to configurations it evaluated before (the best point of an
+    NLopt run, checked again by the priority levels and the report), which then
+    cost no evaluation.
+    """
+    cache.pop(key, None)
+    cache[key] = value
+    if len(cache) > _KEEP:
+        del cache[next(iter(cache))]
 
 
 def violation(
