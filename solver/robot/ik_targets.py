@@ -45,6 +45,8 @@ AXES: dict[str, np.ndarray] = {
 }
 
 _ROTATIONS = ("full", "axis", "none")
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
 
 #: ``residual(oMf, J) -> (e, J_e)``: ``oMf`` the frame's placement (pin.SE3),
 #: ``J`` its (6, n) world-aligned Jacobian; ``e`` is (m,), ``J_e`` is (m, n).
@@ -56,12 +58,25 @@ def _sq(v: np.ndarray) -> float:
 
 
 def _is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
-    """Whether the (3, 3) ``R`` is orthonormal with determinant +1 (within ``tol``)."""
-    if float(np.abs(R.T @ R - np.eye(3)).max()) > tol:
+    """Whether the (3, 3) ``R`` is orthonormal with determinant +1 (within ``tol``).
+
+    The largest entry of ``|R^T R - I|`` is computed in floats; within 10 % of
+    ``tol`` numpy's product decides (the two may differ in the last bits). ``R``
+    must be finite (:func:`_check_pose` tests that first).
+    """
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    worst = max(
+        abs(a * a + d * d + g * g - 1.0),
+        abs(b * b + e * e + h * h - 1.0),
+        abs(c * c + f * f + i * i - 1.0),
+        abs(a * b + d * e + g * h),
+        abs(a * c + d * f + g * i),
+        abs(b * c + e * f + h * i),
+    )
+    if not worst <= 0.9 * tol and (worst > 1.1 * tol or float(np.abs(R.T @ R - _EYE3).max()) > tol):
         return False
     # the triple product, not np.linalg.det: LAPACK's LU in OpenBLAS wakes its worker
     # threads, which then spin and steal the CPU from the solve (and from other threads)
-    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
     return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0
 
 
@@ -72,7 +87,7 @@ def _check_pose(T: np.ndarray, rotation: bool = True) -> None:
         T: the target pose.
         rotation: also require ``T[:3, :3]`` to be a rotation (a full-pose target).
     """
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+    if T.shape != (4, 4) or not np.isfinite(T).all():
         raise InputError(f"target pose must be a finite (4, 4) matrix, got shape {T.shape}")
     if rotation and not _is_rotation(T[:3, :3]):
         raise InputError("target pose rotation is not a rotation matrix")

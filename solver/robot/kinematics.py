@@ -143,6 +143,7 @@ class Kinematics:
         self._key: bytes | None = None
         self._q = np.zeros(self.n)
         self._placements: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._poses: dict[int, np.ndarray] = {}
         self._jacobians: dict[int, np.ndarray] = {}
         self._derivatives: dict[int, np.ndarray] = {}
         self._memo: dict[Hashable, Any] = {}
@@ -186,29 +187,34 @@ class Kinematics:
         self._q = _frozen(q.copy())
         self._key = key
         self._placements.clear()
+        self._poses.clear()
         self._jacobians.clear()
         self._derivatives.clear()
         self._memo.clear()
         self.evaluations += 1
         return self._q
 
+    def _homogeneous(self, q: np.ndarray, frame: int) -> np.ndarray:
+        """(4, 4) read-only ``T_world_frame`` at ``q`` (one conversion of pinocchio's SE3)."""
+        self.update(q)
+        cached = self._poses.get(frame)
+        if cached is None:
+            cached = self._poses[frame] = _frozen(self.data.oMf[frame].homogeneous)
+        return cached
+
     def placement(self, q: np.ndarray, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """World rotation (3, 3) and position (3,) (m) of frame ``frame`` at ``q``."""
         self.update(q)
         cached = self._placements.get(frame)
         if cached is None:
-            oMf = self.data.oMf[frame]
-            cached = (_frozen(oMf.rotation.copy()), _frozen(oMf.translation.copy()))
+            T = self._homogeneous(q, frame)
+            cached = (_frozen(T[:3, :3].copy()), _frozen(T[:3, 3].copy()))
             self._placements[frame] = cached
         return cached
 
     def pose(self, q: np.ndarray, frame: int) -> np.ndarray:
-        """(4, 4) homogeneous transform ``T_world_frame`` at ``q``."""
-        rotation, position = self.placement(q, frame)
-        pose = np.eye(4)
-        pose[:3, :3] = rotation
-        pose[:3, 3] = position
-        return pose
+        """(4, 4) homogeneous transform ``T_world_frame`` at ``q`` (a new array)."""
+        return self._homogeneous(q, frame).copy()
 
     def jacobian(self, q: np.ndarray, frame: int) -> np.ndarray:
         """(6, n) world-aligned Jacobian ``[J_lin; J_ang]`` of frame ``frame`` at ``q``."""
