@@ -988,8 +988,60 @@ class CylinderIntersection(TranslationManifold):
         return res
 
     def is_empty(self) -> bool:
-        """True if no point lies in every annulus (the projection then has no candidate)."""
-        return bool(np.isnan(self.project(self.c[0])).any())
+        """True if no point lies in every annulus (the projection then has no candidate).
+
+        Closed form, in floats: a non-empty intersection of annuli other than the
+        whole plane has a boundary point, on some boundary circle. The part of a
+        circle inside the set is cut only at its crossings with the other
+        circles, so it either contains a crossing (the end of an arc; closed
+        sets) or is the whole circle. The set is therefore non-empty if and only
+        if a pairwise crossing or, for a circle that crosses no other, one of its
+        points lies in every annulus (with the projection's slack of 1e-12).
+        """
+        centres = self.c.tolist()
+        r_min, r_max = self.r_min.tolist(), self.r_max.tolist()
+        circles = []  # (centre, radius) of every boundary circle
+        for c, lo, hi in zip(centres, r_min, r_max, strict=True):
+            if lo > 0:
+                circles.append((c, lo))
+            if math.isfinite(hi):
+                circles.append((c, hi))
+        if not circles:
+            return False  # the whole plane
+        bounds = [
+            (c, max(lo - _INSIDE, 0.0) ** 2, (hi + _INSIDE) ** 2)
+            for c, lo, hi in zip(centres, r_min, r_max, strict=True)
+        ]
+
+        def inside(p: list[float]) -> bool:
+            for c, lo2, hi2 in bounds:
+                dx, dy, dz = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+                dd = dx * dx + dy * dy + dz * dz
+                if dd < lo2 or dd > hi2:
+                    return False
+            return True
+
+        a = self.a.tolist()
+        crossed = [False] * len(circles)
+        for i, j in itertools.combinations(range(len(circles)), 2):
+            (ci, r1), (cj, r2) = circles[i], circles[j]
+            d = [cj[0] - ci[0], cj[1] - ci[1], cj[2] - ci[2]]
+            dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            if dist <= 1e-12 or dist > r1 + r2 or dist < abs(r1 - r2):
+                continue
+            crossed[i] = crossed[j] = True
+            x = (dist * dist + r1 * r1 - r2 * r2) / (2 * dist)
+            h = math.sqrt(max(r1 * r1 - x * x, 0.0))
+            e = [v / dist for v in d]
+            f = [a[1] * e[2] - a[2] * e[1], a[2] * e[0] - a[0] * e[2], a[0] * e[1] - a[1] * e[0]]
+            for sg in (h, -h):
+                if inside([ci[k] + x * e[k] + sg * f[k] for k in range(3)]):
+                    return False
+        b = self.basis[0].tolist()  # any in-plane direction
+        for (c, r), cut in zip(circles, crossed, strict=True):
+            if not cut and inside([c[k] + r * b[k] for k in range(3)]):
+                return False
+        return True
 
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """Free coordinates (axial, two in-plane) -> projected point."""

@@ -32,11 +32,13 @@ exact solver): the projection minimises ``weight * angle + anchor distance``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from functools import partial
+from collections.abc import Callable, Sequence
+from functools import cached_property, partial
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from cstr.solver.geometry import vec3 as v3
 
 if TYPE_CHECKING:
     from cstr.solver.manifolds.rotation import RotationManifold
@@ -58,6 +60,10 @@ _BISECT_CELLS = 256  # CoaxialBands certificate: cells kept per level at most
 _SCALAR_POSES = 4  # CoaxialBands: batches up to this size go pose by pose in floats
 _PIECE_STEP = 0.5  # rad: CoaxialBands, one pose: sample spacing along a piece's interval
 _SAME_POINT = 1e-7  # m: arc end points closer than this are one vertex
+# CoaxialBands state used only by the batched search, built from the floats on first use
+_COAXIAL_ARRAYS = frozenset(
+    {"_mx", "_my", "_lo2", "_hi2", "_skew", "_cx", "_cy", "_cr", "_arcs", "_arc_half"}
+)
 
 
 class CylinderBandFamily:
@@ -86,11 +92,52 @@ class CylinderBandFamily:
         P = np.asarray(points, dtype=float).reshape(-1, 3)
         self.points = P - np.outer(P @ self.a, self.a)  # the axial part only shifts bounds
         self.offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
-        self.r_min = np.asarray(r_min, dtype=float)
-        self.r_max = np.asarray(r_max, dtype=float)
-        self.axial_lo = np.array([lo for lo, _, _ in axial] + [-math.inf])
-        self.axial_hi = np.array([hi for _, hi, _ in axial] + [math.inf])
-        self.axial_v = np.array([v for _, _, v in axial] + [np.zeros(3)]).reshape(-1, 3)
+        self.r_min = np.asarray(r_min, dtype=float).reshape(-1)
+        self.r_max = np.asarray(r_max, dtype=float).reshape(-1)
+        self._axial = [(float(lo), float(hi), np.asarray(v, dtype=float)) for lo, hi, v in axial]
+        self._batch_ready = False
+
+    @property
+    def axial_lo(self) -> np.ndarray:
+        """(m + 1,) lower axial bounds, the last one -inf (no bound)."""
+        return np.array([lo for lo, _, _ in self._axial] + [-math.inf])
+
+    @property
+    def axial_hi(self) -> np.ndarray:
+        """(m + 1,) upper axial bounds, the last one +inf (no bound)."""
+        return np.array([hi for _, hi, _ in self._axial] + [math.inf])
+
+    @property
+    def axial_v(self) -> np.ndarray:
+        """(m + 1, 3) body offsets of the axial bounds (the last one zero)."""
+        return np.array([v for _, _, v in self._axial] + [np.zeros(3)]).reshape(-1, 3)
+
+    @cached_property
+    def _floats(self) -> dict:
+        """The family as floats for :class:`CoaxialBands` (no numpy on the one-pose path).
+
+        ``frame``: ``(e1, e2, a)`` right-handed (``a x e1 = e2``); ``px``, ``py``: the
+        axis points along ``e1``, ``e2``; ``offsets``; ``r_min``, ``r_max``; ``axial``:
+        ``(lo, hi, v)`` with the unbounded sentinel last.
+        """
+        a = self.a.tolist()
+        e1 = _perpendicular_1(a)
+        e2 = [a[1] * e1[2] - a[2] * e1[1], a[2] * e1[0] - a[0] * e1[2],
+              a[0] * e1[1] - a[1] * e1[0]]
+        pts = self.points.tolist()
+        return {
+            "frame": (e1, e2, a),
+            "px": [p[0] * e1[0] + p[1] * e1[1] + p[2] * e1[2] for p in pts],
+            "py": [p[0] * e2[0] + p[1] * e2[1] + p[2] * e2[2] for p in pts],
+            "offsets": self.offsets.tolist(),
+            "r_min": self.r_min.tolist(),
+            "r_max": self.r_max.tolist(),
+            "axial": [(lo, hi, v.tolist()) for lo, hi, v in self._axial]
+            + [(-math.inf, math.inf, [0.0, 0.0, 0.0])],
+        }
+
+    def _prepare_batch(self) -> None:
+        """The arrays of :meth:`project` (built on its first call only)."""
         circle_of, radius = [], []
         for i, (lo, hi) in enumerate(zip(self.r_min, self.r_max, strict=True)):
             if lo > 0:
@@ -106,20 +153,30 @@ class CylinderBandFamily:
         self._pi = np.array([i for i, _ in pairs], dtype=int)
         self._pj = np.array([j for _, j in pairs], dtype=int)
         self._offsets_t = np.ascontiguousarray(self.offsets.T)
+        self._axial_lo, self._axial_hi = self.axial_lo, self.axial_hi
         self._axial_v_t = np.ascontiguousarray(self.axial_v.T)
-        e1 = _perpendicular(self.a)
-        self._frame = (e1, np.cross(self.a, e1), self.a)  # right-handed: a x e1 = e2
-        self._px, self._py = self.points @ e1, self.points @ self._frame[1]
+        e1, e2, a = (np.array(v) for v in self._floats["frame"])
+        self._frame = (e1, e2, a)
+        self._px, self._py = self.points @ e1, self.points @ e2
         # squared bounds with the slack of CylinderIntersection (|d| within r +- 1e-12)
         self._lo2 = np.maximum(self.r_min - _SLACK, 0.0) ** 2
         self._hi2 = (self.r_max + _SLACK) ** 2
+        self._batch_ready = True
 
     def coaxial(self, rotation: RotationManifold, weight: float) -> CoaxialBands | None:
         """:meth:`CoaxialBands.detect` for this family and ``rotation``, built once per pair."""
         cache = self.__dict__.setdefault("_coaxial_cache", {})
         key = (id(rotation), float(weight))
         if key not in cache:  # the manifold is kept with its entry, so its id stays unique
-            cache[key] = (rotation, CoaxialBands.detect(self, rotation.rotation_at, weight))
+            from cstr.solver.manifolds.rotation import OneParallel
+
+            member = None
+            if type(rotation) is OneParallel:  # R(phi) = Rot_w(phi) R_0, R_0 b = w
+                w, b = tuple(rotation.w.tolist()), tuple(rotation.b.tolist())
+                member = (w, v3.minimal_rotation(b, w))
+            cache[key] = (
+                rotation, CoaxialBands.detect(self, rotation.rotation_at, weight, member)
+            )
         return cache[key][1]
 
     def project(self, R: np.ndarray, u0: np.ndarray) -> np.ndarray:
@@ -129,6 +186,8 @@ class CylinderBandFamily:
         radial projections on every boundary circle, crossings of two circles),
         for every rotation at once; NaN where ``M_u(R)`` is empty.
         """
+        if not self._batch_ready:
+            self._prepare_batch()
         e1, e2, a = self._frame
         B = len(R)
         # everything in the plane normal to a, in coordinates along (e1, e2): one array
@@ -137,8 +196,8 @@ class CylinderBandFamily:
         cy = self._py + e2 @ R @ self._offsets_t
         qx, qy, s0 = float(u0 @ e1), float(u0 @ e2), float(u0 @ a)
         shift = a @ R @ self._axial_v_t  # (B, m): a . R v_j
-        s_lo = np.max(self.axial_lo + shift, axis=1)
-        s_hi = np.min(self.axial_hi + shift, axis=1)
+        s_lo = np.max(self._axial_lo + shift, axis=1)
+        s_hi = np.min(self._axial_hi + shift, axis=1)
         X = [np.full((B, 1), qx)]
         Y = [np.full((B, 1), qy)]
         if len(self._radius):
@@ -191,10 +250,14 @@ def _angle_to(R: np.ndarray, R0: np.ndarray) -> np.ndarray:
     return np.arctan2(0.5 * np.sqrt(sx * sx + sy * sy + sz * sz), 0.5 * (trace - 1.0))
 
 
-def _perpendicular(a: np.ndarray) -> np.ndarray:
-    e = np.eye(3)[int(np.argmin(np.abs(a)))]
-    p = np.cross(a, e)
-    return p / np.linalg.norm(p)
+def _perpendicular_1(a: list[float]) -> list[float]:
+    """A unit vector normal to ``a`` (3 floats): ``a`` crossed with its smallest axis."""
+    k = min(range(3), key=lambda i: abs(a[i]))  # the first of equal ones, as np.argmin
+    e = [0.0, 0.0, 0.0]
+    e[k] = 1.0
+    p = [a[1] * e[2] - a[2] * e[1], a[2] * e[0] - a[0] * e[2], a[0] * e[1] - a[1] * e[0]]
+    n = math.sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])
+    return [p[0] / n, p[1] / n, p[2] / n]
 
 
 def minimise_on_circle(
@@ -286,43 +349,44 @@ class CoaxialBands:
     """
 
     def __init__(
-        self, family: CylinderBandFamily, R_zero: np.ndarray, weight: float
+        self, family: CylinderBandFamily, R_zero: np.ndarray | list, weight: float
     ) -> None:
-        e1, e2, a = family._frame
-        self.frame = np.stack([e1, e2, a])  # (3, 3) rows e1, e2, a
+        fl = family._floats
+        e1, e2, a = fl["frame"]
+        self._frame_1 = [e1, e2, a]
         self.weight = float(weight)
-        self.R_zero = np.array(R_zero, dtype=float)
-        self.centre = (float(family._px[0]), float(family._py[0]))
-        V = self.R_zero @ family.offsets.T  # (3, k) the offsets at R_0
-        self._mx, self._my = e1 @ V, e2 @ V  # (k,) annulus centres relative to c
-        shift = a @ self.R_zero @ family.axial_v.T
-        self.s_lo = float(np.max(family.axial_lo + shift))
-        self.s_hi = float(np.min(family.axial_hi + shift))
-        self._lo2, self._hi2 = family._lo2, family._hi2
-        self._annuli_1 = list(
-            zip(
-                self._mx.tolist(), self._my.tolist(), self._lo2.tolist(), self._hi2.tolist(),
-                strict=True,
-            )
-        )
-        self._skew = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-        ci = family._circle_of
-        self._cx, self._cy, self._cr = self._mx[ci], self._my[ci], family._radius
-        self._arcs = self._boundary_arcs()
-        self._arc_half = np.arccos(np.clip(self._arcs[5], -1.0, 1.0))
-        self._reach = float(np.max(np.hypot(*self._arcs[:2]) + self._arcs[2], initial=0.0))
-        self._arcs_1 = [tuple(row) for row in np.stack(self._arcs, axis=1).tolist()]
-        a_l, z = a.tolist(), self.R_zero.T.tolist()  # z[k]: column k of R_0
-        self._za = [z[k][0] * a_l[0] + z[k][1] * a_l[1] + z[k][2] * a_l[2] for k in range(3)]
+        z = np.asarray(R_zero, dtype=float).tolist()
+        self._rz = z
+        self.centre = (fl["px"][0], fl["py"][0])
+        zt = list(zip(*z, strict=True))  # zt[k]: column k of R_0
+
+        def turned(v: list[float]) -> tuple[float, float, float]:  # R_0 v along e1, e2, a
+            x = [row[0] * v[0] + row[1] * v[1] + row[2] * v[2] for row in z]
+            return tuple(sum(e[i] * x[i] for i in range(3)) for e in (e1, e2, a))
+
+        moved = [turned(v) for v in fl["offsets"]]
+        self._mx_1, self._my_1 = [m[0] for m in moved], [m[1] for m in moved]
+        self.s_lo = max(lo + turned(v)[2] for lo, _, v in fl["axial"])
+        self.s_hi = min(hi + turned(v)[2] for _, hi, v in fl["axial"])
+        # squared bounds with the slack of CylinderIntersection (|d| within r +- 1e-12)
+        self._lo2_1 = [max(r - _SLACK, 0.0) ** 2 for r in fl["r_min"]]
+        self._hi2_1 = [(r + _SLACK) ** 2 for r in fl["r_max"]]
+        self._annuli_1 = list(zip(self._mx_1, self._my_1, self._lo2_1, self._hi2_1, strict=True))
+        circles = []  # (cx, cy, r) of every boundary circle, with its band
+        for i, (lo, hi) in enumerate(zip(fl["r_min"], fl["r_max"], strict=True)):
+            if lo > 0:
+                circles.append((self._mx_1[i], self._my_1[i], lo))
+            if math.isfinite(hi):
+                circles.append((self._mx_1[i], self._my_1[i], hi))
+        self._circles_1 = circles
+        self._arcs_1 = self._boundary_arcs()
+        self._reach = max((math.hypot(r[0], r[1]) + r[2] for r in self._arcs_1), default=0.0)
+        self._za = [zk[0] * a[0] + zk[1] * a[1] + zk[2] * a[2] for zk in zt]
         self._axz = [
-            [a_l[1] * zk[2] - a_l[2] * zk[1], a_l[2] * zk[0] - a_l[0] * zk[2],
-             a_l[0] * zk[1] - a_l[1] * zk[0]]
-            for zk in z
+            [a[1] * zk[2] - a[2] * zk[1], a[2] * zk[0] - a[0] * zk[2],
+             a[0] * zk[1] - a[1] * zk[0]]
+            for zk in zt
         ]  # a x (column k of R_0)
-        self._rz = self.R_zero.tolist()
-        self._frame_1 = self.frame.tolist()
-        self._circles_1 = list(zip(self._cx.tolist(), self._cy.tolist(), self._cr.tolist(),
-                                   strict=True))
         ends: list[tuple[float, float]] = []  # arc end points, each once (crossings repeat)
         for row in self._arcs_1:
             for ex, ey in ((row[6], row[7]), (row[8], row[9])):
@@ -336,28 +400,71 @@ class CoaxialBands:
                 (math.cos(ang), math.sin(ang)) for ang in (mid - half, mid + half)
             )
             self._radial_1.append(
-                (math.hypot(row[0], row[1]), math.atan2(row[1], row[0]), row[2], row, rays)
+                (math.hypot(row[0], row[1]), math.atan2(row[1], row[0]), row[2], row, rays,
+                 _radial_extent(row))
             )
-        self.empty = self.s_lo > self.s_hi + _SLACK or (
-            len(self._cr) > 0 and len(self._arcs[0]) == 0
+        self.empty = self.s_lo > self.s_hi + _SLACK or (len(circles) > 0 and not self._arcs_1)
+
+    @cached_property
+    def R_zero(self) -> np.ndarray:  # noqa: N802 (a rotation matrix, as R_0 in the docs)
+        """(3, 3) the member rotation at turning angle 0."""
+        return np.array(self._rz)
+
+    @cached_property
+    def frame(self) -> np.ndarray:
+        """(3, 3) rows ``e1, e2, a``: the plane's axes and the common axis."""
+        return np.array(self._frame_1)
+
+    def __getattr__(self, name: str):
+        """The numpy forms of the float state, built on first use by the batched search."""
+        if name not in _COAXIAL_ARRAYS:
+            raise AttributeError(name)
+        a = self._frame_1[2]
+        arcs = tuple(np.array(c, dtype=float) for c in zip(*self._arcs_1, strict=True))
+        if not arcs:
+            arcs = tuple(np.zeros(0) for _ in range(10))
+        cir = self._circles_1
+        self.__dict__.update(
+            _mx=np.array(self._mx_1), _my=np.array(self._my_1),
+            _lo2=np.array(self._lo2_1), _hi2=np.array(self._hi2_1),
+            _skew=np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]]),
+            _cx=np.array([c[0] for c in cir]), _cy=np.array([c[1] for c in cir]),
+            _cr=np.array([c[2] for c in cir]), _arcs=arcs,
+            _arc_half=np.arccos(np.clip(arcs[5], -1.0, 1.0)),
         )
+        return self.__dict__[name]
 
     def combined_at(
         self,
         R: np.ndarray,
         combine: Callable[[np.ndarray], tuple[TranslationManifold, set[int]]],
+        family: CylinderBandFamily | None = None,
     ) -> tuple[TranslationManifold, set[int]]:
         """Table 3.2's combined anchor manifold at member rotation ``R`` (3, 3).
 
         ``combine(R)`` builds it (e.g. ``combine_translations`` of the parts at
-        ``R``); it is called once, at ``R_0``, and the result (a
-        :class:`~.bounded.CylinderIntersection`) turned about the common axis
-        line by the angle of ``R R_0^T``: every band turns with the object, so
-        the same bands stay redundant. Other manifold types are built by
-        ``combine(R)`` itself.
+        ``R``). With two or more bands and at most one axial bound (one slab
+        along the axis, or one band of finite height) and a non-empty set, the
+        combination is known without running it: the
+        :class:`~.bounded.CylinderIntersection` of the bands about their axes at
+        ``R`` (``p_i + R v_i``), cut by the axial bounds (turning about the axis
+        leaves them: ``s_lo``, ``s_hi``), none of the parts redundant (a single
+        slab is never redundant and parallel bands always cut). Otherwise
+        ``combine`` is called once, at ``R_0``, and a
+        :class:`~.bounded.CylinderIntersection` result turned about the common
+        axis line by the angle of ``R R_0^T`` (every band turns with the
+        object, so the same bands stay redundant); other manifold types are
+        built by ``combine(R)`` itself.
         """
         from cstr.solver.manifolds.bounded import CylinderIntersection
 
+        family = family if family is not None else self.__dict__.get("_family")
+        if family is not None and self._direct(family):
+            R = np.asarray(R, dtype=float)
+            centres = family.points + family.offsets @ R.T
+            return CylinderIntersection(
+                family.a, centres, family.r_min, family.r_max, self.s_lo, self.s_hi
+            ), set()
         cached = self.__dict__.get("_combined")
         if cached is None:
             cached = self.__dict__["_combined"] = combine(self.R_zero)
@@ -372,12 +479,17 @@ class CoaxialBands:
         centres = C + (m.c - C) @ _rot_about(a, np.array([t]))[0].T
         return CylinderIntersection(m.a, centres, m.r_min, m.r_max, m.s_min, m.s_max), redundant
 
+    def _direct(self, family: CylinderBandFamily) -> bool:
+        """Whether :meth:`combined_at` may build the combination itself (see there)."""
+        return len(family.r_min) >= 2 and len(family._axial) <= 1 and not self.empty
+
     @classmethod
     def detect(
         cls,
         family: CylinderBandFamily,
         rotation_at: Callable[[np.ndarray], np.ndarray],
         weight: float,
+        member: tuple[Sequence[float], Sequence[Sequence[float]]] | None = None,
     ) -> CoaxialBands | None:
         """The coaxial projection if the symmetry holds (to 1e-12), else None.
 
@@ -385,50 +497,60 @@ class CoaxialBands:
             family: the anchor's sets.
             rotation_at: ``phi`` (B, 1) -> (B, 3, 3), a one-parameter rotation manifold.
             weight: metres per radian.
+            member: ``(w, R_0)``, a unit axis (3 floats) and a member rotation (3x3
+                nested floats), when the members are known to be ``Rot_w(phi) R_0``
+                (a OneParallel manifold): the symmetry is then ``w = +-a``, tested
+                without calling ``rotation_at``; ``R_0`` is the turning angle's origin.
         """
-        px, py = family._px.tolist(), family._py.tolist()
+        fl = family._floats
+        px, py = fl["px"], fl["py"]
         if max(max(px) - min(px), max(py) - min(py)) > _SYM_TOL:
             return None
-        phi = np.array([0.0, 0.7, -2.3])
-        R = rotation_at(phi[:, None])
-        R_zero, R = R[0], R[1:]
-        turn = _rot_about(family.a, phi[1:])
-        if not (np.abs(R - turn @ R_zero).max() <= _SYM_TOL):  # else turning the other way
-            if not (np.abs(R - np.swapaxes(turn, 1, 2) @ R_zero).max() <= _SYM_TOL):
+        if member is not None:
+            a, (w, R_zero) = fl["frame"][2], member
+            if min(max(abs(w[i] - sg * a[i]) for i in range(3)) for sg in (1.0, -1.0)) > _SYM_TOL:
                 return None
+        else:
+            phi = np.array([0.0, 0.7, -2.3])
+            R = rotation_at(phi[:, None])
+            R_zero, R = R[0], R[1:]
+            turn = _rot_about(family.a, phi[1:])
+            if not (np.abs(R - turn @ R_zero).max() <= _SYM_TOL):  # else turning the other way
+                if not (np.abs(R - np.swapaxes(turn, 1, 2) @ R_zero).max() <= _SYM_TOL):
+                    return None
         out = cls(family, R_zero, weight)
-        if len(out._cr) > 0 and len(out._arcs[0]) == 0:
+        if len(out._circles_1) > 0 and not out._arcs_1:
             return None  # S empty or a single point: leave it to the general search
+        out.__dict__["_family"] = family
         return out
 
     def _inside(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         """Mask (...) of planar points (relative to ``c``) inside every annulus of ``S``."""
         inside = np.ones(np.shape(px), dtype=bool)
-        for mx, my, lo2, hi2 in zip(self._mx, self._my, self._lo2, self._hi2, strict=True):
+        for mx, my, lo2, hi2 in self._annuli_1:
             gx, gy = px - mx, py - my
             dd = gx * gx + gy * gy
             inside &= (dd >= lo2) & (dd <= hi2)
         return inside
 
-    def _boundary_arcs(self) -> tuple[np.ndarray, ...]:
-        """Arcs of the boundary circles lying in ``S``: (n,) arrays.
+    def _boundary_arcs(self) -> list[tuple[float, ...]]:
+        """Arcs of the boundary circles lying in ``S``: one row of 10 floats each.
 
-        Returns ``(cx, cy, r, mid_x, mid_y, cos_half, p1x, p1y, p2x, p2y)``: centre,
-        radius, unit direction of the arc's middle, cosine of its half-span and its
-        two end points (a whole circle has half-span pi).
+        Each row is ``(cx, cy, r, mid_x, mid_y, cos_half, p1x, p1y, p2x, p2y)``:
+        centre, radius, unit direction of the arc's middle, cosine of its half-span
+        and its two end points (a whole circle has half-span pi).
         """
-        cx, cy, cr = self._cx.tolist(), self._cy.tolist(), self._cr.tolist()
+        circles = self._circles_1
         rows = []
-        for j in range(len(cr)):
+        for cxj, cyj, rj in circles:
             cuts = []
-            for i in range(len(cr)):
-                dx, dy = cx[i] - cx[j], cy[i] - cy[j]
+            for cxi, cyi, ri in circles:
+                dx, dy = cxi - cxj, cyi - cyj
                 dist = math.hypot(dx, dy)
-                r1, r2 = cr[j], cr[i]
-                if dist <= 1e-12 or dist > r1 + r2 or dist < abs(r1 - r2):
+                if dist <= 1e-12 or dist > rj + ri or dist < abs(rj - ri):
                     continue
-                along = (dist * dist + r1 * r1 - r2 * r2) / (2 * dist)
-                half = math.acos(max(-1.0, min(1.0, along / r1)))
+                along = (dist * dist + rj * rj - ri * ri) / (2 * dist)
+                half = math.acos(max(-1.0, min(1.0, along / rj)))
                 base = math.atan2(dy, dx)
                 cuts += [base - half, base + half]
             if not cuts:
@@ -438,24 +560,23 @@ class CoaxialBands:
                 ends = cuts[1:] + [cuts[0] + 2 * math.pi]
                 pieces = [((s + e) / 2, (e - s) / 2) for s, e in zip(cuts, ends, strict=True)]
             for mid, half in pieces:
-                x, y = cx[j] + cr[j] * math.cos(mid), cy[j] + cr[j] * math.sin(mid)
+                x, y = cxj + rj * math.cos(mid), cyj + rj * math.sin(mid)
                 if half > 0 and self._inside_1(x, y):
                     rows.append(
                         (
-                            cx[j],
-                            cy[j],
-                            cr[j],
+                            cxj,
+                            cyj,
+                            rj,
                             math.cos(mid),
                             math.sin(mid),
                             math.cos(half),
-                            cx[j] + cr[j] * math.cos(mid - half),
-                            cy[j] + cr[j] * math.sin(mid - half),
-                            cx[j] + cr[j] * math.cos(mid + half),
-                            cy[j] + cr[j] * math.sin(mid + half),
+                            cxj + rj * math.cos(mid - half),
+                            cyj + rj * math.sin(mid - half),
+                            cxj + rj * math.cos(mid + half),
+                            cyj + rj * math.sin(mid + half),
                         )
                     )
-        cols = np.array(rows, dtype=float).reshape(-1, 10).T
-        return tuple(np.ascontiguousarray(c) for c in cols)
+        return rows
 
     def _distance(
         self, px: np.ndarray, py: np.ndarray, nearest: bool = False
@@ -625,7 +746,14 @@ class CoaxialBands:
         # lower bounds: w theta rises and the distance to e falls from t0 to tau_e, so
         # on each third of that arc both are bounded by their values at its ends
         pieces = []
-        for E, phi_e in self._vertices_1:
+        d2 = delta * delta
+        rot0 = w * th0
+        near = sorted(  # the vertices by the least value their piece could take
+            (rot0 + sqrt(d2 + (rho - E) * (rho - E)), E, phi_e) for E, phi_e in self._vertices_1
+        )
+        for lb0, E, phi_e in near:
+            if lb0 >= f_best - _COST_TOL:  # nor any later one: skip their pieces
+                break
             tau = psi - phi_e
             span = _wrap_1(tau - t0)
             cuts = [t0 + span * i / 3 for i in range(4)]
@@ -637,8 +765,8 @@ class CoaxialBands:
             for t, f in zip(cuts, map(sum, zip(rot, far, strict=True)), strict=True):
                 if f < f_best:  # the end point is in S: its value is attained
                     t_best, f_best = t, f
-        for D, phi_m, r, row, rays in self._radial_1:
-            gap = max(abs(rho - D) - r, r - rho - D, 0.0)
+        for D, phi_m, r, row, rays, (lo, hi) in self._radial_1:
+            gap = max(rho - hi, lo - rho, 0.0)  # P stays at radius rho, the arc within [lo, hi]
             lb = w * th0 + sqrt(delta * delta + gap * gap)
             pieces.append((lb, 1, D, psi - phi_m, r, (row, rays)))
         pieces.sort(key=lambda p: p[0])
@@ -971,6 +1099,28 @@ class CoaxialBands:
             if len(keep) > _BISECT_CELLS:  # keep the most promising cells
                 keep = keep[np.argsort(lb[keep])[:_BISECT_CELLS]]
             pose, a, b, da, db = pose[keep], a[keep], b[keep], da[keep], db[keep]
+
+
+def _radial_extent(row: Sequence[float]) -> tuple[float, float]:
+    """Least and greatest distance from the origin of the points of one boundary arc.
+
+    ``row`` as in :meth:`CoaxialBands._boundary_arcs`. On the arc's circle the
+    distance from the origin is monotone between the circle's points nearest and
+    farthest from the origin, so the extremes are at the arc's ends or at those
+    two points where the arc holds them.
+    """
+    cx, cy, r, mx, my, ch = row[:6]
+    ends = (math.hypot(row[6], row[7]), math.hypot(row[8], row[9]))
+    lo, hi = min(ends), max(ends)
+    D = math.hypot(cx, cy)
+    if D <= 1e-300:  # about the origin: every point at radius r
+        return r, r
+    for sg in (-1.0, 1.0):  # the circle's points on the line through the origin and its centre
+        ux, uy = sg * cx / D, sg * cy / D
+        if ux * mx + uy * my >= ch:  # on the arc
+            dist = abs(D + sg * r)
+            lo, hi = min(lo, dist), max(hi, dist)
+    return lo, hi
 
 
 def _wrap_1(x: float) -> float:
