@@ -54,6 +54,8 @@ __all__ = ["Seed", "seed", "solve", "solve_exact_ik"]
 
 _SAMPLE_EXTENT = 1.0  # m: direct samples of unbounded manifolds lie within this of the anchor
 _ON_MANIFOLD = 1e-9  # a current pose this close to its projection is on the manifold already
+_EYE4 = np.eye(4)
+_EYE4.setflags(write=False)
 
 
 class Seed(NamedTuple):
@@ -81,7 +83,7 @@ def _driver(cp: ConfigurationProblem, obj: int) -> tuple[Any, np.ndarray] | None
     """The mount that moves object ``obj`` and ``T_tool_object``; None for a static object."""
     scene = cp.scene
     if obj in scene.bound:
-        return scene.bound[obj], np.eye(4)
+        return scene.bound[obj], _EYE4
     if obj in scene.attached:
         holder, T_rel = scene.attached[obj]
         return scene.bound[holder], T_rel
@@ -157,7 +159,7 @@ class _IK:
         out = q.copy()
         if solver.analytic is not None:
             # a closed form that finds no solution ends the solve: the caller draws another pose
-            found = solver.closed_form(T_flange, np.clip(q_r, lo, hi))
+            found = solver.closed_form(T_flange, q_r)  # clipped into lo, hi there
             if found is not None:
                 out[where] = found
             return out, found is not None

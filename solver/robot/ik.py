@@ -343,9 +343,10 @@ class IKSolver:
         """
         if self.analytic is None:
             raise InputError("this frame's chain has no closed-form inverse kinematics")
-        T = np.array(T_world_frame, dtype=float)
+        T = np.asarray(T_world_frame, dtype=float)
         _check_pose(T)
-        return self.analytic.nearest(T, np.clip(seed, self.lower, self.upper))
+        q_seed = np.minimum(np.maximum(seed, self.lower), self.upper)  # np.clip, cheaper
+        return self.analytic.nearest(T, q_seed)
 
     def _fk(self, q: np.ndarray) -> np.ndarray:
         """(4, 4) pose of the frame at ``q`` (computed with this solver's data)."""

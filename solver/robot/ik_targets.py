@@ -80,6 +80,11 @@ def _is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
     return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0
 
 
+def _finite(T: np.ndarray) -> bool:
+    """Whether every entry of ``T`` is finite (a float sum first; numpy if it overflows)."""
+    return math.isfinite(sum(map(sum, T.tolist()))) or bool(np.isfinite(T).all())
+
+
 def _check_pose(T: np.ndarray, rotation: bool = True) -> None:
     """Raise InputError unless ``T`` is a finite (4, 4) matrix (with a rotation block).
 
@@ -87,7 +92,7 @@ def _check_pose(T: np.ndarray, rotation: bool = True) -> None:
         T: the target pose.
         rotation: also require ``T[:3, :3]`` to be a rotation (a full-pose target).
     """
-    if T.shape != (4, 4) or not np.isfinite(T).all():
+    if T.shape != (4, 4) or not _finite(T):
         raise InputError(f"target pose must be a finite (4, 4) matrix, got shape {T.shape}")
     if rotation and not _is_rotation(T[:3, :3]):
         raise InputError("target pose rotation is not a rotation matrix")
