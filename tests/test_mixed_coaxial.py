@@ -168,3 +168,45 @@ def test_combined_manifold_turned_equals_the_combination_at_the_rotation(seed: i
         assert pt.keys() == pd.keys()
         for key in pt:
             np.testing.assert_allclose(pt[key], pd[key], atol=1e-12)
+
+
+def test_closed_form_emptiness_of_annuli_matches_their_projection() -> None:
+    """``CylinderIntersection.is_empty`` (crossings and whole circles) against the
+    projection's own candidates (the input, radial feet, feasible crossings)."""
+    from cstr.solver.manifolds.bounded import CylinderIntersection
+
+    rng = np.random.default_rng(50)
+    a = np.array([0.0, 0.0, 1.0])
+    seen = {True: 0, False: 0}
+    for _ in range(300):
+        k = int(rng.integers(2, 4))
+        centres = np.c_[rng.uniform(-0.1, 0.1, (k, 2)), rng.uniform(-1, 1, k)]
+        r_min = np.where(rng.random(k) < 0.7, rng.uniform(0.0, 0.08, k), 0.0)
+        r_max = np.where(rng.random(k) < 0.85, r_min + rng.uniform(0.005, 0.1, k), np.inf)
+        m = CylinderIntersection(a, centres, r_min, r_max)
+        reference = bool(np.isnan(m.project(m.c[0])).any())
+        assert m.is_empty() == reference
+        seen[reference] += 1
+        if not reference:  # projected points are inside every annulus
+            q = m.project(rng.normal(size=(20, 3)) * 0.2)
+            d = np.linalg.norm((q - q @ a[:, None] * a)[:, None, :] - m.c, axis=-1)
+            assert ((d >= r_min - 1e-9) & (d <= r_max + 1e-9)).all()
+    assert min(seen.values()) > 30  # both outcomes exercised
+
+
+@pytest.mark.parametrize("seed", range(60, 62))
+def test_the_closed_form_symmetry_test_equals_the_sampled_one(seed: int) -> None:
+    """``family.coaxial`` (OneParallel: axis test, a float member rotation) projects as
+    ``CoaxialBands.detect`` with sampled rotations (another origin of the turning angle)."""
+    rng = np.random.default_rng(seed)
+    k, T_cup, _ = _cup(rng)
+    fast = k.family.coaxial(k.rotation, W)
+    sampled = CoaxialBands.detect(k.family, k.rotation.rotation_at, W)
+    assert fast is not None and sampled is not None
+    assert k.rotation.contains(fast.R_zero[None], 1e-12).all()
+    R0, u0 = _inputs(rng, T_cup, 20)
+    one = [fast.project_one(Ri.tolist(), ui.tolist()) for Ri, ui in zip(R0, u0, strict=True)]
+    two = [sampled.project_one(Ri.tolist(), ui.tolist()) for Ri, ui in zip(R0, u0, strict=True)]
+    cost = [_cost(np.array([o[0] for o in x]), np.array([o[1] for o in x]), R0, u0)
+            for x in (one, two)]
+    np.testing.assert_allclose(cost[0], cost[1], atol=1e-10)
