@@ -237,3 +237,60 @@ def test_singular_configurations(name, joint):
         assert r.solver in ("analytic", "lm", "slsqp")
         tol = TOL if r.solver == "analytic" else 1e-6
         assert r.position_error <= tol and r.rotation_error <= tol
+
+
+@pytest.mark.parametrize("name", ["ur5", "iiwa14"])
+def test_nearest_is_the_first_solution_of_solve(name):
+    """``nearest`` (branch and bound) returns exactly ``solve(limit=1)``'s first row.
+
+    Random reachable targets, some at the wrist singularity, with the robot's
+    limits and with limits narrowed to +-2 rad (fewer branches, some targets
+    without a solution); seeds anywhere in the limits or near the target's
+    configuration. ``IKSolver.closed_form`` is the same as ``solve``'s
+    closed-form result without a fallback.
+    """
+    robot = load_robot(name)
+    frame = robot.flanges[0]
+    rng = np.random.default_rng(11)
+    narrow = (np.maximum(robot.lower, -2.0), np.minimum(robot.upper, 2.0))
+    for lower, upper in ((robot.lower, robot.upper), narrow):
+        ik = analytic_ik(robot.model, frame, lower, upper)
+        solver = IKSolver(robot.model, frame, lower, upper)
+        empty = 0
+        for k in range(150):
+            q = robot.random_configuration(rng)
+            if k % 10 == 0:
+                q[4 if name == "ur5" else 5] = 0.0  # the wrist singularity
+            T = _fk(robot.model, q, frame)
+            seed = np.clip(robot.random_configuration(rng), lower, upper)
+            if k % 3 == 0:
+                seed = np.clip(q + rng.normal(0.0, 0.05, q.size), lower, upper)
+            first = ik.solve(T, seed, limit=1).q
+            got = ik.nearest(T, seed)
+            if first.shape[0] == 0:
+                empty += 1
+                assert got is None
+                continue
+            np.testing.assert_array_equal(got, first[0])
+            np.testing.assert_array_equal(solver.closed_form(T, seed), first[0])
+            r = solver.solve(T, seed, fallback=False)
+            assert r.success and np.array_equal(r.q, got)
+        if lower is narrow[0]:
+            assert empty > 0  # some targets out of the narrowed limits
+
+
+def test_fk_check_accepts_within_the_tolerance_only(ur5):
+    """The closed form's FK check against an independent one, on both sides of 1e-9."""
+    ik = analytic_ik(ur5.model, "tool0")
+    rng = np.random.default_rng(12)
+    for k in range(300):
+        q = ur5.random_configuration(rng)
+        T = _fk(ur5.model, q, "tool0")
+        scale = (0.5, 2.0)[k % 2] * TOL
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        if k % 4 < 2:
+            T[:3, :3] = pin.exp3(scale * axis) @ T[:3, :3]
+        else:
+            T[:3, 3] += scale * axis
+        assert ik._verify(q, T) == _matches(ur5.model, q, T, "tool0")
