@@ -45,7 +45,9 @@ _COARSE = 32  # table points between two coarse points (the first, global search
 _TABLE_STEPS = 5  # discrete Newton steps on the table
 _RETURN_STEPS = 2  # Gauss-Newton steps back onto the curve after a continuous step
 _CAP = 16  # table points: largest discrete Newton step
-_ROWS = 1024  # rows per block of a matrix product
+_MNK = 1 << 17  # multiply-adds per block of a blocked product (one BLAS thread)
+_BLOCK = 1 << 16  # entries per block of the coarse search (stays in cache)
+_SMALL_TURN = 0.05  # rad: turns up to this use the series of cos and sin
 
 
 def _rotation_parts(u: np.ndarray) -> np.ndarray:
@@ -59,17 +61,51 @@ def _rotation_parts(u: np.ndarray) -> np.ndarray:
 def _rows_matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``A @ B`` by blocks of rows.
 
-    Small products stay on one BLAS thread, which on a shared 2-core machine is several
+    Small products (below OpenBLAS' threading threshold of 2^18 multiply-adds) stay on one
+    BLAS thread, which on a shared 2-core machine is several
     times faster than the threaded large product.
     """
     out = np.empty((len(A), B.shape[1]))
-    for s in range(0, len(A), _ROWS):
-        np.matmul(A[s : s + _ROWS], B, out=out[s : s + _ROWS])
+    step = max(64, _MNK // B.size)
+    for s in range(0, len(A), step):
+        np.matmul(A[s : s + step], B, out=out[s : s + step])
     return out
 
 
 def _wrap(x: np.ndarray) -> np.ndarray:
     return (x + np.pi) % (2 * np.pi) - np.pi
+
+
+def _cols_matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` for a short ``A`` (p, q) and a wide ``B`` (q, n), by blocks of columns."""
+    out = np.empty((A.shape[0], B.shape[1]))
+    step = max(64, _MNK // A.size)
+    for s in range(0, B.shape[1], step):
+        np.matmul(A, B[:, s : s + step], out=out[:, s : s + step])
+    return out
+
+
+def _turn(c: np.ndarray, s: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``cos(phi + e), sin(phi + e)`` from ``c = cos phi``, ``s = sin phi`` (same shapes).
+
+    Angle addition with the series of ``cos e`` and ``sin e``: up to ``e^3`` when every
+    ``|e| <= 1e-5`` rad, up to ``e^9`` when every ``|e| <= 0.05`` rad (errors below 1e-19);
+    larger turns call the trigonometric functions.
+    """
+    if len(e) == 0:
+        return c, s
+    e_max = float(np.max(np.abs(e)))
+    e2 = e * e
+    if e_max <= 1e-5:
+        ce = 1.0 - 0.5 * e2
+        se = e - e * e2 * (1 / 6)
+    else:
+        ce = 1.0 + e2 * (-1 / 2 + e2 * (1 / 24 + e2 * (-1 / 720 + e2 * (1 / 40320))))
+        se = e * (1.0 + e2 * (-1 / 6 + e2 * (1 / 120 + e2 * (-1 / 5040 + e2 * (1 / 362880)))))
+        if e_max > _SMALL_TURN:
+            big = np.abs(e) > _SMALL_TURN
+            ce[big], se[big] = np.cos(e[big]), np.sin(e[big])
+    return c * ce - s * se, s * ce + c * se
 
 
 class TwoAngleCurve:
@@ -100,6 +136,14 @@ class TwoAngleCurve:
         C = np.einsum("iab,bc,jcd->ijad", _rotation_parts(self.w1), R0, _rotation_parts(self.b1))
         self._C = np.ascontiguousarray(C.reshape(9, 9))  # row 3 i + j: C_ij flattened
         self._M = np.einsum("a,ijab,b->ij", w2, C, b2)
+        # the residual a^T M b and its torus gradient are linear in a (x) b too: with
+        # ab_3i+j = a_i b_j, d ab / d phi1 and d ab / d phi2 permute and negate its entries
+        m = self._M.reshape(9)
+        K = np.zeros((9, 3))
+        K[:, 0] = m
+        K[[0, 1, 2, 3, 4, 5], 1] = [m[3], m[4], m[5], -m[0], -m[1], -m[2]]
+        K[[0, 1, 3, 4, 6, 7], 2] = [m[1], -m[0], m[4], -m[3], m[7], -m[6]]
+        self._K_res_T = np.ascontiguousarray(K.T)  # (3, 9)
         s2 = max(1.0 - self.c1**2, 1e-12)
         self._G_inv = np.array([[1.0, -self.c1], [-self.c1, 1.0]]) / s2  # inverse metric
         self._keep = keep
@@ -254,7 +298,12 @@ class TwoAngleCurve:
         self._R1 = np.vstack([a[3] for a in arcs])
         self._R2 = np.vstack([a[4] for a in arcs])
         self._R3 = np.vstack([a[5] for a in arcs])
-        self._D = np.ascontiguousarray(np.stack([self._R, self._R1, self._R2, self._R3], 1))
+        self._D = np.ascontiguousarray(np.hstack([self._R, self._R1, self._R2, self._R3]))
+        self._D12 = np.ascontiguousarray(np.hstack([self._R1, self._R2]))  # (G, 18)
+        # torus cosines, sines and unit tangents of the table points, one array each
+        self._c1, self._c2 = (np.ascontiguousarray(x) for x in np.cos(self._phi).T)
+        self._s1, self._s2 = (np.ascontiguousarray(x) for x in np.sin(self._phi).T)
+        self._t1, self._t2 = (np.ascontiguousarray(x) for x in self._tan.T)
         self._h = np.concatenate([np.full(n, a[6]) for n, a in zip(lens, arcs, strict=True)])
         self._off = np.repeat(offs, lens)
         self._len = np.repeat(lens, lens)
@@ -289,29 +338,59 @@ class TwoAngleCurve:
         pos = np.where(self._periodic[k], pos % n, np.clip(pos, 0, n - 1))
         return self._off[k] + pos
 
+    def _ab(self, c1: np.ndarray, s1: np.ndarray, c2: np.ndarray, s2: np.ndarray) -> np.ndarray:
+        """``a (x) b`` (9, n) at torus points given by their cosines and sines (n,) each.
+
+        ``a = (cos phi1, sin phi1, 1)``, ``b = (cos phi2, sin phi2, 1)``, row ``3 i + j`` is
+        ``a_i b_j``: ``ab.T @ C`` are the members, ``K_res @ ab`` the level-set residual and
+        its gradient (see ``__init__``).
+        """
+        ab = np.empty((9, len(c1)))
+        np.multiply(c1, c2, out=ab[0])
+        np.multiply(c1, s2, out=ab[1])
+        ab[2] = c1
+        np.multiply(s1, c2, out=ab[3])
+        np.multiply(s1, s2, out=ab[4])
+        ab[5] = s1
+        ab[6] = c2
+        ab[7] = s2
+        ab[8] = 1.0
+        return ab
+
     def _refine(self, Qf: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """From table points ``k`` (n,): Newton steps on the table, one along the curve.
 
-        Discrete Newton steps move between table points; then one continuous step along
-        the curve and the return onto it.
+        Discrete Newton steps move between table points (a row whose step rounds to zero
+        stays where it is, so it leaves the loop); then one continuous step along the curve
+        and the return onto it.
 
         The continuous step solves the cubic model ``f1 + f2 d + f3 d^2 / 2 = 0`` of the
         slope (``f = trace(Q^T R)``, ``f1, f2, f3`` its derivatives in arc length from the
         table) by one fixed-point update of the Newton step; from within half a table
-        spacing ``h`` that leaves an error of order ``h^3`` in the arc length. Returns the
-        members (n, 3, 3) and their ``trace(Q^T R)`` (n,); a step that does not beat its
-        table point is not taken.
+        spacing ``h`` that leaves an error of order ``h^3`` in the arc length. The torus
+        parameters move by angle addition from the tabulated cosines and sines
+        (:func:`_turn`). Returns the members (n, 3, 3) and their ``trace(Q^T R)`` (n,); a
+        step that does not beat its table point is not taken.
         """
+        k = np.array(k, dtype=np.intp)
         n = len(k)
-        D = self._D
+        act = np.arange(n)
+        ka, Qa = k, Qf
         for _ in range(_TABLE_STEPS):
-            h = self._h[k]
-            f1, f2 = np.einsum("ni,nki->kn", Qf, D[k, 1:3])
+            h = self._h[ka]
+            f1, f2 = np.einsum("ni,nki->kn", Qa, np.take(self._D12, ka, axis=0).reshape(-1, 2, 9))
             cap = _CAP * h
-            step = np.where(f2 < -1e-12, -f1 / np.where(f2 < -1e-12, f2, -1.0), np.sign(f1) * cap)
-            k = self._move(k, np.rint(np.clip(step, -cap, cap) / h).astype(int))
+            concave = f2 < -1e-12
+            step = np.where(concave, -f1 / np.where(concave, f2, -1.0), np.sign(f1) * cap)
+            dk = np.rint(np.clip(step, -cap, cap) / h).astype(np.intp)
+            moved = np.flatnonzero(dk)
+            if len(moved) == 0:
+                break
+            act, ka, Qa = act[moved], self._move(ka[moved], dk[moved]), Qa[moved]
+            k[act] = ka
         h = self._h[k]
-        table, f1, f2, f3 = np.einsum("ni,nki->kn", Qf, D[k])
+        D = np.take(self._D, k, axis=0).reshape(n, 4, 9)
+        table, f1, f2, f3 = np.einsum("ni,nki->kn", Qf, D)
         concave = f2 < -1e-12
         f2s = np.where(concave, f2, -1.0)
         delta = np.where(concave, -f1 / f2s, 0.0)
@@ -319,60 +398,110 @@ class TwoAngleCurve:
         bent = concave & (curv < -1e-12)
         delta = np.where(bent, -f1 / np.where(bent, curv, -1.0), 0.0)
         delta = np.clip(delta, -h, h)
-        phi = self._onto(self._phi[k] + delta[:, None] * self._tan[k], _RETURN_STEPS)
-        R = self.rotations(phi)
-        val = np.einsum("ni,ni->n", Qf, R.reshape(n, 9))
+        c1, s1 = _turn(self._c1[k], self._s1[k], delta * self._t1[k])
+        c2, s2 = _turn(self._c2[k], self._s2[k], delta * self._t2[k])
+        (i00, i01), (i10, i11) = self._G_inv.tolist()
+        for _ in range(_RETURN_STEPS):  # Gauss-Newton onto the level set (as in _onto)
+            g, g1, g2 = _cols_matmul(self._K_res_T, self._ab(c1, s1, c2, s2))
+            g -= self.c2
+            v1 = i00 * g1 + i01 * g2
+            v2 = i10 * g1 + i11 * g2
+            den = g1 * v1 + g2 * v2
+            r = g / np.where(den > 1e-300, den, 1.0)
+            c1, s1 = _turn(c1, s1, -r * v1)
+            c2, s2 = _turn(c2, s2, -r * v2)
+        Rf = _rows_matmul(self._ab(c1, s1, c2, s2).T, self._C)
+        val = np.einsum("ni,ni->n", Qf, Rf)
         worse = val < table
         if self._keep is not None:  # a step past the end of an arc leaves the other bands
-            ends = np.flatnonzero(~self._periodic[k])
-            worse[ends[~self._keep(R[ends])]] = True
-        R[worse] = self._R[k[worse]].reshape(-1, 3, 3)
-        return R, np.where(worse, table, val)
+            pos = self._pos[k]
+            ends = np.flatnonzero(~self._periodic[k] & ((pos == 0) | (pos == self._len[k] - 1)))
+            worse[ends[~self._keep(Rf[ends].reshape(-1, 3, 3))]] = True
+        Rf[worse] = self._R[k[worse]]
+        return Rf.reshape(n, 3, 3), np.where(worse, table, val)
+
+    def scan(self, Qf: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The coarse search: best coarse point and a second basin, by blocks of rows.
+
+        For rotations ``Qf`` (n, 9) (flattened), ``trace(Q^T R)`` at every coarse point is
+        one matrix product per block of rows small enough to stay in cache. Returns the
+        best coarse column ``j1`` (n,), its trace ``v1`` (n,) and ``j2`` (n,): the best
+        other local maximum over the coarse points where it comes within :attr:`margin`
+        of ``v1`` (a second basin of nearly the same depth), -1 elsewhere. The largest
+        trace on the curve is at most ``v1 + margin``.
+        """
+        n = len(Qf)
+        gc = len(self._coarse)
+        j1 = np.empty(n, np.intp)
+        v1 = np.empty(n)
+        j2 = np.full(n, -1, np.intp)
+        block = max(64, _BLOCK // gc)
+        prev, nxt, ends = self._coarse_prev, self._coarse_next, self._coarse_ends
+        for start in range(0, n, block):
+            tr = _rows_matmul(Qf[start : start + block], self._coarse_R)  # (m, Gc)
+            m = len(tr)
+            rows = np.arange(m)
+            j = np.argmax(tr, axis=1)
+            v = tr[rows, j]
+            j1[start : start + m] = j
+            v1[start : start + m] = v
+            if gc < 3:
+                continue
+            # a second basin matters only where another coarse point comes within the
+            # margin (other than the best one's neighbours, which are on its own slopes)
+            jp, jn = prev[j], nxt[j]
+            vp, vn = tr[rows, jp], tr[rows, jn]
+            tr[rows, j] = -np.inf
+            tr[rows, jp] = -np.inf
+            tr[rows, jn] = -np.inf
+            sub = np.flatnonzero(np.max(tr, axis=1) >= v - self.margin)
+            if len(sub) == 0:
+                continue
+            ts = tr[sub]
+            r = np.arange(len(sub))
+            ts[r, j[sub]] = v[sub]
+            ts[r, jp[sub]] = vp[sub]
+            ts[r, jn[sub]] = vn[sub]
+            # the other local maxima: neighbours along an arc are the next columns, except
+            # at the ends of arcs (their neighbours are read through the stored indices)
+            up = ts[:, 1:] > ts[:, :-1]
+            peak = np.empty(ts.shape, bool)
+            peak[:, 1:-1] = up[:, :-1] & ~up[:, 1:]  # up before, not up after
+            peak[:, ends] = (ts[:, ends] >= ts[:, prev[ends]]) & (ts[:, ends] >= ts[:, nxt[ends]])
+            score = np.where(peak, ts, -np.inf)
+            score[r, j[sub]] = -np.inf
+            jj = np.argmax(score, axis=1)
+            ok = score[r, jj] >= v[sub] - self.margin
+            j2[start + sub[ok]] = jj[ok]
+        return j1, v1, j2
+
+    def closest(
+        self, Qf: np.ndarray, scanned: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest members to flattened rotations ``Qf`` (n, 9), the table not empty.
+
+        The best coarse point of :meth:`scan` (or of ``scanned``, its result for these
+        rows) is refined by :meth:`_refine`, and so is the second basin where there is one;
+        the better result is kept. Returns the members (n, 3, 3) and ``trace(Q^T R)`` (n,).
+        """
+        j1, _, j2 = self.scan(Qf) if scanned is None else scanned
+        R, val = self._refine(Qf, self._coarse[j1])
+        again = np.flatnonzero(j2 >= 0)
+        if len(again):
+            R2, val2 = self._refine(Qf[again], self._coarse[j2[again]])
+            better = val2 > val[again]
+            R[again[better]] = R2[better]
+            val[again[better]] = val2[better]
+        return R, val
 
     def nearest(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Members of the (kept part of the) curve nearest to rotations ``Q`` (n, 3, 3).
 
-        The best coarse point is refined by :meth:`_refine`; so is the best other local
-        maximum of ``trace(Q^T R)`` over the coarse points where it comes within
-        :attr:`margin` of the best (a second basin of nearly the same depth), and the
-        better result is kept. Returns ``(R (n, 3, 3), found (n,))``; ``found`` is False
-        (and ``R`` NaN) when the table is empty.
+        See :meth:`closest`. Returns ``(R (n, 3, 3), found (n,))``; ``found`` is False (and
+        ``R`` NaN) when the table is empty.
         """
         n = len(Q)
         if self.empty:
             return np.full((n, 3, 3), np.nan), np.zeros(n, bool)
-        Qf = np.ascontiguousarray(Q.reshape(n, 9))
-        tr = _rows_matmul(Qf, self._coarse_R)  # (n, Gc)
-        rows = np.arange(n)
-        j1 = np.argmax(tr, axis=1)
-        v1 = tr[rows, j1]
-        R, val = self._refine(Qf, self._coarse[j1])
-        if tr.shape[1] < 3:
-            return R, np.ones(n, bool)
-        # a second basin matters only where another coarse point comes within the margin
-        # (other than the best one's neighbours, which are on its own slopes)
-        high = tr >= (v1 - self.margin)[:, None]
-        for j in (j1, self._coarse_prev[j1], self._coarse_next[j1]):
-            high[rows, j] = False
-        sub = np.flatnonzero(high.any(axis=1))
-        if len(sub) == 0:
-            return R, np.ones(n, bool)
-        ts = tr[sub]
-        # the other local maxima: neighbours along an arc are the next columns, except at
-        # the ends of arcs (their neighbours are read through the stored indices)
-        up = ts[:, 1:] > ts[:, :-1]
-        peak = np.empty(ts.shape, bool)
-        peak[:, 1:-1] = up[:, :-1] & ~up[:, 1:]  # up before, not up after
-        c = self._coarse_ends
-        peak[:, c] = (ts[:, c] >= ts[:, self._coarse_prev[c]]) & (
-            ts[:, c] >= ts[:, self._coarse_next[c]]
-        )
-        score = np.where(peak, ts, -np.inf)
-        score[np.arange(len(sub)), j1[sub]] = -np.inf
-        j2 = np.argmax(score, axis=1)
-        again = sub[score[np.arange(len(sub)), j2] >= v1[sub] - self.margin]
-        if len(again):
-            R2, val2 = self._refine(Qf[again], self._coarse[j2[np.searchsorted(sub, again)]])
-            better = val2 > val[again]
-            R[again[better]] = R2[better]
+        R, _ = self.closest(np.ascontiguousarray(np.reshape(Q, (n, 9)), dtype=float))
         return R, np.ones(n, bool)

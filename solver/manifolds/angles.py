@@ -41,13 +41,14 @@ from cstr.solver.geometry.rotations import (
     rotation_angle,
     rotvec_to_matrix,
 )
-from cstr.solver.manifolds.angle_curve import TwoAngleCurve, _rows_matmul
+from cstr.solver.manifolds.angle_curve import TwoAngleCurve, _cols_matmul, _rows_matmul
 from cstr.solver.manifolds.rotation import OneAngle, RotationManifold
 
 __all__ = ["AngleSet", "two_angle_curve"]
 
 _FEASIBLE = 1e-9  # rad: a part holds when its angle is this close to its bounds
 _GRID = 720
+_TIE = 1e-14  # trace(Q^T R): a face set is evaluated only if it can beat the best by more
 
 
 def two_angle_curve(
@@ -106,24 +107,43 @@ class AngleSet(RotationManifold):
         prefix = {2: "TwoAngle", 3: "ThreeAngle"}.get(n, f"{n}Angle")
         self.name = prefix if n_eq == n else prefix + "MinMax"
         self._curves: dict = {}  # (i, ti, j, tj) -> TwoAngleCurve (input-independent)
-        k = len(self.b)
-        self._spread = np.zeros((9, 3 * k))  # R flattened -> (R b_k)_i at column i k + k'
-        for i in range(3):
-            self._spread[3 * i : 3 * i + 3, i * k : (i + 1) * k] = self.b.T
+        # R flattened (row-major) -> w_k x R b_k (three rows) and w_k . R b_k (one row) for
+        # every part: rows 4 k .. 4 k + 3 of one (4 K, 9) matrix, linear in R
+        rows = []
+        for w, b in zip(self.w, self.b, strict=True):
+            skew = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+            rows += [np.outer(skew[m], b).ravel() for m in range(3)] + [np.outer(w, b).ravel()]
+        self._lin = np.array(rows)
         self._points: dict = {}  # ((i, j, k), angles) -> ThreeAngle points
 
     # --- feasibility ----------------------------------------------------------------------
 
+    def _angles_t(self, Rf: np.ndarray) -> np.ndarray:
+        """``angle(w_k, R b_k)`` (K, n) of flattened rotations ``Rf`` (n, 9).
+
+        As ``atan2(|w x R b|, w . R b)`` (accurate near 0 and pi), from one product by the
+        linear map of the constructor; one contiguous row per part.
+        """
+        X = _cols_matmul(self._lin, Rf.T)  # (4 K, n)
+        out = np.empty((len(self.w), len(Rf)))
+        for k in range(len(self.w)):
+            cx, cy, cz, d = X[4 * k : 4 * k + 4]
+            np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), d, out=out[k])
+        return out
+
+    def _violation_t(self, a: np.ndarray) -> np.ndarray:
+        """Largest violation (n,) of the bands by angles ``a`` (K, n), 0 inside."""
+        v = np.zeros(a.shape[1])
+        for k in range(len(a)):
+            np.maximum(v, self.lo[k] - a[k], out=v)
+            np.maximum(v, a[k] - self.hi[k], out=v)
+        return v
+
     def _angles(self, R: np.ndarray) -> np.ndarray:
-        """``angle(w_k, R b_k)`` (..., k) as ``atan2(|w x R b|, w . R b)`` (accurate near 0, pi)."""
+        """``angle(w_k, R b_k)`` (..., K) of rotations ``R`` (..., 3, 3)."""
         R = np.asarray(R, dtype=float)
-        shape = R.shape[:-2]
-        Rb = _rows_matmul(R.reshape(-1, 9), self._spread)  # (m, 3 k): R b_k, one product
-        k = len(self.b)
-        x, y, z = (Rb[:, i * k : (i + 1) * k].reshape(shape + (k,)) for i in range(3))
-        wx, wy, wz = self.w.T
-        cx, cy, cz = wy * z - wz * y, wz * x - wx * z, wx * y - wy * x
-        return np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), wx * x + wy * y + wz * z)
+        Rf = np.ascontiguousarray(R.reshape(-1, 9))
+        return self._angles_t(Rf).T.reshape(R.shape[:-2] + (len(self.w),))
 
     def _violation(self, R: np.ndarray, angles: np.ndarray | None = None) -> np.ndarray:
         a = self._angles(R) if angles is None else angles
@@ -145,8 +165,8 @@ class AngleSet(RotationManifold):
                 lo, hi = self.lo[others], self.hi[others]
 
                 def keep(R: np.ndarray) -> np.ndarray:
-                    a = self._angles(R)[..., others]
-                    return np.maximum(lo - a, a - hi).max(axis=-1) <= _FEASIBLE
+                    a = self._angles_t(np.ascontiguousarray(R.reshape(-1, 9)))[others]
+                    return np.maximum(lo[:, None] - a, a - hi[:, None]).max(axis=0) <= _FEASIBLE
 
             hit = TwoAngleCurve(self.w[i], self.b[i], ti, self.w[j], self.b[j], tj, keep)
             self._curves[key] = hit
@@ -212,85 +232,116 @@ class AngleSet(RotationManifold):
                     out += [(idx, ts) for ts in itertools.product(*(bounds(i) for i in idx))]
         return out
 
-    def _project_batch(self, Q: np.ndarray, angles: np.ndarray) -> np.ndarray:
-        """Nearest members for ``Q`` (n, 3, 3), all outside the set (see the module docstring).
+    def _project_batch(self, Qf: np.ndarray, angles: np.ndarray, lower: np.ndarray) -> np.ndarray:
+        """Nearest members (n, 3, 3) to flattened rotations ``Qf`` (n, 9), all outside the set.
 
-        ``angles`` (n, k) are the parts' angles at ``Q``. Every face set's candidates are
-        arrays over the batch; the closest feasible one is kept (largest ``trace(Q^T R)``,
-        the first of equal ones). A face set cannot bring a member closer than its largest
-        ``|angle_p(Q) - t_p|`` (a turn by ``d`` changes an angle by at most ``d``), so each
-        input visits the face sets in the order of that bound and skips those that cannot
-        beat its best candidate so far; an input whose best candidate is as far as its
-        largest violation (the bound over every member) is done.
+        ``angles`` (K, n) are the parts' angles at the inputs and ``lower`` (n,) their largest
+        violation: no member is closer. Candidates are compared by ``trace(Q^T R)``
+        (``1 + 2 cos`` of the distance, larger is nearer). Every face set has an upper
+        bound on the trace of its candidate: a face set cannot bring a member closer than
+        the largest ``|angle_p(Q) - t_p|`` it asks for, nor than ``lower`` (a turn by ``d``
+        changes an angle by at most ``d``); for a curve, the coarse search of the table
+        also bounds it (best coarse trace + :attr:`TwoAngleCurve.margin`) and gives a member
+        (a coarse point). A face set is evaluated only for the inputs where its bound
+        beats the best candidate so far: first the ThreeAngle points and the OneAngle
+        projections (cheap), then the coarse search of every curve, then the refinement
+        of each input's best curve, then of the other curves that can still win.
         """
-        n = len(Q)
-        Qf = Q.reshape(n, 9)
-        lower = self._violation(Q, angles)  # no member is closer than the largest violation
+        n = len(Qf)
         faces = self._face_sets()
         if len(faces) == 1 and len(faces[0][0]) == 2:  # TwoAngle: the curve is the set
             (i, j), (ti, tj) = faces[0]
-            R, found = self._curve(i, ti, j, tj).nearest(Q)
-            if not found.all():
+            curve = self._curve(i, ti, j, tj)
+            if curve.empty:
                 from cstr.solver.errors import NoSolution
 
                 raise NoSolution("no rotation satisfies the angle constraints together")
-            return R
-        bound = np.stack(
-            [np.abs(angles[:, list(idx)] - np.array(ts)).max(axis=1) for idx, ts in faces], 1
-        )  # (n, F)
-        order = np.argsort(bound, axis=1, kind="stable")
+            return curve.closest(Qf)[0]
         best = np.full(n, -np.inf)  # trace(Q^T R) of the best candidate
-        best_d = np.full(n, np.inf)  # its distance (rad)
-        chosen = np.full(Q.shape, np.nan)
-        every = np.arange(n)
-        for rank in range(len(faces)):
-            face = order[:, rank]
-            active = np.flatnonzero((bound[every, face] < best_d) & (best_d > lower + 1e-12))
-            if len(active) == 0:  # the bounds only grow with the rank
-                break
-            by_face = active[np.argsort(face[active], kind="stable")]
-            cuts = np.searchsorted(face[by_face], np.arange(len(faces) + 1))
-            for f, (idx, ts) in enumerate(faces):
-                rows = by_face[cuts[f] : cuts[f + 1]]
-                if len(rows) == 0:
-                    continue
-                if len(idx) == 1:  # the turn moves the other angles by at most itself, so a
-                    # turn smaller than another part's violation cannot be feasible
-                    rows = rows[bound[rows, f] >= lower[rows] - 1e-12]
-                    if len(rows) == 0:
-                        continue
-                Qr = Q[rows]
-                if len(idx) == 1:
-                    C = OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(Qr)
-                    ok = self._violation(C) <= 1e-8
-                    dist = bound[rows, f]  # the turn of a OneAngle projection
-                elif len(idx) == 2:
-                    C, ok = self._curve(idx[0], ts[0], idx[1], ts[1]).nearest(Qr)
-                    if len(self.w) > 2:  # on the curve: only the other parts can be violated
-                        ok[ok] = self._violation(C[ok]) <= 1e-8
-                else:
-                    P = self._triples(idx, ts)
-                    if len(P) == 0:
-                        continue
-                    T = _rows_matmul(np.ascontiguousarray(Qf[rows]), P.reshape(-1, 9).T)
+        chosen = np.full((n, 9), np.nan)
+        top = 1.0 + 2.0 * np.cos(lower)  # no member has a larger trace
+
+        def offer(rows: np.ndarray, C: np.ndarray, val: np.ndarray) -> None:
+            better = val > best[rows]
+            where = rows[better]
+            best[where] = val[better]
+            chosen[where] = C[better]
+
+        def bound(idx: tuple[int, ...], ts: tuple[float, ...]) -> np.ndarray:
+            gap = np.abs(angles[idx[0]] - ts[0])
+            for p, t in zip(idx[1:], ts[1:], strict=True):
+                np.maximum(gap, np.abs(angles[p] - t), out=gap)
+            return gap
+
+        def open_rows(ub: np.ndarray) -> np.ndarray:
+            return np.flatnonzero(ub > best + _TIE)
+
+        curves = []
+        for idx, ts in sorted(faces, key=lambda f: -len(f[0])):  # points, curves, then turns
+            gap = bound(idx, ts)
+            ub = 1.0 + 2.0 * np.cos(np.maximum(gap, lower))
+            if len(idx) == 3:
+                P = self._triples(idx, ts)
+                rows = open_rows(ub)
+                if len(P) and len(rows):
+                    T = _rows_matmul(Qf[rows], P.reshape(-1, 9).T)
                     j = np.argmax(T, axis=1)
-                    C, val = P[j], T[np.arange(len(j)), j]
-                    ok = np.ones(len(rows), bool)
-                if len(idx) < 3:
-                    val = np.einsum("ni,ni->n", Qr.reshape(-1, 9), C.reshape(-1, 9))
-                val = np.where(ok, val, -np.inf)
-                if len(idx) > 1:
-                    dist = np.arccos(np.clip((val - 1) / 2, -1.0, 1.0))
-                better = val > best[rows]
-                where = rows[better]
-                best[where] = val[better]
-                best_d[where] = dist[better]
-                chosen[where] = C[better]
+                    offer(rows, P.reshape(-1, 9)[j], T[np.arange(len(j)), j])
+            elif len(idx) == 2:
+                curve = self._curve(idx[0], ts[0], idx[1], ts[1])
+                if not curve.empty:
+                    curves.append((curve, ub))
+            else:  # the turn moves the other angles by at most itself, so a turn smaller
+                # than another part's violation cannot be feasible
+                rows = np.flatnonzero((gap >= lower - 1e-12) & (ub > best + _TIE))
+                if len(rows):
+                    C = OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(
+                        Qf[rows].reshape(-1, 3, 3)
+                    )
+                    Cf = C.reshape(-1, 9)
+                    ok = self._violation_t(self._angles_t(Cf)) <= 1e-8
+                    offer(rows[ok], Cf[ok], np.einsum("ni,ni->n", Qf[rows[ok]], Cf[ok]))
+        # coarse search of every curve that can still win: a member and a sharper bound
+        scanned = []
+        for curve, ub in curves:
+            rows = open_rows(ub)
+            if len(rows) == 0:
+                continue
+            Qr = Qf[rows]
+            j1, v1, j2 = curve.scan(Qr)
+            offer(rows, curve._R[curve._coarse[j1]], v1)
+            scanned.append((curve, rows, Qr, (j1, v1, j2), np.minimum(ub[rows], v1 + curve.margin)))
+        if scanned:  # each input's most promising curve first, then the others
+            coarse = np.full((n, len(scanned)), -np.inf)
+            for c, (_, rows, _, (_, v1, _), _) in enumerate(scanned):
+                coarse[rows, c] = v1
+            first = np.argmax(coarse, axis=1)
+            done = []
+            for c, (curve, rows, Qr, (j1, v1, j2), ub) in enumerate(scanned):
+                sel = np.flatnonzero((first[rows] == c) & (ub > best[rows] + _TIE))
+                self._refine_curve(curve, rows, Qr, (j1, v1, j2), sel, offer)
+                done.append(sel)
+            for c, (curve, rows, Qr, (j1, v1, j2), ub) in enumerate(scanned):
+                sel = np.flatnonzero((first[rows] != c) & (ub > best[rows] + _TIE))
+                self._refine_curve(curve, rows, Qr, (j1, v1, j2), sel, offer)
+        del top
         if not np.all(np.isfinite(best)):
             from cstr.solver.errors import NoSolution
 
             raise NoSolution("no rotation satisfies the angle constraints together")
-        return chosen
+        return chosen.reshape(n, 3, 3)
+
+    def _refine_curve(self, curve, rows, Qr, scan, sel, offer) -> None:
+        """Offer the refined members of ``curve`` for the rows ``rows[sel]``."""
+        if len(sel) == 0:
+            return
+        j1, v1, j2 = scan
+        C, val = curve.closest(Qr[sel], (j1[sel], v1[sel], j2[sel]))
+        Cf = C.reshape(-1, 9)
+        if len(self.w) > 2:  # on the curve: only the other parts can be violated
+            ok = self._violation_t(self._angles_t(Cf)) <= 1e-8
+            sel, Cf, val = sel[ok], Cf[ok], val[ok]
+        offer(rows[sel], Cf, val)
 
     # --- manifold API ---------------------------------------------------------------------
 
@@ -301,12 +352,15 @@ class AngleSet(RotationManifold):
         together (every candidate generator is vectorised over the batch).
         """
         R = np.asarray(R, dtype=float)
-        flat = R.reshape(-1, 3, 3)
-        out = flat.copy()
-        angles = self._angles(flat)
-        todo = np.flatnonzero(self._violation(flat, angles) > _FEASIBLE)
+        flat = np.ascontiguousarray(R.reshape(-1, 9))
+        angles = self._angles_t(flat)
+        lower = self._violation_t(angles)
+        todo = np.flatnonzero(lower > _FEASIBLE)
+        if len(todo) == len(flat):
+            return self._project_batch(flat, angles, lower).reshape(R.shape)
+        out = flat.reshape(-1, 3, 3).copy()
         if len(todo):
-            out[todo] = self._project_batch(flat[todo], angles[todo])
+            out[todo] = self._project_batch(flat[todo], angles[:, todo], lower[todo])
         return out.reshape(R.shape)
 
     def contains(self, R: np.ndarray, tol: float = 1e-9) -> np.ndarray:
