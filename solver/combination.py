@@ -353,13 +353,26 @@ def _add_rotation(
     m = state.manifold
     first = state.sources[0]
     grown = state.sources + (name,)
-    if _is(m, (FixedRotation, DiscreteRotations)):
-        if type(m) is FixedRotation:
-            cands = [m.R]
-            ok = [abs(v3.angle(w, v3.matvec(m.rows, b)) - theta) <= _SAME_ANGLE]
-        else:
-            cands = list(m.rotations)
-            ok = [abs(v3.angle(w, v3.matvec(R.tolist(), b)) - theta) <= _SAME_ANGLE for R in cands]
+    kind = type(m)
+    if kind is FixedRotation:  # the common case first: is the fixed member consistent?
+        (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = m.rows
+        (w0, w1_, w2), (b0, b1_, b2) = w, b
+        a0 = r0 * b0 + r1 * b1_ + r2 * b2  # a = R b; angle(w, a) as v3.angle
+        a1 = r3 * b0 + r4 * b1_ + r5 * b2
+        a2 = r6 * b0 + r7 * b1_ + r8 * b2
+        c0, c1, c2 = w1_ * a2 - w2 * a1, w2 * a0 - w0 * a2, w0 * a1 - w1_ * a0
+        ang = math.atan2(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2), w0 * a0 + w1_ * a1 + w2 * a2)
+        if abs(ang - theta) <= _SAME_ANGLE:
+            return state, True
+        raise InconsistentConstraints(
+            state.sources[-1],
+            name,
+            "the orientation fixed by the first cannot satisfy the direction "
+            "relation of the second",
+        )
+    if _is(m, (DiscreteRotations,)):
+        cands = list(m.rotations)
+        ok = [abs(v3.angle(w, v3.matvec(R.tolist(), b)) - theta) <= _SAME_ANGLE for R in cands]
         if all(ok):
             return state, True
         if not any(ok):
@@ -401,8 +414,8 @@ def _add_rotation(
                     "the angle between the fixed directions differs from the angle "
                     "between the constrained ones",
                 )
-            R = v3.two_vector_pair_rotation(b1, b, w1, w)
-            return _RotState(FixedRotation(R), grown, w1, b1, state.parts), False
+            rows = v3.two_vector_pair_rows(b1, b, w1, w)
+            return _RotState(FixedRotation.of_rows(rows), grown, w1, b1, state.parts), False
         man = _parallel_and_angle(m, np.array(w), np.array(b), theta, first, name)
         return _RotState(man, grown, state.w, state.b, state.parts), False
     if _is(m, (OneAngle,)):

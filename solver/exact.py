@@ -239,7 +239,9 @@ def _compile(
                 w, b = _turned(spec.constrained.axis, rows), spec.fixed.axis.tolist()
             else:
                 w, b = _turned(spec.fixed.axis, rows), spec.constrained.axis.tolist()
-            rot_parts.append(Tagged((w, (b[0], b[1], b[2]), float(lo), float(hi)), spec.name))
+            rot_parts.append(
+                _new(Tagged, ((w, (b[0], b[1], b[2]), float(lo), float(hi)), spec.name))
+            )
             rot_owner.append(spec.index)
             continue
         if is_reversed:
@@ -331,6 +333,9 @@ def _compile(
 
 
 _IDENTITY_ROWS = np.eye(4).tolist()
+_new = tuple.__new__
+"""``_new(NT, (fields...))`` builds the NamedTuple ``NT`` from all its fields without the
+Python-level ``NT.__new__`` (a frame per part on the cold path)."""
 
 
 _UNIT_ROWS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
@@ -466,15 +471,21 @@ def _plane_pair(
     b = c.axis.tolist()
     q0, q1, q2 = q
     n0, n1, n2 = b
-    rot_parts.append(Tagged((normal, (n0, n1, n2), theta, theta), spec.name))
+    rot_parts.append(_new(Tagged, ((normal, (n0, n1, n2), theta, theta), spec.name)))
     rot_owner.append(spec.index)
-    part = TranslationPart(
-        offset_plane(point, normal, spec),
-        c.point,
-        AffineSet("plane", c.point, c.axis),
-        AffineSet("plane", point, normal),  # type: ignore[arg-type]  (floats: rows() takes them)
+    part = _new(
+        TranslationPart,
+        (
+            offset_plane(point, normal, spec),
+            c.point,
+            _new(AffineSet, ("plane", c.point, c.axis)),
+            _new(AffineSet, ("plane", point, normal)),  # floats: rows() takes them
+            True,
+            None,
+            None,
+        ),
     )
-    terms.append(Tagged(_TransTerm(part, False, True), spec.name))
+    terms.append(_new(Tagged, (_new(_TransTerm, (part, False, True)), spec.name)))
     term_owner.append(spec.index)
     anchor_rows.append([((n0, n1, n2), n0 * q0 + n1 * q1 + n2 * q2)])
     q_floats.append((q0, q1, q2))
@@ -534,23 +545,36 @@ def _float_part(
     if rule is axis_coincident:  # axes the same (or opposite with flip), c's point on f's axis
         b = c.axis.tolist()
         theta = math.pi if spec.flip else 0.0
-        rot_parts.append(Tagged((axis, (b[0], b[1], b[2]), theta, theta), spec.name))
+        rot_parts.append(_new(Tagged, ((axis, (b[0], b[1], b[2]), theta, theta), spec.name)))
         rot_owner.append(spec.index)
         shape: TranslationManifold = Line(point, axis)
-        slide = AffineSet("line", c.point, c.axis)
-        core = AffineSet("line", point, axis)  # type: ignore[arg-type]  (floats: rows() takes them)
+        slide = _new(AffineSet, ("line", c.point, c.axis))
+        core = _new(AffineSet, ("line", point, axis))  # floats: rows() takes them
         anchor_rows.append(affine_rows("line", (q0, q1, q2), (b[0], b[1], b[2])))
     else:  # c's point on f's line, or on f's plane moved by the distance (or between bounds)
         if spec.geometries == "line_point":
             shape = Line(point, axis)
-            core = AffineSet("line", point, axis)  # type: ignore[arg-type]
+            core = _new(AffineSet, ("line", point, axis))
         else:
             shape = offset_plane(point, axis, spec)
-            core = AffineSet("plane", point, axis)  # type: ignore[arg-type]
-        slide = AffineSet("point", c.point)
+            core = _new(AffineSet, ("plane", point, axis))
+        slide = _new(AffineSet, ("point", c.point, None))
         anchor_rows.append([((1.0, 0.0, 0.0), q0), ((0.0, 1.0, 0.0), q1), ((0.0, 0.0, 1.0), q2)])
     terms.append(
-        Tagged(_TransTerm(TranslationPart(shape, c.point, slide, core), False, True), spec.name)
+        _new(
+            Tagged,
+            (
+                _new(
+                    _TransTerm,
+                    (
+                        _new(TranslationPart, (shape, c.point, slide, core, True, None, None)),
+                        False,
+                        True,
+                    ),
+                ),
+                spec.name,
+            ),
+        )
     )
     term_owner.append(spec.index)
     q_floats.append((q0, q1, q2))
@@ -728,7 +752,7 @@ def _project_rows(
     """
     kind = type(rotation)
     if kind is FixedRotation:
-        return [row[:] for row in rotation.rows]
+        return rotation.rows  # read only: the caller builds new rows from it
     if kind is SO3:
         return [row[:3] for row in T_rows[:3]]
     if kind is OneParallel:
@@ -850,9 +874,11 @@ def _fully_redundant(
 
 def _nullspace(m: PoseManifold) -> Nullspace:
     t = m.translation  # its info() with the anchor added
-    t_info = ManifoldInfo(t.name, t.dof, {**t.params(), "anchor": m.anchor.tolist()})
+    t_info = _new(ManifoldInfo, (t.name, t.dof, {**t.params(), "anchor": m.anchor.tolist()}))
     if m.rotation_invariant:
-        return Nullspace(m.dof, m.rotation.info(), t_info)
+        r = m.rotation
+        r_info = _new(ManifoldInfo, (r.name, r.dof, r.params()))
+        return _new(Nullspace, (r.dof + t.dof, r_info, t_info, None))
     r_info = m.rotation.info()
     mixed = ManifoldInfo(
         "Mixed",
@@ -910,31 +936,39 @@ def _solution(
     solve_ms: float,
 ) -> Solution:
     objects = tuple(
-        ObjectSolution(
-            o.id,
-            o.name,
-            o.fixed,
-            poses[o.id],
-            None if o.fixed else _nullspace(manifolds[o.id].manifold),
-        )
-        for o in problem.objects.values()
+        [
+            _new(
+                ObjectSolution,
+                (
+                    o.id,
+                    o.name,
+                    o.fixed,
+                    poses[o.id],
+                    None if o.fixed else _nullspace(manifolds[o.id].manifold),
+                ),
+            )
+            for o in problem.objects.values()
+        ]
     )
-    redundant = set().union(*(m.redundant for m in manifolds.values())) if manifolds else set()
+    redundant: set[int] = set()
     residuals: dict[int, float] = {}
+    dof = 0
     for m in manifolds.values():
+        if m.redundant:
+            redundant.update(m.redundant)
         residuals.update(m.residuals)
+        dof += m.manifold.dof
+    tol = problem.constraint_tol
     reports = []
     for spec in problem.constraints:
-        res = residuals[spec.index]
-        reports.append(
-            ConstraintReport(
-                spec.index,
-                spec.name,
-                res,
-                res <= problem.constraint_tol,
-                spec.index in redundant,
-                "redundant: implied by the other constraints" if spec.index in redundant else None,
-            )
-        )
-    dof = sum(m.manifold.dof for m in manifolds.values())
-    return Solution("solved", "exact", objects, tuple(reports), dof, None, {"solve_ms": solve_ms})
+        index = spec.index
+        res = residuals[index]
+        if index in redundant:
+            note = True, "redundant: implied by the other constraints"
+        else:
+            note = False, None
+        reports.append(_new(ConstraintReport, (index, spec.name, res, res <= tol, *note)))
+    return _new(
+        Solution,
+        ("solved", "exact", objects, tuple(reports), dof, None, {"solve_ms": solve_ms}, (), ()),
+    )

@@ -2,6 +2,9 @@
 
 The CLI turns a :class:`Solution` into the result file of spec/task-format.md
 ("Result file"); nothing here knows about JSON or pydantic.
+
+The exact solver's hot path builds these tuples with ``tuple.__new__`` and every
+field given (:mod:`cstr.solver.exact`): a field added here needs its value there too.
 """
 
 from __future__ import annotations

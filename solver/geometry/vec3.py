@@ -34,6 +34,7 @@ __all__ = [
     "axis_angle",
     "minimal_rotation",
     "two_vector_pair_rotation",
+    "two_vector_pair_rows",
 ]
 
 Mat = list[list[float]]
@@ -192,22 +193,19 @@ def minimal_rotation(v_from: Vec, v_to: Vec) -> Mat:
 
 def two_vector_pair_rotation(a: Vec, b: Vec, d: Vec, e: Vec) -> np.ndarray:
     """R_vv((a, b) -> (d, e)) of thesis eqs. (A.2)-(A.4) for one pair of pairs: (3, 3)."""
+    return np.array(two_vector_pair_rows(a, b, d, e))
+
+
+def two_vector_pair_rows(a: Vec, b: Vec, d: Vec, e: Vec) -> Mat:
+    """:func:`two_vector_pair_rotation` as nested lists (3 x 3)."""
     a, d = unit(a), unit(d)
     ba = unit(sub(b, scale(dot(a, b), a)))
     ed = unit(sub(e, scale(dot(d, e), d)))
     # dst^T src with the bases as rows: src (a, ba, a x ba), dst (d, ed, d x ed)
     (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = a, ba, cross(a, ba)
     (d0, d1, d2), (e0, e1, e2), (f0, f1, f2) = d, ed, cross(d, ed)
-    return np.array(
-        (
-            d0 * a0 + e0 * b0 + f0 * c0,
-            d0 * a1 + e0 * b1 + f0 * c1,
-            d0 * a2 + e0 * b2 + f0 * c2,
-            d1 * a0 + e1 * b0 + f1 * c0,
-            d1 * a1 + e1 * b1 + f1 * c1,
-            d1 * a2 + e1 * b2 + f1 * c2,
-            d2 * a0 + e2 * b0 + f2 * c0,
-            d2 * a1 + e2 * b1 + f2 * c1,
-            d2 * a2 + e2 * b2 + f2 * c2,
-        )
-    ).reshape(3, 3)
+    return [
+        [d0 * a0 + e0 * b0 + f0 * c0, d0 * a1 + e0 * b1 + f0 * c1, d0 * a2 + e0 * b2 + f0 * c2],
+        [d1 * a0 + e1 * b0 + f1 * c0, d1 * a1 + e1 * b1 + f1 * c1, d1 * a2 + e1 * b2 + f1 * c2],
+        [d2 * a0 + e2 * b0 + f2 * c0, d2 * a1 + e2 * b1 + f2 * c1, d2 * a2 + e2 * b2 + f2 * c2],
+    ]

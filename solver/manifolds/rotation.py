@@ -212,6 +212,15 @@ class FixedRotation(RotationManifold):
         self.name = name
         self.rows: list[list[float]] = self.R.tolist()  # the member as nested lists (3 x 3)
 
+    @classmethod
+    def of_rows(cls, rows: list[list[float]], name: str = "TwoParallel") -> FixedRotation:
+        """The rotation given as nested lists of floats (3 x 3), kept as they are."""
+        out = cls.__new__(cls)
+        out.R = R = np.array(rows)
+        R.setflags(write=False)
+        out.name, out.rows = name, rows
+        return out
+
     def tangent(self, R: np.ndarray) -> np.ndarray:
         """No axis."""
         return np.zeros((0, 3))
@@ -230,7 +239,7 @@ class FixedRotation(RotationManifold):
 
     def params(self) -> dict[str, object]:
         """The rotation matrix."""
-        return {"rotation": _list(self.R)}
+        return {"rotation": [row[:] for row in self.rows]}
 
 
 class OneAngle(RotationManifold):
