@@ -283,6 +283,7 @@ def _mtm(A: Mat, B: Mat) -> Mat:
     return tuple(zip(*cols, strict=True))  # type: ignore[return-value]
 
 
+@functools.lru_cache(maxsize=64)
 def _normal(k: Vec) -> Vec:
     """A unit vector normal to the unit ``k``."""
     w = _cross(k, (1.0, 0.0, 0.0))
@@ -933,7 +934,12 @@ class _SRS7(AnalyticIK):
         _, A, cy, az, _ = elbow
         # R123 maps (A, cy, A x cy) to (bh, d, bh x d)
         R123 = tuple(
-            tuple(bh[i] * A[j] + d[i] * cy[j] + bd[i] * az[j] for j in range(3)) for i in range(3)
+            (
+                b * A[0] + e * cy[0] + f * az[0],
+                b * A[1] + e * cy[1] + f * az[1],
+                b * A[2] + e * cy[2] + f * az[2],
+            )
+            for b, e, f in zip(bh, d, bd, strict=True)
         )
         shoulder, _ = _split_rotation(h[0], h[1], h[2], R123, qs[0])
         inside = [
@@ -950,9 +956,30 @@ class _SRS7(AnalyticIK):
     ) -> list[tuple[float, float, float]]:
         """Joints 5-7 within the limits for an elbow and its shoulder rotation ``R123``."""
         h, qs, into = self._h, state.qs, self._in
-        R4 = elbow[4]
-        R1234 = tuple(zip(*(_mv(R123, c) for c in zip(*R4, strict=True)), strict=True))
-        R567 = _mtm(R1234, state.RG)
+        # R567 = (R123 R4)^T RG, written out (the sums in _mv's and _mtm's order)
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = elbow[4]
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = (
+            (x * a0 + y * b0 + z * c0, x * a1 + y * b1 + z * c1, x * a2 + y * b2 + z * c2)
+            for x, y, z in R123
+        )
+        (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = state.RG
+        R567 = (
+            (
+                m00 * g00 + m10 * g10 + m20 * g20,
+                m00 * g01 + m10 * g11 + m20 * g21,
+                m00 * g02 + m10 * g12 + m20 * g22,
+            ),
+            (
+                m01 * g00 + m11 * g10 + m21 * g20,
+                m01 * g01 + m11 * g11 + m21 * g21,
+                m01 * g02 + m11 * g12 + m21 * g22,
+            ),
+            (
+                m02 * g00 + m12 * g10 + m22 * g20,
+                m02 * g01 + m12 * g11 + m22 * g21,
+                m02 * g02 + m12 * g12 + m22 * g22,
+            ),
+        )
         wrist, _ = _split_rotation(h[4], h[5], h[6], R567, qs[4])
         out = []
         for a, b, c in wrist:
