@@ -403,3 +403,63 @@ def test_shipped_robots_through_load_robot():
         d = checker.distances(q)
         assert np.all(np.isfinite(d.distance))
         assert checker.gradient(q, d).shape == (len(checker.pairs), robot.model.nv)
+
+
+def test_distance_rows_agree_with_distances_and_their_gradient(panda):
+    """The solver's one-pass rows: the same distances, the gradient within the cutoff only."""
+    model, collision, _ = panda
+    rng = np.random.default_rng(21)
+    box = Obstacle("box", "box", (0.3, 0.3, 0.3), _pose(t=(0.5, 0.0, 0.3)))
+    ball = Obstacle("ball", "sphere", (0.05,), _pose(t=(0.3, 0.3, 0.6)))
+    checker = RobotCollision(model, collision, [box, ball])
+    for _ in range(5):
+        q = _random_q(model, rng)
+        full = checker.distances(q)
+        G_full = checker.gradient(q, full)
+        d, G, exact = checker.distance_rows(q)
+        # coal's GJK starts from the last query's guess: equal within its tolerance
+        np.testing.assert_allclose(d, full.distance, atol=1e-9)
+        np.testing.assert_allclose(G, G_full, atol=1e-7)
+        assert exact.all()
+        cutoff = float(np.median(full.distance))
+        d, G, exact = checker.distance_rows(q, cutoff)
+        np.testing.assert_allclose(d, full.distance, atol=1e-9)
+        np.testing.assert_array_equal(exact, full.distance <= cutoff)
+        np.testing.assert_allclose(G[exact], G_full[exact], atol=1e-7)
+        assert np.all(G[~exact] == 0.0)
+        # and the finite differences of the distances, independently
+        eps, k = 1e-6, int(np.argmin(full.distance))
+        for j in range(model.nv):
+            dq = np.zeros(model.nv)
+            dq[j] = eps
+            slope = (checker.distances(q + dq).distance[k] - checker.distances(q - dq).distance[k])
+            assert G[k, j] == pytest.approx(slope / (2 * eps), abs=1e-5)
+
+
+def test_collision_term_keeps_earlier_configurations_until_the_obstacles_move(ur5):
+    """The solver's collision rows: cached per configuration, dropped by forget()."""
+    from cstr.solver.robot.joint_rows import CollisionTerm
+
+    model, collision, _ = ur5
+    rng = np.random.default_rng(22)
+    ball = Obstacle("ball", "sphere", (0.1,), _pose(t=(0.4, 0.1, 0.4)))
+    checker = RobotCollision(model, collision, [ball])
+    term = CollisionTerm(checker, 0.03, "clear", slice(0, model.nv), model.nv)
+    term.remember, term.cutoff = True, 0.2
+    qs = [_random_q(model, rng) for _ in range(3)]
+    first = [term.value(q).copy() for q in qs]
+    for q, d in zip(qs, first, strict=True):
+        np.testing.assert_array_equal(term.value(q), d)  # kept
+        np.testing.assert_allclose(d, checker.distances(q).distance, atol=1e-9)
+        least, pair = term.closest(q)
+        assert least == pytest.approx(checker.min_distance(q), abs=1e-9)
+        assert pair == checker.pairs[int(np.argmin(d))]
+    T = _pose(t=(0.4, 0.1, 0.2))
+    checker.move_obstacle("ball", T)
+    term.forget()
+    moved = term.value(qs[0])
+    np.testing.assert_allclose(moved, checker.distances(qs[0]).distance, atol=1e-9)
+    assert not np.allclose(moved, first[0])
+    J = term.jacobian(qs[0])
+    assert not J.flags.writeable
+    assert np.all(J[moved > 0.2] == 0.0)

@@ -515,8 +515,8 @@ def _optimise_once(
 
     The run's time limit is ``settings.max_time`` or the time left to the
     clock's deadline, whichever is shorter; past the deadline no run starts
-    (the start is returned, stopped), and a run the deadline shortened stops
-    before an evaluation that would end past it (:class:`_Pace`). The rows are
+    (the start is returned, stopped), and a run stops before an evaluation
+    that would end past it (:class:`_Pace`). The rows are
     evaluated once per configuration for the objective and both constraints
     (:class:`_HardRows`).
     """
@@ -542,8 +542,8 @@ def _optimise_once(
     # the least violation seen, and at which evaluation it last fell by a tenth
     stall = {"v": math.inf, "q": q0.copy(), "at": 0, "evals": 0}
     window = _STALL_EVALS * (10 if settings.algorithm == "cobyla" else 1)
-    # a deadline-bound run stops before an evaluation that would end past the deadline
-    pace = _Pace(clock.deadline if clock is not None and shortened else math.inf)
+    # with a deadline, a run stops before an evaluation that would end past it
+    pace = _Pace(clock.deadline if clock is not None else math.inf)
 
     def f(x: np.ndarray, grad: np.ndarray) -> float:
         pace.check()
@@ -600,6 +600,8 @@ def _optimise_once(
         # or the deadline is too near for another evaluation: stopped at max-time (6)
         q = best["q"] if best["feasible"] else stall["q"]
         code = 6 if pace.stopped else (-4 if rows.nan else -5)
+        if pace.stopped and clock is not None:
+            clock.cut = True
     except (nlopt.exception, RuntimeError, ValueError, nlopt.RoundoffLimited):
         q, code = (best["q"] if best["feasible"] else stall["q"]), -4
     if best["feasible"] and rows.violation_at(q) > ctol:
@@ -774,8 +776,9 @@ def _goal_objective(goals: Sequence[Goal]) -> Callable:
     def objective(q: np.ndarray) -> tuple[float, np.ndarray]:
         total, grad = 0.0, np.zeros(len(q))
         for goal in goals:
-            total += goal.objective.value(q)
-            grad = grad + goal.objective.gradient(q)
+            value, g = goal.objective.value_and_gradient(q)
+            total += value
+            grad = grad + g
         return total, grad
 
     return objective

@@ -102,7 +102,7 @@ LOOKAHEAD_SHARE = 0.4
 """Share of the period after which a tick's look-ahead draws no more seeds."""
 LOOKAHEAD_MAX_DOF = 1
 """Joint DoF of the task's solution set up to which the look-ahead runs by default."""
-SOLVE_SHARE = 0.8
+SOLVE_SHARE = 0.6
 """Share of the period a tick's (non-hybrid) solve may take in all: its deadline."""
 LOOKAHEAD_RESERVE = 0.2
 """Share of the period kept from the tick's solve for the look-ahead, when it runs."""

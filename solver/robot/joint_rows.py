@@ -28,8 +28,10 @@ from cstr.solver.iterative.model import Model, _world_side
 from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
 from cstr.solver.problem import Problem
 from cstr.solver.robot.kinematics import Kinematics
+from cstr.solver.robot.objectives import SmallestCartesianMotion
 from cstr.solver.robot.scene import Scene
 from cstr.solver.robot.terms import Objective, Term
+from cstr.solver.robot.velocity import rotation_error
 
 __all__ = [
     "Row",
@@ -124,6 +126,30 @@ class ObjectiveOnRobot(Objective):
         g = np.zeros(self.n)
         g[self.where] = self.inner.gradient(q[self.where])
         return g
+
+    def value_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """:meth:`value` and :meth:`gradient` at once (a Cartesian motion's pose error once)."""
+        inner, qr = self.inner, q[self.where]
+        g = np.zeros(self.n)
+        if type(inner) is SmallestCartesianMotion:
+            value, g[self.where] = _cartesian_motion(inner, qr)
+            return value, g
+        value, g[self.where] = inner.value_and_gradient(qr)
+        return float(value), g
+
+
+def _cartesian_motion(goal: SmallestCartesianMotion, q: np.ndarray) -> tuple[float, np.ndarray]:
+    """``goal.value(q)`` and ``goal.gradient(q)`` with one pose error (the same figures)."""
+    rotation, position = goal.kinematics.placement(q, goal.frame)
+    jac = goal.kinematics.jacobian(q, goal.frame)
+    d = position - goal.position_ref
+    cost = 0.5 * float(d @ d)
+    grad = d @ jac[:3]
+    if goal.rotation_weight:
+        r = rotation_error(goal.rotation_ref, rotation)
+        cost += 0.5 * goal.rotation_weight * float(r @ r)
+        grad = grad + goal.rotation_weight * (rotation @ r) @ jac[3:]
+    return cost, grad
 
 
 class GeometricRows:

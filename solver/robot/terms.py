@@ -71,6 +71,14 @@ class Objective(ABC):
     def gradient(self, q: np.ndarray) -> np.ndarray:
         """``df/dq``: (n,)."""
 
+    def value_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """``f(q)`` and ``df/dq`` (n,) together (what a solver's objective asks for).
+
+        Subclasses whose value and gradient share work override it with the same
+        figures as :meth:`value` and :meth:`gradient`.
+        """
+        return self.value(q), self.gradient(q)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r})"
 
