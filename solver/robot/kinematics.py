@@ -138,6 +138,7 @@ class Kinematics:
             )
         self.model = model
         self.data = model.createData() if data is None else data
+        self._oMf = self.data.oMf  # a live view of the frame placements (one lookup less)
         self.n = int(model.nv)
         self._names = {model.frames[i].name: i for i in range(len(model.frames))}
         self._key: bytes | None = None
@@ -199,7 +200,7 @@ class Kinematics:
         self.update(q)
         cached = self._poses.get(frame)
         if cached is None:
-            cached = self._poses[frame] = _frozen(self.data.oMf[frame].homogeneous)
+            cached = self._poses[frame] = _frozen(self._oMf[frame].homogeneous)
         return cached
 
     def placement(self, q: np.ndarray, frame: int) -> tuple[np.ndarray, np.ndarray]:
