@@ -143,9 +143,9 @@ def combine_rotations(
             2
             if hi - lo > ANGLE_TOL
             else 0
-            if abs(lo) <= ANGLE_TOL or abs(lo - np.pi) <= ANGLE_TOL
+            if abs(lo) <= ANGLE_TOL or abs(lo - math.pi) <= ANGLE_TOL
             else 1
-            for _, _, lo, hi in (p.item for p in parts)
+            for (_, _, lo, hi), _ in parts
         ]
         order = sorted(order, key=ranks.__getitem__)
     state: _RotState | None = None
@@ -166,11 +166,12 @@ def combine_rotations(
             state, was_redundant = _add_band(state, w, b, lo, hi, name)
         else:
             theta = lo
-            if _is_parallel(theta) and theta > _HALF:
-                b, theta = v3.scale(-1.0, b), 0.0  # angle pi to b == angle 0 to -b
+            parallel = abs(theta) <= ANGLE_TOL or abs(theta - math.pi) <= ANGLE_TOL
+            if parallel and theta > _HALF:
+                b, theta = (-b[0], -b[1], -b[2]), 0.0  # angle pi to b == angle 0 to -b
             if state is None:
-                manifold = OneParallel(w, b) if _is_parallel(theta) else OneAngle(w, b, theta)
-                state = _RotState(manifold, (name,), w, b, ((w, b, theta, theta),))
+                manifold = OneParallel(w, b) if parallel else OneAngle(w, b, theta)
+                state = _new(_RotState, (manifold, (name,), w, b, ((w, b, theta, theta),)))
                 continue
             state, was_redundant = _add_rotation(state, w, b, theta, name)
         if was_redundant:
@@ -309,6 +310,7 @@ def _angle_set(state: _RotState, part: tuple, name: str) -> _RotState:
 
 
 _HALF = np.pi / 2
+_new = tuple.__new__  # a NamedTuple from all its fields, without its Python-level __new__
 _SAME_ANGLE = 1e-7  # rad: two angles this close are equal when checking consistency
 
 
@@ -415,7 +417,7 @@ def _add_rotation(
                     "between the constrained ones",
                 )
             rows = v3.two_vector_pair_rows(b1, b, w1, w)
-            return _RotState(FixedRotation.of_rows(rows), grown, w1, b1, state.parts), False
+            return _new(_RotState, (FixedRotation.of_rows(rows), grown, w1, b1, state.parts)), False
         man = _parallel_and_angle(m, np.array(w), np.array(b), theta, first, name)
         return _RotState(man, grown, state.w, state.b, state.parts), False
     if _is(m, (OneAngle,)):
@@ -838,6 +840,16 @@ def _with_slabs(
         open_slabs.append((i, n, lo, hi))
     E = [e for e, _ in acc.basis]
     x = (acc.x[0], acc.x[1], acc.x[2])
+    if not E:  # no equalities: every slab bounds the polytope
+        if not open_slabs:
+            return R3()
+        return Polytope.of_floats(
+            E,
+            x,
+            [n for _, n, _, _ in open_slabs],
+            [lo for _, _, lo, _ in open_slabs],
+            [hi for _, _, _, hi in open_slabs],
+        )
     final_n, final_lo, final_hi = [], [], []
     for i, n, lo, hi in open_slabs:
         free = n

@@ -297,42 +297,54 @@ def _compile(
     # the anchor's manifold ignores the rotation when the anchor is shared by all
     # features and every shape's orientation is fixed by its own rotation parts;
     # otherwise the manifold is mixed (thesis Table 2.1, non-separable)
-    invariant = shared and all(t.item.pinned for t in terms)
+    invariant = shared
+    if shared:
+        for t in terms:
+            if not t.item.pinned:
+                invariant = False
+                break
     translation, trans_redundant = None, set()
-    if invariant or isinstance(rotation, FixedRotation):
+    if invariant or type(rotation) is FixedRotation:
         invariant = True
-        R_any = rotation.project(_EYE3)
+        R_rows = _project_rows(rotation, _EYE4, _EYE4_ROWS)  # any member: rows
         affine = _affine_rows(terms)
         if affine is not None:
-            rows = _shifted_rows(R_any, affine, r_minus_q)
+            rows = _shifted_rows(R_rows, affine, r_minus_q)
             translation, trans_redundant = combine_affine(rows, terms, _shape_name)
         elif _all_slabs(terms):
-            slabs = _shifted_slabs(R_any, terms, r_minus_q)
+            slabs = _shifted_slabs(R_rows, terms, r_minus_q)
             translation, trans_redundant = combine_slabs(slabs, terms)
         else:
-            translation, trans_redundant = combine_translations(translation_parts(R_any))
+            parts = translation_parts(np.array(R_rows))
+            translation, trans_redundant = combine_translations(parts)
     family = None if invariant else _band_family(terms, anchor)
-    return _Compiled(
-        rotation,
-        rot_redundant,
-        anchor,
-        invariant,
-        rot_parts,
-        rot_owner,
-        terms,
-        term_owner,
-        translation_at,
-        translation_parts,
-        translation,
-        trans_redundant,
-        [s.index for s in specs],
-        family,
-        anchor_floats,
-        q_floats,
+    return _new(
+        _Compiled,
+        (
+            rotation,
+            rot_redundant,
+            anchor,
+            invariant,
+            rot_parts,
+            rot_owner,
+            terms,
+            term_owner,
+            translation_at,
+            translation_parts,
+            translation,
+            trans_redundant,
+            [s.index for s in specs],
+            family,
+            anchor_floats,
+            q_floats,
+        ),
     )
 
 
 _IDENTITY_ROWS = np.eye(4).tolist()
+_EYE4 = np.eye(4)
+_EYE4.setflags(write=False)
+_EYE4_ROWS = np.eye(4).tolist()
 _new = tuple.__new__
 """``_new(NT, (fields...))`` builds the NamedTuple ``NT`` from all its fields without the
 Python-level ``NT.__new__`` (a frame per part on the cold path)."""
@@ -370,12 +382,15 @@ def _affine_rows(terms: Sequence[Tagged]) -> list[list[tuple[v3.Vec, float]]] | 
 
 
 def _shifted_rows(
-    R: np.ndarray,
+    R: np.ndarray | list[list[float]],
     rows: Sequence[list[tuple[v3.Vec, float]]],
     r_minus_q: Sequence[v3.Vec],
 ) -> list[list[tuple[v3.Vec, float]]]:
-    """The rows of :func:`_affine_rows` for the shapes shifted by ``R (r - q)`` (floats)."""
-    (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R.tolist()
+    """The rows of :func:`_affine_rows` for the shapes shifted by ``R (r - q)`` (floats).
+
+    ``R`` is (3, 3) or nested lists (3 x 3).
+    """
+    (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R.tolist() if isinstance(R, np.ndarray) else R
     out = []
     for eqs, (dx, dy, dz) in zip(rows, r_minus_q, strict=True):
         w0 = r0 * dx + r1 * dy + r2 * dz
@@ -402,14 +417,15 @@ def _all_slabs(terms: Sequence[Tagged]) -> bool:
 
 
 def _shifted_slabs(
-    R: np.ndarray, terms: Sequence[Tagged], r_minus_q: Sequence[v3.Vec]
+    R: np.ndarray | list[list[float]], terms: Sequence[Tagged], r_minus_q: Sequence[v3.Vec]
 ) -> list[tuple[int, v3.Vec, float, float]]:
     """The slabs of ``translation_parts(R)`` as ``(term, n, lo, hi)``, without the polytopes.
 
     Each term's shape shifted by ``R (r - q)`` (as :meth:`Polytope.shifted`), for
     :func:`~cstr.solver.combination.combine_slabs`; only when :func:`_all_slabs`.
+    ``R`` is (3, 3) or nested lists (3 x 3).
     """
-    (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R.tolist()
+    (r0, r1, r2), (r3, r4, r5), (r6, r7, r8) = R.tolist() if isinstance(R, np.ndarray) else R
     out = []
     for i, (tagged, (dx, dy, dz)) in enumerate(zip(terms, r_minus_q, strict=True)):
         shape: Polytope = tagged.item.part.shape

@@ -196,14 +196,27 @@ def two_vector_pair_rotation(a: Vec, b: Vec, d: Vec, e: Vec) -> np.ndarray:
     return np.array(two_vector_pair_rows(a, b, d, e))
 
 
+def _pair_frame(a: Vec, b: Vec) -> tuple[float, ...]:
+    """The orthonormal frame ``(a', b', a' x b')`` of eq. (A.2), flattened (9 floats).
+
+    ``a' = unit(a)``, ``b' = unit(b - (a' . b) a')``, written out in the operations
+    (and order) of :func:`unit`, :func:`dot`, :func:`scale`, :func:`sub`, :func:`cross`.
+    """
+    x, y, z = a
+    n = math.sqrt(x * x + y * y + z * z)
+    a0, a1, a2 = (x / n, y / n, z / n) if n > 0 else (0.0, 0.0, 0.0)
+    s = a0 * b[0] + a1 * b[1] + a2 * b[2]
+    x, y, z = b[0] - s * a0, b[1] - s * a1, b[2] - s * a2
+    n = math.sqrt(x * x + y * y + z * z)
+    b0, b1, b2 = (x / n, y / n, z / n) if n > 0 else (0.0, 0.0, 0.0)
+    return a0, a1, a2, b0, b1, b2, a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
 def two_vector_pair_rows(a: Vec, b: Vec, d: Vec, e: Vec) -> Mat:
     """:func:`two_vector_pair_rotation` as nested lists (3 x 3)."""
-    a, d = unit(a), unit(d)
-    ba = unit(sub(b, scale(dot(a, b), a)))
-    ed = unit(sub(e, scale(dot(d, e), d)))
     # dst^T src with the bases as rows: src (a, ba, a x ba), dst (d, ed, d x ed)
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = a, ba, cross(a, ba)
-    (d0, d1, d2), (e0, e1, e2), (f0, f1, f2) = d, ed, cross(d, ed)
+    a0, a1, a2, b0, b1, b2, c0, c1, c2 = _pair_frame(a, b)
+    d0, d1, d2, e0, e1, e2, f0, f1, f2 = _pair_frame(d, e)
     return [
         [d0 * a0 + e0 * b0 + f0 * c0, d0 * a1 + e0 * b1 + f0 * c1, d0 * a2 + e0 * b2 + f0 * c2],
         [d1 * a0 + e1 * b0 + f1 * c0, d1 * a1 + e1 * b1 + f1 * c1, d1 * a2 + e1 * b2 + f1 * c2],
