@@ -36,6 +36,12 @@ mapped into the joint limits (joints with ranges over 2 pi: the
 representative nearest the seed) and every returned solution is checked by
 pinocchio's forward kinematics to :data:`VERIFY_TOLERANCE`.
 
+:meth:`AnalyticIK.nearest` gives the first solution of ``solve(..., limit=1)``
+(what the hybrid seed uses) by branch and bound: the squared seed distance
+over the joints found first (UR: 1, 5 and 6; SRS: 1-4) bounds a branch's
+distance from below, so the branches whose bound exceeds the best one found
+are not completed.
+
 Singularities: at the UR wrist singularity (axes 4 and 6 parallel) joint 6
 no longer follows from the orientation; it is taken from a ring of 36 values
 around the seed's (each completed by joints 2-4). At the stretched SRS elbow
