@@ -396,7 +396,10 @@ def _shifted_rows(
         w0 = r0 * dx + r1 * dy + r2 * dz
         w1 = r3 * dx + r4 * dy + r5 * dz
         w2 = r6 * dx + r7 * dy + r8 * dz
-        out.append([(n, v + n[0] * w0 + n[1] * w1 + n[2] * w2) for n, v in eqs])
+        shifted = []
+        for n, v in eqs:  # a loop, not a comprehension: no frame per term
+            shifted.append((n, v + n[0] * w0 + n[1] * w1 + n[2] * w2))
+        out.append(shifted)
     return out
 
 

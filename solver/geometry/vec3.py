@@ -124,24 +124,35 @@ def angle(a: Vec, b: Vec) -> float:
 
 def matvec(R: list[list[float]], a: Vec) -> Vec:
     """``R a`` with ``R`` as nested lists (3 x 3)."""
-    r0, r1, r2 = R
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    x, y, z = a
     return (
-        r0[0] * a[0] + r0[1] * a[1] + r0[2] * a[2],
-        r1[0] * a[0] + r1[1] * a[1] + r1[2] * a[2],
-        r2[0] * a[0] + r2[1] * a[1] + r2[2] * a[2],
+        r00 * x + r01 * y + r02 * z,
+        r10 * x + r11 * y + r12 * z,
+        r20 * x + r21 * y + r22 * z,
     )
 
 
 def matmul(A: Mat, B: Mat) -> Mat:
     """``A B`` for 3 x 3 nested lists."""
     (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    (a0, a1, a2), (c0, c1, c2), (d0, d1, d2) = A
     return [
         [
             a0 * b00 + a1 * b10 + a2 * b20,
             a0 * b01 + a1 * b11 + a2 * b21,
             a0 * b02 + a1 * b12 + a2 * b22,
-        ]
-        for a0, a1, a2 in A
+        ],
+        [
+            c0 * b00 + c1 * b10 + c2 * b20,
+            c0 * b01 + c1 * b11 + c2 * b21,
+            c0 * b02 + c1 * b12 + c2 * b22,
+        ],
+        [
+            d0 * b00 + d1 * b10 + d2 * b20,
+            d0 * b01 + d1 * b11 + d2 * b21,
+            d0 * b02 + d1 * b12 + d2 * b22,
+        ],
     ]
 
 
