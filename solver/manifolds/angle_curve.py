@@ -329,6 +329,21 @@ class TwoAngleCurve:
         H = _COARSE * float(self._h.max())
         self.margin = float(np.sqrt(3.0) * np.linalg.norm(self._R2, axis=1).max() * H**2 / 8)
         self._coarse_R = np.ascontiguousarray(self._R[self._coarse].T)  # (9, Gc)
+        # the same bound per coarse interval (to the next coarse point, empty at the end of
+        # an open arc), for the bound on the whole curve in :meth:`scan`
+        steps = (self._pos[c[self._coarse_next]] - self._pos[c]) % self._len[c]
+        K = np.sqrt(3.0) * np.linalg.norm(self._R2, axis=1).max()
+        self._interval_margin = K * (steps * self._h[c]) ** 2 / 8
+        self._margin_max = float(self._interval_margin.max())
+        # an open arc goes on for less than a table spacing past its end points (the next
+        # table point is outside): there ``f <= f_end + f' t + K t^2 / 2`` for t <= h,
+        # with f' the outward slope (the derivative of R in the outward direction)
+        ends = np.r_[first[~wrap[first]], last[~wrap[last]]]
+        sign = np.r_[-np.ones(int(np.sum(~wrap[first]))), np.ones(int(np.sum(~wrap[last])))]
+        self._end_cols = ends
+        self._end_R1 = np.ascontiguousarray((self._R1[c[ends]] * sign[:, None]).T)  # (9, E)
+        self._end_h = self._h[c[ends]]
+        self._end_curv = K * self._end_h**2 / 2
 
     # --- queries --------------------------------------------------------------------------
 
@@ -420,21 +435,32 @@ class TwoAngleCurve:
         Rf[worse] = self._R[k[worse]]
         return Rf.reshape(n, 3, 3), np.where(worse, table, val)
 
-    def scan(self, Qf: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def scan(
+        self, Qf: np.ndarray, bound: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """The coarse search: best coarse point and a second basin, by blocks of rows.
 
         For rotations ``Qf`` (n, 9) (flattened), ``trace(Q^T R)`` at every coarse point is
         one matrix product per block of rows small enough to stay in cache. Returns the
-        best coarse column ``j1`` (n,), its trace ``v1`` (n,) and ``j2`` (n,): the best
-        other local maximum over the coarse points where it comes within :attr:`margin`
-        of ``v1`` (a second basin of nearly the same depth), -1 elsewhere. The largest
-        trace on the curve is at most ``v1 + margin``.
+        best coarse column ``j1`` (n,), its trace ``v1`` (n,), ``j2`` (n,): the best other
+        local maximum over the coarse points where it comes within :attr:`margin` of
+        ``v1`` (a second basin of nearly the same depth), -1 elsewhere, and with
+        ``bound`` an upper bound (n,) on the trace over the whole curve (else None).
+
+        The bound: between two coarse points at distance ``H`` with traces ``fa >= fb``
+        and ``|f''| <= K``, ``f`` stays below the parabola of curvature ``-K`` through
+        both, whose top is ``fa + m (1 - (fa - fb) / 4 m)^2`` with ``m = K H^2 / 8`` when
+        ``fa - fb <= 4 m``, else ``fa``; that is taken on the two intervals of the best
+        coarse point, and ``fa + m`` on the others (:meth:`_bound`). Past the end point
+        of an open arc (less than a table spacing ``h``), ``f`` stays below
+        ``f_end + max(0, f' h + K h^2 / 2)`` with ``f'`` the outward slope there.
         """
         n = len(Qf)
         gc = len(self._coarse)
         j1 = np.empty(n, np.intp)
         v1 = np.empty(n)
         j2 = np.full(n, -1, np.intp)
+        ub = np.empty(n) if bound else None
         block = max(64, _BLOCK // gc)
         prev, nxt, ends = self._coarse_prev, self._coarse_next, self._coarse_ends
         for start in range(0, n, block):
@@ -446,15 +472,29 @@ class TwoAngleCurve:
             j1[start : start + m] = j
             v1[start : start + m] = v
             if gc < 3:
+                if bound:
+                    ub[start : start + m] = np.inf
                 continue
             # a second basin matters only where another coarse point comes within the
             # margin (other than the best one's neighbours, which are on its own slopes)
             jp, jn = prev[j], nxt[j]
             vp, vn = tr[rows, jp], tr[rows, jn]
+            if bound and len(self._end_cols):
+                tr_ends = tr[:, self._end_cols]
             tr[rows, j] = -np.inf
             tr[rows, jp] = -np.inf
             tr[rows, jn] = -np.inf
-            sub = np.flatnonzero(np.max(tr, axis=1) >= v - self.margin)
+            second = np.max(tr, axis=1)
+            if bound:
+                self._bound(v, vp, vn, second, j, jp, ub[start : start + m])
+                if len(self._end_cols):
+                    out = _rows_matmul(Qf[start : start + block], self._end_R1)  # (m, E)
+                    out *= self._end_h
+                    out += self._end_curv
+                    np.maximum(out, 0.0, out=out)
+                    out += tr_ends
+                    np.maximum(ub[start : start + m], out.max(axis=1), out=ub[start : start + m])
+            sub = np.flatnonzero(second >= v - self.margin)
             if len(sub) == 0:
                 continue
             ts = tr[sub]
@@ -473,18 +513,42 @@ class TwoAngleCurve:
             jj = np.argmax(score, axis=1)
             ok = score[r, jj] >= v[sub] - self.margin
             j2[start + sub[ok]] = jj[ok]
-        return j1, v1, j2
+        return j1, v1, j2, ub
+
+    def _bound(
+        self,
+        v: np.ndarray,
+        vp: np.ndarray,
+        vn: np.ndarray,
+        second: np.ndarray,
+        j: np.ndarray,
+        jp: np.ndarray,
+        out: np.ndarray,
+    ) -> None:
+        """Bound (see :meth:`scan`) from the best coarse trace ``v`` at columns ``j``.
+
+        ``vp, vn`` are the traces at the previous and next coarse points ``jp`` and
+        ``j``'s next, ``second`` the largest trace elsewhere; written to ``out``.
+        """
+        im = self._interval_margin
+
+        def top(fa: np.ndarray, fb: np.ndarray, m: np.ndarray) -> np.ndarray:
+            x = 1.0 - (fa - fb) / np.maximum(4.0 * m, 1e-300)
+            return fa + m * np.maximum(x, 0.0) ** 2
+
+        np.maximum(top(v, vp, im[jp]), top(v, vn, im[j]), out=out)
+        np.maximum(out, np.maximum(np.maximum(vp, vn), second) + self._margin_max, out=out)
 
     def closest(
-        self, Qf: np.ndarray, scanned: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self, Qf: np.ndarray, scanned: tuple[np.ndarray, np.ndarray] | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """Nearest members to flattened rotations ``Qf`` (n, 9), the table not empty.
 
-        The best coarse point of :meth:`scan` (or of ``scanned``, its result for these
+        The best coarse point of :meth:`scan` (or ``scanned``: its ``j1, j2`` for these
         rows) is refined by :meth:`_refine`, and so is the second basin where there is one;
         the better result is kept. Returns the members (n, 3, 3) and ``trace(Q^T R)`` (n,).
         """
-        j1, _, j2 = self.scan(Qf) if scanned is None else scanned
+        j1, j2 = self.scan(Qf)[::2] if scanned is None else scanned
         R, val = self._refine(Qf, self._coarse[j1])
         again = np.flatnonzero(j2 >= 0)
         if len(again):

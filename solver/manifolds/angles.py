@@ -259,7 +259,6 @@ class AngleSet(RotationManifold):
             return curve.closest(Qf)[0]
         best = np.full(n, -np.inf)  # trace(Q^T R) of the best candidate
         chosen = np.full((n, 9), np.nan)
-        top = 1.0 + 2.0 * np.cos(lower)  # no member has a larger trace
 
         def offer(rows: np.ndarray, C: np.ndarray, val: np.ndarray) -> None:
             better = val > best[rows]
@@ -276,8 +275,8 @@ class AngleSet(RotationManifold):
         def open_rows(ub: np.ndarray) -> np.ndarray:
             return np.flatnonzero(ub > best + _TIE)
 
-        curves = []
-        for idx, ts in sorted(faces, key=lambda f: -len(f[0])):  # points, curves, then turns
+        curves, turns = [], []
+        for idx, ts in faces:
             gap = bound(idx, ts)
             ub = 1.0 + 2.0 * np.cos(np.maximum(gap, lower))
             if len(idx) == 3:
@@ -291,9 +290,20 @@ class AngleSet(RotationManifold):
                 curve = self._curve(idx[0], ts[0], idx[1], ts[1])
                 if not curve.empty:
                     curves.append((curve, ub))
-            else:  # the turn moves the other angles by at most itself, so a turn smaller
-                # than another part's violation cannot be feasible
-                rows = np.flatnonzero((gap >= lower - 1e-12) & (ub > best + _TIE))
+            else:
+                turns.append((idx, ts, gap, ub))
+
+        def turn(near: bool) -> None:
+            """OneAngle turns: by the largest violation (``near``) or farther.
+
+            The turn moves the other angles by at most itself, so a turn smaller than
+            another part's violation cannot be feasible.
+            """
+            for idx, ts, gap, ub in turns:
+                far = gap > lower + 1e-12
+                rows = np.flatnonzero(
+                    (gap >= lower - 1e-12) & (~far if near else far) & (ub > best + _TIE)
+                )
                 if len(rows):
                     C = OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(
                         Qf[rows].reshape(-1, 3, 3)
@@ -301,47 +311,67 @@ class AngleSet(RotationManifold):
                     Cf = C.reshape(-1, 9)
                     ok = self._violation_t(self._angles_t(Cf)) <= 1e-8
                     offer(rows[ok], Cf[ok], np.einsum("ni,ni->n", Qf[rows[ok]], Cf[ok]))
-        # coarse search of every curve that can still win: a member and a sharper bound
-        scanned = []
-        for curve, ub in curves:
-            rows = open_rows(ub)
-            if len(rows) == 0:
-                continue
-            Qr = Qf[rows]
-            j1, v1, j2 = curve.scan(Qr)
-            offer(rows, curve._R[curve._coarse[j1]], v1)
-            scanned.append((curve, rows, Qr, (j1, v1, j2), np.minimum(ub[rows], v1 + curve.margin)))
-        if scanned:  # each input's most promising curve first, then the others
-            coarse = np.full((n, len(scanned)), -np.inf)
-            for c, (_, rows, _, (_, v1, _), _) in enumerate(scanned):
-                coarse[rows, c] = v1
-            first = np.argmax(coarse, axis=1)
-            done = []
-            for c, (curve, rows, Qr, (j1, v1, j2), ub) in enumerate(scanned):
-                sel = np.flatnonzero((first[rows] == c) & (ub > best[rows] + _TIE))
-                self._refine_curve(curve, rows, Qr, (j1, v1, j2), sel, offer)
-                done.append(sel)
-            for c, (curve, rows, Qr, (j1, v1, j2), ub) in enumerate(scanned):
-                sel = np.flatnonzero((first[rows] != c) & (ub > best[rows] + _TIE))
-                self._refine_curve(curve, rows, Qr, (j1, v1, j2), sel, offer)
-        del top
+
+        turn(near=True)  # a feasible turn by the largest violation is the nearest member
+        if curves:
+            self._curve_candidates(Qf, curves, best, offer)
+        turn(near=False)
         if not np.all(np.isfinite(best)):
             from cstr.solver.errors import NoSolution
 
             raise NoSolution("no rotation satisfies the angle constraints together")
         return chosen.reshape(n, 3, 3)
 
-    def _refine_curve(self, curve, rows, Qr, scan, sel, offer) -> None:
-        """Offer the refined members of ``curve`` for the rows ``rows[sel]``."""
-        if len(sel) == 0:
-            return
-        j1, v1, j2 = scan
-        C, val = curve.closest(Qr[sel], (j1[sel], v1[sel], j2[sel]))
-        Cf = C.reshape(-1, 9)
-        if len(self.w) > 2:  # on the curve: only the other parts can be violated
-            ok = self._violation_t(self._angles_t(Cf)) <= 1e-8
-            sel, Cf, val = sel[ok], Cf[ok], val[ok]
-        offer(rows[sel], Cf, val)
+    def _curve_candidates(self, Qf: np.ndarray, curves: list, best: np.ndarray, offer) -> None:
+        """Offer the members of the curves that can beat ``best`` (n,) (a trace).
+
+        ``curves`` holds ``(curve, ub)`` with ``ub`` (n,) a bound on the trace of its
+        members. Each input scans its curves in the order of their bounds, as long as
+        they can win (a scan offers its best coarse point, a member, and sharpens the
+        bound); then each input refines its curve of the best coarse point, then the other
+        curves whose bound still beats the best candidate.
+        """
+        n = len(Qf)
+        ub = np.stack([u for _, u in curves], 1)  # (n, C)
+        order = np.argsort(-ub, axis=1, kind="stable")
+        every = np.arange(n)
+        found: list[list] = [[] for _ in curves]
+        for rank in range(len(curves)):
+            face = order[:, rank]
+            active = np.flatnonzero(ub[every, face] > best + _TIE)
+            if len(active) == 0:  # the bounds only fall with the rank
+                break
+            by_face = active[np.argsort(face[active], kind="stable")]
+            cuts = np.searchsorted(face[by_face], np.arange(len(curves) + 1))
+            for c, (curve, _) in enumerate(curves):
+                rows = by_face[cuts[c] : cuts[c + 1]]
+                if len(rows) == 0:
+                    continue
+                j1, v1, j2, top = curve.scan(Qf[rows], bound=True)
+                offer(rows, curve._R[curve._coarse[j1]], v1)
+                ub[rows, c] = np.minimum(ub[rows, c], top)
+                found[c].append((rows, j1, v1, j2))
+        scanned = []
+        coarse = np.full((n, len(curves)), -np.inf)
+        for c, parts in enumerate(found):
+            if parts:
+                rows, j1, v1, j2 = (np.concatenate(x) for x in zip(*parts, strict=True))
+                coarse[rows, c] = v1
+                scanned.append((c, rows, j1, j2))
+        first = np.argmax(coarse, axis=1)
+        for again in (False, True):  # each input's best coarse curve, then the others
+            for c, rows, j1, j2 in scanned:
+                can_win = ub[rows, c] > best[rows] + _TIE
+                sel = np.flatnonzero(((first[rows] != c) == again) & can_win)
+                if len(sel) == 0:
+                    continue
+                curve = curves[c][0]
+                C, val = curve.closest(Qf[rows[sel]], (j1[sel], j2[sel]))
+                Cf = C.reshape(-1, 9)
+                if len(self.w) > 2:  # on the curve: only the other parts can be violated
+                    ok = self._violation_t(self._angles_t(Cf)) <= 1e-8
+                    sel, Cf, val = sel[ok], Cf[ok], val[ok]
+                offer(rows[sel], Cf, val)
 
     # --- manifold API ---------------------------------------------------------------------
 
