@@ -432,7 +432,7 @@ def test_distance_rows_agree_with_distances_and_their_gradient(panda):
         for j in range(model.nv):
             dq = np.zeros(model.nv)
             dq[j] = eps
-            slope = (checker.distances(q + dq).distance[k] - checker.distances(q - dq).distance[k])
+            slope = checker.distances(q + dq).distance[k] - checker.distances(q - dq).distance[k]
             assert G[k, j] == pytest.approx(slope / (2 * eps), abs=1e-5)
 
 
