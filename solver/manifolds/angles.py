@@ -41,6 +41,7 @@ from cstr.solver.geometry.rotations import (
     rotation_angle,
     rotvec_to_matrix,
 )
+from cstr.solver.geometry.tolerances import DEGENERATE_NORM
 from cstr.solver.manifolds.angle_curve import TwoAngleCurve, _cols_matmul, _rows_matmul
 from cstr.solver.manifolds.rotation import OneAngle, RotationManifold
 
@@ -114,6 +115,10 @@ class AngleSet(RotationManifold):
             skew = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
             rows += [np.outer(skew[m], b).ravel() for m in range(3)] + [np.outer(w, b).ravel()]
         self._lin = np.array(rows)
+        k = len(self.b)
+        self._spread = np.zeros((9, 3 * k))  # R flattened -> (R b_k)_i at column i k + k'
+        for i in range(3):
+            self._spread[3 * i : 3 * i + 3, i * k : (i + 1) * k] = self.b.T
         self._points: dict = {}  # ((i, j, k), angles) -> ThreeAngle points
 
     # --- feasibility ----------------------------------------------------------------------
@@ -305,12 +310,7 @@ class AngleSet(RotationManifold):
                     (gap >= lower - 1e-12) & (~far if near else far) & (ub > best + _TIE)
                 )
                 if len(rows):
-                    C = OneAngle(self.w[idx[0]], self.b[idx[0]], ts[0]).project(
-                        Qf[rows].reshape(-1, 3, 3)
-                    )
-                    Cf = C.reshape(-1, 9)
-                    ok = self._violation_t(self._angles_t(Cf)) <= 1e-8
-                    offer(rows[ok], Cf[ok], np.einsum("ni,ni->n", Qf[rows[ok]], Cf[ok]))
+                    offer(*self._turns(Qf, rows, idx[0], ts[0], angles[idx[0], rows]))
 
         turn(near=True)  # a feasible turn by the largest violation is the nearest member
         if curves:
@@ -321,6 +321,67 @@ class AngleSet(RotationManifold):
 
             raise NoSolution("no rotation satisfies the angle constraints together")
         return chosen.reshape(n, 3, 3)
+
+    def _turns(
+        self, Qf: np.ndarray, rows: np.ndarray, p: int, t: float, a: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Feasible OneAngle projections of ``Qf[rows]`` onto ``angle(w_p, R b_p) = t``.
+
+        The turn by ``t - a`` (``a`` (m,): the angles at the inputs) about ``w_p x Q b_p``
+        (Table 2.5), applied to the body axes ``Q b_q`` by Rodrigues' formula to check the
+        other bands before any matrix is formed; ``trace(Q^T R_turn Q) = 1 + 2 cos`` of the
+        turn. Inputs with ``Q b_p`` parallel to ``w_p`` take :class:`OneAngle`. Returns the
+        feasible rows, their members (flattened) and traces.
+        """
+        K = len(self.w)
+        Q = Qf[rows]
+        V = _rows_matmul(Q, self._spread)  # (m, 3 K): Q b_q, coordinate i of part q at i K + q
+        x, y, z = V[:, p], V[:, K + p], V[:, 2 * K + p]
+        w = self.w[p]
+        kx, ky, kz = w[1] * z - w[2] * y, w[2] * x - w[0] * z, w[0] * y - w[1] * x
+        norm = np.sqrt(kx * kx + ky * ky + kz * kz)
+        flat = norm <= DEGENERATE_NORM
+        inv = 1.0 / np.where(flat, 1.0, norm)
+        kx, ky, kz = kx * inv, ky * inv, kz * inv
+        theta = t - a
+        c, sn = np.cos(theta), np.sin(theta)
+        ok = ~flat
+        for q in range(K):
+            if q == p:
+                continue
+            vx, vy, vz = V[:, q], V[:, K + q], V[:, 2 * K + q]
+            kv = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
+            rx = vx * c + (ky * vz - kz * vy) * sn + kx * kv
+            ry = vy * c + (kz * vx - kx * vz) * sn + ky * kv
+            rz = vz * c + (kx * vy - ky * vx) * sn + kz * kv
+            wx, wy, wz = self.w[q]
+            cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+            ang = np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), wx * rx + wy * ry + wz * rz)
+            ok &= (ang >= self.lo[q] - 1e-8) & (ang <= self.hi[q] + 1e-8)
+        sel = np.flatnonzero(ok)
+        kx, ky, kz, c1, sn = kx[sel], ky[sel], kz[sel], c[sel], sn[sel]
+        u = 1.0 - c1
+        M = [  # R_AA(k, theta), row-major
+            [c1 + kx * kx * u, kx * ky * u - kz * sn, kx * kz * u + ky * sn],
+            [ky * kx * u + kz * sn, c1 + ky * ky * u, ky * kz * u - kx * sn],
+            [kz * kx * u - ky * sn, kz * ky * u + kx * sn, c1 + kz * kz * u],
+        ]
+        Qs = Q[sel]
+        C = np.empty((len(sel), 9))
+        for i in range(3):
+            for j in range(3):
+                C[:, 3 * i + j] = (
+                    M[i][0] * Qs[:, j] + M[i][1] * Qs[:, 3 + j] + M[i][2] * Qs[:, 6 + j]
+                )
+        out_rows, out_C, out_val = [rows[sel]], [C], [1.0 + 2.0 * c1]
+        if flat.any():  # Q b_p along w_p: any turn axis normal to w_p
+            r = rows[flat]
+            Cf = OneAngle(w, self.b[p], t).project(Qf[r].reshape(-1, 3, 3)).reshape(-1, 9)
+            good = self._violation_t(self._angles_t(Cf)) <= 1e-8
+            out_rows.append(r[good])
+            out_C.append(Cf[good])
+            out_val.append(np.einsum("ni,ni->n", Qf[r[good]], Cf[good]))
+        return tuple(np.concatenate(x) for x in (out_rows, out_C, out_val))
 
     def _curve_candidates(self, Qf: np.ndarray, curves: list, best: np.ndarray, offer) -> None:
         """Offer the members of the curves that can beat ``best`` (n,) (a trace).
