@@ -60,6 +60,7 @@ _BISECT_CELLS = 256  # CoaxialBands certificate: cells kept per level at most
 _SCALAR_POSES = 4  # CoaxialBands: batches up to this size go pose by pose in floats
 _PIECE_STEP = 0.5  # rad: CoaxialBands, one pose: sample spacing along a piece's interval
 _SAME_POINT = 1e-7  # m: arc end points closer than this are one vertex
+_BATCH_CHUNK = 4096  # CoaxialBands.project: poses per block (bounds the (poses, 64, arcs) arrays)
 # CoaxialBands state used only by the batched search, built from the floats on first use
 _COAXIAL_ARRAYS = frozenset(
     {"_mx", "_my", "_lo2", "_hi2", "_skew", "_cx", "_cy", "_cr", "_arcs", "_arc_half"}
@@ -393,6 +394,10 @@ class CoaxialBands:
                 if all(math.hypot(ex - fx, ey - fy) > _SAME_POINT for fx, fy in ends):
                     ends.append((ex, ey))
         self._vertices_1 = [(math.hypot(x, y), math.atan2(y, x)) for x, y in ends]
+        self._ends_1 = [(row[6], row[7]) for row in self._arcs_1] + [
+            (row[8], row[9]) for row in self._arcs_1
+        ]  # every arc's two ends (not merged: exact distances)
+        self._arcs_6 = [row[:6] for row in self._arcs_1]
         self._radial_1 = []  # (|centre|, its angle, radius, arc row, the wedge's two rays)
         for row in self._arcs_1:
             half, mid = math.acos(min(max(row[5], -1.0), 1.0)), math.atan2(row[4], row[3])
@@ -585,6 +590,21 @@ class CoaxialBands:
         inside = self._inside(px, py)
         if len(self._cr) == 0:  # S is the whole plane
             return np.zeros(np.shape(px)), px, py
+        if not nearest:  # every arc end is in S: the nearest of them and of the feet on arcs
+            best = None  # elementwise over the points, one arc or end at a time
+            for ex, ey in self._ends_1:
+                gx, gy = px - ex, py - ey
+                sq = gx * gx + gy * gy
+                best = sq if best is None else np.minimum(best, sq, out=best)
+            d = np.full(np.shape(px), np.inf) if best is None else np.sqrt(best, out=best)
+            for cx, cy, r, mx, my, ch in self._arcs_6:
+                gx, gy = px - cx, py - cy
+                n = np.sqrt(gx * gx + gy * gy)
+                foot = np.abs(n - r)
+                foot[gx * mx + gy * my < n * ch] = np.inf  # the radial foot is off the arc
+                np.minimum(d, foot, out=d)
+            d[inside] = 0.0
+            return d, None, None
         cx, cy, r, mx, my, ch, p1x, p1y, p2x, p2y = self._arcs
         X, Y = px[..., None], py[..., None]
         gx, gy = X - cx, Y - cy
@@ -597,8 +617,6 @@ class CoaxialBands:
         k = np.argmin(dist, axis=-1)[..., None]
         d = np.take_along_axis(dist, k, -1)[..., 0]
         d = np.where(inside, 0.0, d)
-        if not nearest:
-            return d, None, None
         safe = np.where(n > 1e-300, n, 1.0)
         fx = np.where(n > 1e-300, cx + r * gx / safe, cx + r * mx)
         fy = np.where(n > 1e-300, cy + r * gy / safe, cy + r * my)
@@ -618,6 +636,12 @@ class CoaxialBands:
         R0 = np.asarray(R0, dtype=float).reshape(-1, 3, 3)
         u0 = np.asarray(u0, dtype=float).reshape(-1, 3)
         B = len(R0)
+        if B > _BATCH_CHUNK:  # blocks whose (poses, grid, arcs) arrays stay in cache
+            parts = [
+                self.project(R0[i : i + _BATCH_CHUNK], u0[i : i + _BATCH_CHUNK])
+                for i in range(0, B, _BATCH_CHUNK)
+            ]
+            return tuple(np.concatenate([p[j] for p in parts]) for j in range(3))
         if B <= _SCALAR_POSES and not self.empty:
             out = [self.project_one(R, u) for R, u in zip(R0.tolist(), u0.tolist(), strict=True)]
             return (
@@ -1217,8 +1241,13 @@ def _chord(rho: np.ndarray, D: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 def _wrap(x: np.ndarray) -> np.ndarray:
-    """Angles (...) wrapped to [-pi, pi)."""
-    return (x + np.pi) % (2 * np.pi) - np.pi
+    """Angles (...) wrapped to [-pi, pi] (nearest multiple of 2 pi removed; no fmod).
+
+    Only :func:`_gap` uses it, through absolute values, so either end of the
+    range serves; the rounding of the product (~1e-16 rad) is far below the
+    certificate's cost tolerance.
+    """
+    return x - (2 * np.pi) * np.rint(x * (0.5 / np.pi))
 
 
 def _rot_about(a: np.ndarray, t: np.ndarray) -> np.ndarray:
