@@ -210,3 +210,18 @@ def test_the_closed_form_symmetry_test_equals_the_sampled_one(seed: int) -> None
     cost = [_cost(np.array([o[0] for o in x]), np.array([o[1] for o in x]), R0, u0)
             for x in (one, two)]
     np.testing.assert_allclose(cost[0], cost[1], atol=1e-10)
+
+
+def test_thick_cylinder_point_projection_in_floats_equals_the_batched_one() -> None:
+    from cstr.solver.manifolds.bounded import ThickCylinder
+
+    rng = np.random.default_rng(70)
+    for _ in range(20):
+        p, a = rng.normal(size=3), rng.normal(size=3)
+        lo = rng.uniform(0, 0.3)
+        cyl = ThickCylinder(p, a, lo, lo + rng.uniform(0.01, 0.5), *sorted(rng.normal(size=2)))
+        u = np.vstack([rng.normal(size=(10, 3)), cyl.p + 0.3 * cyl.a])  # the last on the axis
+        one = np.array([cyl.project_point(tuple(x)) for x in u.tolist()])
+        np.testing.assert_allclose(one, cyl.project(u), atol=1e-15)
+        dist = [cyl.distance_point(tuple(x)) for x in u.tolist()]
+        np.testing.assert_allclose(dist, cyl.distance(u), atol=1e-15)

@@ -514,6 +514,21 @@ class ThickCylinder(TranslationManifold):
         unit = self._unit_radial(radial)
         return self.p + s_new[..., None] * self.a + rho_new[..., None] * unit
 
+    def project_point(self, u: Vec) -> Vec:
+        """:meth:`project` of one point in floats (the exact solver's residuals)."""
+        (px, py, pz), (ax, ay, az) = self.p.tolist(), self.a.tolist()
+        gx, gy, gz = u[0] - px, u[1] - py, u[2] - pz
+        s = gx * ax + gy * ay + gz * az
+        rx, ry, rz = gx - s * ax, gy - s * ay, gz - s * az
+        rho = math.sqrt(rx * rx + ry * ry + rz * rz)
+        s = min(max(s, self.s_min), self.s_max)
+        rho_new = min(max(rho, self.r_min), self.r_max)
+        if rho > DEGENERATE_NORM:
+            rx, ry, rz = rx / rho, ry / rho, rz / rho
+        else:  # on the axis: a fixed perpendicular, as _unit_radial
+            rx, ry, rz = self.basis[0].tolist()
+        return (px + s * ax + rho_new * rx, py + s * ay + rho_new * ry, pz + s * az + rho_new * rz)
+
     def point_at(self, s: np.ndarray) -> np.ndarray:
         """``(axial, radius offset in [0, 1], angle)`` -> point."""
         s = np.asarray(s, dtype=float)
