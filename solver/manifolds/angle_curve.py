@@ -47,6 +47,8 @@ _RETURN_STEPS = 2  # Gauss-Newton steps back onto the curve after a continuous s
 _CAP = 16  # table points: largest discrete Newton step
 _MNK = 1 << 17  # multiply-adds per block of a blocked product (one BLAS thread)
 _BLOCK = 1 << 16  # entries per block of the coarse search (stays in cache)
+_END_STEPS = (1, 2, 4, 8, 16)  # extra coarse points this far from the ends of open arcs
+_REFINE_ROWS = 8192  # rows per block of the refinement (its arrays stay in cache)
 _SMALL_TURN = 0.05  # rad: turns up to this use the series of cos and sin
 
 
@@ -114,8 +116,9 @@ class TwoAngleCurve:
     Args:
         w1, b1, t1: the first part (unit world and body directions, angle in rad).
         w2, b2, t2: the second part.
-        keep: optional mask function ``(m, 3, 3) -> (m,)`` of admissible members (the other
-            parts' bands); the table then holds only the admissible arcs.
+        keep: optional mask function ``(m, 3, 3), tol -> (m,)`` of admissible members (the
+            other parts' bands, violated by at most ``tol`` rad; a default tolerance when
+            omitted); the table then holds only the admissible arcs.
     """
 
     def __init__(
@@ -126,7 +129,7 @@ class TwoAngleCurve:
         w2: np.ndarray,
         b2: np.ndarray,
         t2: float,
-        keep: Callable[[np.ndarray], np.ndarray] | None = None,
+        keep: Callable[..., np.ndarray] | None = None,
     ) -> None:
         self.w1, self.b1 = normalize(np.asarray(w1, float)), normalize(np.asarray(b1, float))
         w2, b2 = normalize(np.asarray(w2, float)), normalize(np.asarray(b2, float))
@@ -253,7 +256,7 @@ class TwoAngleCurve:
         phi = np.stack([np.interp(sk, s, ext[:, 0]), np.interp(sk, s, ext[:, 1])], 1)
         return self._onto(phi, 5), length / m
 
-    def _build(self, keep: Callable[[np.ndarray], np.ndarray] | None) -> None:
+    def _build(self, keep: Callable[..., np.ndarray] | None) -> None:
         arcs = []  # (phi, tangent, R and its first three derivatives, spacing, periodic)
         for loop in self._loops():
             phi, h = self._resample(self._resample(loop)[0])  # twice: even spacing after the
@@ -310,6 +313,12 @@ class TwoAngleCurve:
         self._periodic = np.repeat([a[7] for a in arcs], lens)
         self._pos = np.arange(len(self._h)) - self._off
         coarse = (self._pos % _COARSE == 0) | (self._pos == self._len - 1)
+        # near the ends of open arcs, coarse points at 1, 2, 4, ... table points from the
+        # end: short intervals there give a sharp bound where a member is often nearest
+        near_end = np.zeros_like(coarse)
+        for d in _END_STEPS:
+            near_end |= (self._pos == d) | (self._pos == self._len - 1 - d)
+        coarse |= near_end & ~self._periodic
         self._coarse = np.flatnonzero(coarse)
         # each coarse point's neighbours along its arc (itself at the ends of an open arc)
         c = self._coarse
@@ -329,21 +338,60 @@ class TwoAngleCurve:
         H = _COARSE * float(self._h.max())
         self.margin = float(np.sqrt(3.0) * np.linalg.norm(self._R2, axis=1).max() * H**2 / 8)
         self._coarse_R = np.ascontiguousarray(self._R[self._coarse].T)  # (9, Gc)
+        # a ball holding the curve: the table point nearest to all others as centre, the
+        # radius its largest geodesic distance to a table point plus a table spacing
+        # (every member is within half a spacing of a table point, past an open end
+        # within one)
+        tr = np.clip((self._R @ self._R.T - 1.0) / 2.0, -1.0, 1.0)
+        far = np.arccos(tr.min(axis=1))
+        centre = int(np.argmin(far))
+        self.centre = self._R[centre].copy()  # (9,) flattened
+        self.radius = float(far[centre] + self._h.max())
         # the same bound per coarse interval (to the next coarse point, empty at the end of
         # an open arc), for the bound on the whole curve in :meth:`scan`
         steps = (self._pos[c[self._coarse_next]] - self._pos[c]) % self._len[c]
         K = np.sqrt(3.0) * np.linalg.norm(self._R2, axis=1).max()
         self._interval_margin = K * (steps * self._h[c]) ** 2 / 8
-        self._margin_max = float(self._interval_margin.max())
+        # the larger margin of the two intervals at each coarse point
+        self._point_margin = np.maximum(
+            self._interval_margin, self._interval_margin[self._coarse_prev]
+        )
         # an open arc goes on for less than a table spacing past its end points (the next
-        # table point is outside): there ``f <= f_end + f' t + K t^2 / 2`` for t <= h,
-        # with f' the outward slope (the derivative of R in the outward direction)
+        # table point is outside): its exact ends, by bisection along the curve, bound
+        # the trace there like the coarse intervals (parabola through both points)
         ends = np.r_[first[~wrap[first]], last[~wrap[last]]]
         sign = np.r_[-np.ones(int(np.sum(~wrap[first]))), np.ones(int(np.sum(~wrap[last])))]
         self._end_cols = ends
-        self._end_R1 = np.ascontiguousarray((self._R1[c[ends]] * sign[:, None]).T)  # (9, E)
-        self._end_h = self._h[c[ends]]
-        self._end_curv = K * self._end_h**2 / 2
+        E, length = self._exact_ends(c[ends], sign, keep)
+        self._end_E = np.ascontiguousarray(E.reshape(-1, 9).T)  # (9, E)
+        self._end_margin = K * length**2 / 8
+
+    def _exact_ends(
+        self,
+        k: np.ndarray,
+        sign: np.ndarray,
+        keep: Callable[..., np.ndarray] | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Last admissible members past the table points ``k`` in the directions ``sign``.
+
+        Bisection (60 halvings) of the step along the curve from each end point of an open
+        arc, within one table spacing, for the last step that ``keep`` admits with no
+        tolerance (``keep(R, 0.0)``). Returns the members (E, 3, 3) and the arc lengths of
+        the steps (E,).
+        """
+        if len(k) == 0 or keep is None:
+            return np.zeros((0, 3, 3)), np.zeros(0)
+
+        def at(step: np.ndarray) -> np.ndarray:
+            phi = self._phi[k] + (sign * step)[:, None] * self._tan[k]
+            return self.rotations(self._onto(phi, 3))
+
+        lo, hi = np.zeros(len(k)), self._h[k].copy()
+        for _ in range(60):
+            mid = (lo + hi) / 2
+            ok = np.asarray(keep(at(mid), 0.0), bool)
+            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        return at(lo), lo
 
     # --- queries --------------------------------------------------------------------------
 
@@ -387,8 +435,14 @@ class TwoAngleCurve:
         (:func:`_turn`). Returns the members (n, 3, 3) and their ``trace(Q^T R)`` (n,); a
         step that does not beat its table point is not taken.
         """
-        k = np.array(k, dtype=np.intp)
         n = len(k)
+        if n > _REFINE_ROWS:  # by blocks of rows that stay in cache
+            parts = [
+                self._refine(Qf[s : s + _REFINE_ROWS], k[s : s + _REFINE_ROWS])
+                for s in range(0, n, _REFINE_ROWS)
+            ]
+            return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+        k = np.array(k, dtype=np.intp)
         act = np.arange(n)
         ka, Qa = k, Qf
         for _ in range(_TABLE_STEPS):
@@ -451,9 +505,9 @@ class TwoAngleCurve:
         and ``|f''| <= K``, ``f`` stays below the parabola of curvature ``-K`` through
         both, whose top is ``fa + m (1 - (fa - fb) / 4 m)^2`` with ``m = K H^2 / 8`` when
         ``fa - fb <= 4 m``, else ``fa``; that is taken on the two intervals of the best
-        coarse point, and ``fa + m`` on the others (:meth:`_bound`). Past the end point
-        of an open arc (less than a table spacing ``h``), ``f`` stays below
-        ``f_end + max(0, f' h + K h^2 / 2)`` with ``f'`` the outward slope there.
+        coarse point, and ``fa + m`` on the others (:meth:`_bound`), and between the end
+        point of an open arc and its exact end (:meth:`_exact_ends`, less than a table
+        spacing further).
         """
         n = len(Qf)
         gc = len(self._coarse)
@@ -485,15 +539,15 @@ class TwoAngleCurve:
             tr[rows, jp] = -np.inf
             tr[rows, jn] = -np.inf
             second = np.max(tr, axis=1)
-            if bound:
-                self._bound(v, vp, vn, second, j, jp, ub[start : start + m])
+            if bound:  # elsewhere, the largest trace plus the margin of its intervals
+                tr += self._point_margin
+                self._bound(v, vp, vn, np.max(tr, axis=1), j, jp, ub[start : start + m])
+                tr -= self._point_margin
                 if len(self._end_cols):
-                    out = _rows_matmul(Qf[start : start + block], self._end_R1)  # (m, E)
-                    out *= self._end_h
-                    out += self._end_curv
-                    np.maximum(out, 0.0, out=out)
-                    out += tr_ends
-                    np.maximum(ub[start : start + m], out.max(axis=1), out=ub[start : start + m])
+                    fe = _rows_matmul(Qf[start : start + block], self._end_E)  # (m, E)
+                    fa, fb = np.maximum(fe, tr_ends), np.minimum(fe, tr_ends)
+                    top = self._top(fa, fb, self._end_margin).max(axis=1)
+                    np.maximum(ub[start : start + m], top, out=ub[start : start + m])
             sub = np.flatnonzero(second >= v - self.margin)
             if len(sub) == 0:
                 continue
@@ -515,6 +569,12 @@ class TwoAngleCurve:
             j2[start + sub[ok]] = jj[ok]
         return j1, v1, j2, ub
 
+    @staticmethod
+    def _top(fa: np.ndarray, fb: np.ndarray, m: np.ndarray) -> np.ndarray:
+        """Top of the parabola of curvature ``-8 m / H^2`` through traces ``fa >= fb``."""
+        x = 1.0 - (fa - fb) / np.maximum(4.0 * m, 1e-300)
+        return fa + m * np.maximum(x, 0.0) ** 2
+
     def _bound(
         self,
         v: np.ndarray,
@@ -528,16 +588,13 @@ class TwoAngleCurve:
         """Bound (see :meth:`scan`) from the best coarse trace ``v`` at columns ``j``.
 
         ``vp, vn`` are the traces at the previous and next coarse points ``jp`` and
-        ``j``'s next, ``second`` the largest trace elsewhere; written to ``out``.
+        ``j``'s next, ``second`` the largest of trace plus the margin of its intervals
+        elsewhere; written to ``out``.
         """
-        im = self._interval_margin
-
-        def top(fa: np.ndarray, fb: np.ndarray, m: np.ndarray) -> np.ndarray:
-            x = 1.0 - (fa - fb) / np.maximum(4.0 * m, 1e-300)
-            return fa + m * np.maximum(x, 0.0) ** 2
-
+        im, top = self._interval_margin, self._top
         np.maximum(top(v, vp, im[jp]), top(v, vn, im[j]), out=out)
-        np.maximum(out, np.maximum(np.maximum(vp, vn), second) + self._margin_max, out=out)
+        np.maximum(out, np.maximum(vp + im[jp], vn + im[j]), out=out)
+        np.maximum(out, second, out=out)
 
     def closest(
         self, Qf: np.ndarray, scanned: tuple[np.ndarray, np.ndarray] | None = None

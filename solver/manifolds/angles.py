@@ -169,9 +169,9 @@ class AngleSet(RotationManifold):
             if others:
                 lo, hi = self.lo[others], self.hi[others]
 
-                def keep(R: np.ndarray) -> np.ndarray:
+                def keep(R: np.ndarray, tol: float = _FEASIBLE) -> np.ndarray:
                     a = self._angles_t(np.ascontiguousarray(R.reshape(-1, 9)))[others]
-                    return np.maximum(lo[:, None] - a, a - hi[:, None]).max(axis=0) <= _FEASIBLE
+                    return np.maximum(lo[:, None] - a, a - hi[:, None]).max(axis=0) <= tol
 
             hit = TwoAngleCurve(self.w[i], self.b[i], ti, self.w[j], self.b[j], tj, keep)
             self._curves[key] = hit
@@ -387,13 +387,20 @@ class AngleSet(RotationManifold):
         """Offer the members of the curves that can beat ``best`` (n,) (a trace).
 
         ``curves`` holds ``(curve, ub)`` with ``ub`` (n,) a bound on the trace of its
-        members. Each input scans its curves in the order of their bounds, as long as
+        members, sharpened here by the distance to the ball that holds the curve
+        (:attr:`TwoAngleCurve.radius`). Each input scans its curves in the order of their
+        bounds, as long as
         they can win (a scan offers its best coarse point, a member, and sharpens the
         bound); then each input refines its curve of the best coarse point, then the other
         curves whose bound still beats the best candidate.
         """
         n = len(Qf)
         ub = np.stack([u for _, u in curves], 1)  # (n, C)
+        # no member of a curve is nearer than the distance to its ball
+        centres = np.stack([curve.centre for curve, _ in curves], 1)  # (9, C)
+        radius = np.array([curve.radius for curve, _ in curves])
+        d = np.arccos(np.clip((_rows_matmul(Qf, centres) - 1.0) / 2.0, -1.0, 1.0))
+        np.minimum(ub, 1.0 + 2.0 * np.cos(np.clip(d - radius, 0.0, np.pi)), out=ub)
         order = np.argsort(-ub, axis=1, kind="stable")
         every = np.arange(n)
         found: list[list] = [[] for _ in curves]
@@ -408,8 +415,13 @@ class AngleSet(RotationManifold):
                 rows = by_face[cuts[c] : cuts[c + 1]]
                 if len(rows) == 0:
                     continue
-                j1, v1, j2, top = curve.scan(Qf[rows], bound=True)
+                Qr = Qf[rows]
+                j1, v1, j2, top = curve.scan(Qr, bound=True)
                 offer(rows, curve._R[curve._coarse[j1]], v1)
+                if curve._end_E.shape[1]:  # the exact ends of open arcs are members too
+                    fe = _rows_matmul(Qr, curve._end_E)
+                    e = np.argmax(fe, axis=1)
+                    offer(rows, curve._end_E.T[e], fe[np.arange(len(e)), e])
                 ub[rows, c] = np.minimum(ub[rows, c], top)
                 found[c].append((rows, j1, v1, j2))
         scanned = []
