@@ -73,7 +73,12 @@ def test_pruned_projection_equals_the_best_of_every_candidate(kind: str, seed: i
     inside = m.contains(Q)
     ref = _every_candidate(m, Q[~inside])
     d = rotation_angle(P[~inside], Q[~inside])
-    np.testing.assert_allclose(d, rotation_angle(ref, Q[~inside]), atol=1e-12)
+    d_ref = rotation_angle(ref, Q[~inside])
+    # never farther than any candidate; nearer only where an exact end of an open arc
+    # (a member the bisection of the curve finds) beats the ThreeAngle points found on
+    # the grid of the first two parts' curve
+    assert np.all(d <= d_ref + 1e-12)
+    assert np.mean(np.abs(d - d_ref) <= 1e-12) > 0.9
     np.testing.assert_array_equal(P[inside], Q[inside])
     assert np.all(m.contains(P, 1e-8))
 

@@ -18,9 +18,14 @@ member is the closest feasible candidate among the closest points of every face 
 (parts held at a bound, Table 2.5's "closest to the input"): the OneAngle projection onto
 one bound, the nearest point of a TwoAngle curve of two bounds within the other bands,
 and the ThreeAngle points of three bounds (the active-set enumeration of a small
-constrained problem). A face set cannot bring a member closer than the largest change of
-angle it asks for, so each input visits the face sets in that order and stops when none
-can beat its best candidate. Inputs already inside are returned unchanged.
+constrained problem), plus the exact ends of the curves' admissible arcs. A face set
+cannot bring a member closer than the largest change of angle it asks for; a curve, no
+closer than its ball and than the bound of its table's coarse search. Each input
+evaluates a face set only while that bound can beat its best candidate: ThreeAngle
+points, then the OneAngle turn by the largest violation (the nearest member when
+feasible), the coarse searches in the order of the bounds, the refinement of its best
+curve and then of the others that can still win, the farther turns last. Inputs already
+inside are returned unchanged.
 """
 
 from __future__ import annotations
