@@ -1195,8 +1195,9 @@ def _min_on_grid(
 
 def _gap_1(ta: float, tb: float, t: float) -> float:
     """Angular distance from ``t`` to the cell ``[ta, tb]`` (width < pi): 0 if inside."""
-    lo, hi = _wrap_1(ta - t), _wrap_1(tb - t)
-    if lo <= 0 <= hi and hi - lo < math.pi:
+    pi, tau = math.pi, 2 * math.pi  # _wrap_1, written out (called many times per pose)
+    lo, hi = (ta - t + pi) % tau - pi, (tb - t + pi) % tau - pi
+    if lo <= 0 <= hi and hi - lo < pi:
         return 0.0
     return min(abs(lo), abs(hi))
 
