@@ -367,8 +367,9 @@ class CoaxialBands:
 
         moved = [turned(v) for v in fl["offsets"]]
         self._mx_1, self._my_1 = [m[0] for m in moved], [m[1] for m in moved]
-        self.s_lo = max(lo + turned(v)[2] for lo, _, v in fl["axial"])
-        self.s_hi = min(hi + turned(v)[2] for _, hi, v in fl["axial"])
+        shifts = [(lo, hi, turned(v)[2]) for lo, hi, v in fl["axial"]]  # a . R_0 v
+        self.s_lo = max(lo + sh for lo, _, sh in shifts)
+        self.s_hi = min(hi + sh for _, hi, sh in shifts)
         # squared bounds with the slack of CylinderIntersection (|d| within r +- 1e-12)
         self._lo2_1 = [max(r - _SLACK, 0.0) ** 2 for r in fl["r_min"]]
         self._hi2_1 = [(r + _SLACK) ** 2 for r in fl["r_max"]]
