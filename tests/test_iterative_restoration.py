@@ -121,3 +121,19 @@ def test_canonical_parameters_are_the_same_rotation(solver: str) -> None:
         else:
             assert np.linalg.norm(out) <= math.pi + 1e-12
             np.testing.assert_allclose(rotvec_to_matrix(out[None])[0], R0, atol=1e-12)
+
+
+def test_restoration_stops_near_feasible_when_asked() -> None:
+    """``near``: stops within that many row tolerances, no later than a full restoration."""
+    base = _task("cup_grasp.json")
+    ctol = base.constraint_tol
+    for problem in _random_starts(base, 10, seed=7):
+        model = Model(problem, PARAMETRISATIONS["quaternions"])
+        sel = select_rows(model, range(len(problem.constraints)))
+        full = restore(model, sel, model.x0, ctol)
+        near = restore(model, sel, model.x0, ctol, near=1e3)
+        assert near.feasible and full.feasible
+        assert near.evaluations <= full.evaluations
+        # every row within 1e3 of its NLopt tolerance (half of constraint-tol, in m/rad)
+        res = _exact_residuals(problem, model.poses(near.x))
+        assert res.max() <= 1e3 * ctol

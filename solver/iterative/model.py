@@ -466,8 +466,9 @@ class Model:
         """
         K = len(states)
         M, n = self.n_rows, K * bs
+        single = n == bs  # one moving object: a row's gradient is its block
         G = [0.0] * M
-        J = [[0.0] * n for _ in range(M)] if jacobian else None
+        J = [(0.0,) * n] * M if jacobian else None  # (rows of instances not evaluated stay 0)
         plan = self._plan
         for i in active:
             kernel, r0, fside, cside = plan[i]
@@ -487,18 +488,28 @@ class Model:
                 f_col, f_lever, f_jw = fk * bs, fs.L, states[fk][2]
             for r, (g, JU, JDf, JDc) in enumerate(rows, start=r0):
                 G[r] = g
-                if ck < K:  # the row is still 0: set [JU, (L x JU + JD_c) J_w]
-                    row = J[r]
+                if ck < K:  # [JU, (L x JU + JD_c) J_w] in the constrained object's columns
                     ux, uy, uz = JU
                     px = ly * uz - lz * uy + JDc[0]
                     py = lz * ux - lx * uz + JDc[1]
                     pz = lx * uy - ly * ux + JDc[2]
-                    row[c0], row[c0 + 1], row[c0 + 2] = ux, uy, uz
-                    row[c3] = px * J0[0] + py * J1[0] + pz * J2[0]
-                    row[c3 + 1] = px * J0[1] + py * J1[1] + pz * J2[1]
-                    row[c3 + 2] = px * J0[2] + py * J1[2] + pz * J2[2]
-                    if nr == 4:
-                        row[c3 + 3] = px * J0[3] + py * J1[3] + pz * J2[3]
+                    a = px * J0[0] + py * J1[0] + pz * J2[0]
+                    b = px * J0[1] + py * J1[1] + pz * J2[1]
+                    c = px * J0[2] + py * J1[2] + pz * J2[2]
+                    if single:
+                        if nr == 4:
+                            J[r] = [ux, uy, uz, a, b, c, px * J0[3] + py * J1[3] + pz * J2[3]]
+                        else:
+                            J[r] = [ux, uy, uz, a, b, c]
+                    else:
+                        row = [0.0] * n
+                        row[c0], row[c0 + 1], row[c0 + 2] = ux, uy, uz
+                        row[c3], row[c3 + 1], row[c3 + 2] = a, b, c
+                        if nr == 4:
+                            row[c3 + 3] = px * J0[3] + py * J1[3] + pz * J2[3]
+                        J[r] = row
+                elif fk < K:
+                    J[r] = [0.0] * n
                 if fk < K:
                     _chain(J[r], f_col, nr, JU, f_lever, JDf, f_jw, -1.0)
         return G, J
