@@ -69,8 +69,9 @@ _SAME_DISTANCE = 1e-6  # relative: restarts nearer by less than this (+ constrai
 _REFINE_TOL = 1e-10  # relative f and x tolerances of the run that refines a winning restart
 _MIN_SPREAD = 0.1  # m, least translation spread of the restarts' random starts
 RESTORED_NEAR = 1e3
-"""The restoration stops within this many row tolerances of feasible (restoration.py);
-SLSQP, which never stalls that near (``_STALL_FAR`` of optimizer.py), does the rest."""
+"""The restoration before the first run stops within this many row tolerances of feasible
+(restoration.py); SLSQP, which never stalls that near (``_STALL_FAR`` of optimizer.py),
+does the rest. After a stalled run the restoration goes all the way."""
 
 
 class Attempt(NamedTuple):
@@ -135,7 +136,7 @@ def _attempt(
         if done.violation.max(initial=0.0) <= ctol:
             return done
         if direct.result == "STALLED" and restored is None:  # the same, after all
-            restored = restore(model, sel, x_start, ctol, RESTORED_NEAR)
+            restored = restore(model, sel, x_start, ctol)  # (fully: SLSQP stalled once)
             if restored.feasible:
                 run = optimise(model, sel, restored.x, settings, evaluated=restored.evaluated)
                 again = _finish(model, run.x, run.result in STOPPED_EARLY, run)
