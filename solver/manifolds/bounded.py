@@ -201,17 +201,7 @@ class Polytope(TranslationManifold):
         if m == 2:
             return "InfiniteParallelepiped"
         if m == 3:
-            (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._N
-            gram = (
-                a0 * a0 + a1 * a1 + a2 * a2 - 1.0,
-                b0 * b0 + b1 * b1 + b2 * b2 - 1.0,
-                c0 * c0 + c1 * c1 + c2 * c2 - 1.0,
-                a0 * b0 + a1 * b1 + a2 * b2,
-                a0 * c0 + a1 * c1 + a2 * c2,
-                b0 * c0 + b1 * c1 + b2 * c2,
-            )
-            orth = max(abs(g) for g in gram) <= 1e-9
-            return "Box" if orth else "Parallelepiped"
+            return "Box" if self._gram_error <= 1e-9 else "Parallelepiped"
         return "Polytope"
 
     # --- geometry -----------------------------------------------------------------------
@@ -229,9 +219,25 @@ class Polytope(TranslationManifold):
         return Vt[len(self.E) :]
 
     @_cached
+    def _gram_error(self) -> float:
+        """Three slab normals: the largest entry of ``N N^T - I`` (shared by the name and
+        :attr:`_orthogonal`, each with its own tolerance)."""
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._N
+        return max(
+            abs(a0 * a0 + a1 * a1 + a2 * a2 - 1.0),
+            abs(b0 * b0 + b1 * b1 + b2 * b2 - 1.0),
+            abs(c0 * c0 + c1 * c1 + c2 * c2 - 1.0),
+            abs(a0 * b0 + a1 * b1 + a2 * b2),
+            abs(a0 * c0 + a1 * c1 + a2 * c2),
+            abs(b0 * c0 + b1 * c1 + b2 * c2),
+        )
+
+    @_cached
     def _orthogonal(self) -> bool:
         """Slab normals orthonormal and within the affine set's directions."""
         N, E = self._N, self._E
+        if not E and len(N) == 3:  # the Box test's Gram matrix, shared with the name
+            return self._gram_error <= 1e-12
         for i, n in enumerate(N):
             for j, m in enumerate(N):
                 target = 1.0 if i == j else 0.0
@@ -379,7 +385,7 @@ class Polytope(TranslationManifold):
         shift = [n0 * w0 + n1 * w1 + n2 * w2 for n0, n1, n2 in self._N]
         out._lo = [a + s for a, s in zip(self._lo, shift, strict=True)]
         out._hi = [b + s for b, s in zip(self._hi, shift, strict=True)]
-        for key in ("name", "_orthogonal"):
+        for key in ("name", "_orthogonal", "_gram_error"):
             if key in self.__dict__:
                 out.__dict__[key] = self.__dict__[key]
         return out
@@ -443,12 +449,17 @@ class Polytope(TranslationManifold):
         m = len(self._N)
         lo_f, hi_f = self._lo, self._hi
         if m == 3 and self._orthogonal and all(map(math.isfinite, lo_f + hi_f)):
-            mid = [(a + b) / 2 for a, b in zip(lo_f, hi_f, strict=True)]
-            N = self._N
-            return {
-                "point": [sum(mid[i] * N[i][j] for i in range(3)) for j in range(3)],
-                "axes": [list(n) for n in N],
-                "lengths": [b - a for a, b in zip(lo_f, hi_f, strict=True)],
+            (l0, l1, l2), (h0, h1, h2) = lo_f, hi_f
+            m0, m1, m2 = (l0 + h0) / 2, (l1 + h1) / 2, (l2 + h2) / 2
+            (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._N
+            return {  # the centre sum_i mid_i n_i, written out in sum()'s order
+                "point": [
+                    0.0 + m0 * a0 + m1 * b0 + m2 * c0,
+                    0.0 + m0 * a1 + m1 * b1 + m2 * c1,
+                    0.0 + m0 * a2 + m1 * b2 + m2 * c2,
+                ],
+                "axes": [[a0, a1, a2], [b0, b1, b2], [c0, c1, c2]],
+                "lengths": [h0 - l0, h1 - l1, h2 - l2],
             }
         N = self.N if m == 3 else np.vstack([self.N, normalize(np.cross(self.N[0], self.N[1]))])
         lo = np.append(self.lo, [0.0] * (3 - m))
