@@ -329,6 +329,8 @@ def _environment_report(
             "above the collision min, 'collision active' ones within it (each solver's own "
             "solutions; n per solver in the last column).",
             "A row named after a bundled example file stands in for its missing table46_ file.",
+            "Pick-Place + Manipulability: random start configurations with the object held as "
+            "the task gives it; the thesis drew random object poses on the table instead.",
         ],
         "raw": raw,
     }
