@@ -149,6 +149,10 @@ def combine_rotations(
         ]
         order = sorted(order, key=ranks.__getitem__)
     state: _RotState | None = None
+    if len(parts) > 1:  # two parallel pairs first (e.g. plane pairs): straight to TwoParallel
+        state = _two_parallel(parts[order[0]], parts[order[1]])
+        if state is not None:
+            order = order[2:]
     for i in order:
         (w, b, lo, hi), name = parts[i]
         if type(w) is not tuple:
@@ -177,6 +181,47 @@ def combine_rotations(
         if was_redundant:
             redundant.add(i)
     return (SO3() if state is None else state.manifold), redundant
+
+
+def _two_parallel(first: Tagged, second: Tagged) -> _RotState | None:
+    """The state ``combine_rotations`` reaches from two parallel pairs, if it is TwoParallel.
+
+    The same checks and numbers as folding the first into a OneParallel and adding
+    the second (:func:`_add_rotation`), without building the OneParallel; None when
+    the pair is anything else (a band, an angle, parallel directions, a mismatch),
+    which the general path then handles (and reports).
+    """
+    (w1, b1, lo1, hi1), name1 = first
+    (w, b, lo, hi), name = second
+    lo1, hi1, lo, hi = float(lo1), float(hi1), float(lo), float(hi)
+    if hi1 - lo1 > ANGLE_TOL or hi - lo > ANGLE_TOL:
+        return None
+    if not (abs(lo1) <= ANGLE_TOL or abs(lo1 - math.pi) <= ANGLE_TOL):
+        return None
+    if not (abs(lo) <= ANGLE_TOL or abs(lo - math.pi) <= ANGLE_TOL):
+        return None
+    if type(w1) is not tuple:
+        w1 = v3.vec(w1)
+    if type(b1) is not tuple:
+        b1 = v3.vec(b1)
+    if type(w) is not tuple:
+        w = v3.vec(w)
+    if type(b) is not tuple:
+        b = v3.vec(b)
+    theta1 = lo1
+    if theta1 > _HALF:
+        b1, theta1 = (-b1[0], -b1[1], -b1[2]), 0.0  # angle pi to b == angle 0 to -b
+    if lo > _HALF:
+        b = (-b[0], -b[1], -b[2])
+    if _parallel(w, w1) or _parallel(b, b1):
+        return None
+    if abs(v3.angle(w1, w) - v3.angle(b1, b)) > _SAME_ANGLE:
+        return None
+    rows = v3.two_vector_pair_rows(b1, b, w1, w)
+    return _new(
+        _RotState,
+        (FixedRotation.of_rows(rows), (name1, name), w1, b1, ((w1, b1, theta1, theta1),)),
+    )
 
 
 def _add_band(

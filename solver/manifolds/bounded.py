@@ -220,8 +220,10 @@ class Polytope(TranslationManifold):
 
     @_cached
     def _gram_error(self) -> float:
-        """Three slab normals: the largest entry of ``N N^T - I`` (shared by the name and
-        :attr:`_orthogonal`, each with its own tolerance)."""
+        """Three slab normals: the largest entry of ``|N N^T - I|``.
+
+        Shared by the name (Box within 1e-9) and :attr:`_orthogonal` (within 1e-12).
+        """
         (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._N
         return max(
             abs(a0 * a0 + a1 * a1 + a2 * a2 - 1.0),
