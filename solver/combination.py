@@ -213,9 +213,20 @@ def _two_parallel(first: Tagged, second: Tagged) -> _RotState | None:
         b1, theta1 = (-b1[0], -b1[1], -b1[2]), 0.0  # angle pi to b == angle 0 to -b
     if lo > _HALF:
         b = (-b[0], -b[1], -b[2])
-    if _parallel(w, w1) or _parallel(b, b1):
+    # _parallel and v3.angle written out on shared cross products (|a x b| = |b x a|)
+    (p0, p1, p2), (q0, q1, q2) = w1, w
+    c0, c1, c2 = p1 * q2 - p2 * q1, p2 * q0 - p0 * q2, p0 * q1 - p1 * q0
+    sin_w = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    if sin_w <= ANGLE_TOL:
         return None
-    if abs(v3.angle(w1, w) - v3.angle(b1, b)) > _SAME_ANGLE:
+    cos_w = p0 * q0 + p1 * q1 + p2 * q2
+    (p0, p1, p2), (q0, q1, q2) = b1, b
+    c0, c1, c2 = p1 * q2 - p2 * q1, p2 * q0 - p0 * q2, p0 * q1 - p1 * q0
+    sin_b = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    if sin_b <= ANGLE_TOL:
+        return None
+    cos_b = p0 * q0 + p1 * q1 + p2 * q2
+    if abs(math.atan2(sin_w, cos_w) - math.atan2(sin_b, cos_b)) > _SAME_ANGLE:
         return None
     rows = v3.two_vector_pair_rows(b1, b, w1, w)
     return _new(
@@ -859,8 +870,9 @@ def _with_slabs(
     kept: list[tuple[int, v3.Vec, float, float]] = []
     for i, n, lo, hi in slabs:
         name = parts[i].source
+        n0, n1, n2_ = n
         for j, (k, n2, lo2, hi2) in enumerate(kept):
-            c = v3.dot(n, n2)
+            c = n0 * n2[0] + n1 * n2[1] + n2_ * n2[2]  # v3.dot(n, n2)
             if abs(abs(c) - 1) <= ANGLE_TOL:  # parallel: intersect the intervals along n2
                 a, b = (lo, hi) if c > 0 else (-hi, -lo)
                 new_lo, new_hi = max(lo2, a), min(hi2, b)

@@ -148,7 +148,7 @@ class Polytope(TranslationManifold):
         """
         out = cls.__new__(cls)
         out._E, out._N, out._lo, out._hi = eq_normals, slab_normals, lo, hi
-        out._p = out._closest(point)
+        out._p = out._closest(point) if eq_normals else (0.0, 0.0, 0.0)
         out.dof = 3 - len(eq_normals)
         return out
 
