@@ -7,6 +7,7 @@ final solve against the restored start: SLSQP from there only gets nearer.
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -15,12 +16,20 @@ import pytest
 
 from cstr.schemas.loader import load_task
 from cstr.solver.constraints import residual
-from cstr.solver.geometry.rotations import make_pose, random_rotations, rotvec_to_matrix
+from cstr.solver.exact import object_manifold, solve_order
+from cstr.solver.exact import solve as solve_exact
+from cstr.solver.geometry.rotations import (
+    make_pose,
+    pose_distance,
+    random_rotations,
+    rotvec_to_matrix,
+)
 from cstr.solver.iterative import solve
 from cstr.solver.iterative.model import Model
 from cstr.solver.iterative.parametrisation import PARAMETRISATIONS
 from cstr.solver.iterative.reduction import select_rows
 from cstr.solver.iterative.restoration import _least_norm_step, restore
+from cstr.solver.iterative.solver import RESTORED_DAMPING, RESTORED_INSIDE
 from cstr.solver.problem import Problem, build_problem
 
 TASKS = Path(__file__).resolve().parent.parent / "tasks"
@@ -95,13 +104,14 @@ def test_only_bands_on_lengths_count_as_curved(name: str, curved: bool) -> None:
 
 def test_least_norm_step_is_the_damped_minimum_norm_solution() -> None:
     rng = np.random.default_rng(7)
-    for k, n in ((1, 6), (4, 7), (6, 6), (9, 14)):
+    for (k, n), mu in itertools.product(((1, 6), (4, 7), (6, 6), (9, 14)), (1e-2, 3e-2)):
         A = rng.normal(size=(k, n))
         r = rng.normal(size=k)
         N = A @ A.T
-        N += 1e-2 * np.trace(N) / k * np.eye(k)
+        N += mu * np.trace(N) / k * np.eye(k)
         expected = A.T @ np.linalg.solve(N, r)
-        np.testing.assert_allclose(_least_norm_step(A.tolist(), r.tolist()), expected, atol=1e-12)
+        step = _least_norm_step(A.tolist(), r.tolist(), mu)
+        np.testing.assert_allclose(step, expected, atol=1e-12)
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
@@ -121,6 +131,41 @@ def test_canonical_parameters_are_the_same_rotation(solver: str) -> None:
         else:
             assert np.linalg.norm(out) <= math.pi + 1e-12
             np.testing.assert_allclose(rotvec_to_matrix(out[None])[0], R0, atol=1e-12)
+
+
+def _distance(T: np.ndarray, T0: np.ndarray, anchor: np.ndarray) -> float:
+    """``sqrt(|T r - T0 r|**2 + angle(R, R0)**2)`` at the body point ``r = anchor``."""
+    du = T[:3, :3] @ anchor + T[:3, 3] - T0[:3, :3] @ anchor - T0[:3, 3]
+    angle = pose_distance(T, T0, 1.0, anchor) - np.linalg.norm(du)
+    return float(np.hypot(np.linalg.norm(du), angle))
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_deeper_band_targets_keep_the_optima_of_the_cup_grasp(solver: str) -> None:
+    """The first restoration's targets past the bands' middles: optima as near as the exact's.
+
+    The exact solver's pose is measured at its anchor point; the iterative solve takes that
+    point as its reference. No start may end farther from its initial pose than the exact
+    pose by more than 1e-6 (the iterative pose may be nearer: the manifold is mixed).
+    """
+    base = _task("cup_grasp.json")
+    ctol = base.constraint_tol
+    for problem in _random_starts(base, 12, seed=11):
+        ((obj, specs),) = solve_order(problem)
+        T0 = problem.objects[obj].T_world_object
+        poses = {problem.fixed_id: problem.objects[problem.fixed_id].T_world_object}
+        om = object_manifold(obj, specs, poses, T0)
+        anchor = om.manifold.anchor
+        model = Model(problem, PARAMETRISATIONS[solver])
+        sel = select_rows(model, range(len(problem.constraints)))
+        deep = restore(model, sel, model.x0, ctol, 1.0, RESTORED_INSIDE, RESTORED_DAMPING)
+        assert deep.feasible
+        assert _exact_residuals(problem, model.poses(deep.x)).max() <= ctol
+        sol = solve(problem, solver=solver, reference={obj: anchor})
+        assert sol.status == "solved", sol.message
+        T = next(o.T_world_object for o in sol.objects if o.id == obj)
+        T_exact = next(o.T_world_object for o in solve_exact(problem).objects if o.id == obj)
+        assert _distance(T, T0, anchor) <= _distance(T_exact, T0, anchor) + 1e-6
 
 
 def test_restoration_stops_near_feasible_when_asked() -> None:

@@ -16,21 +16,29 @@ otherwise (:mod:`cstr.solver.iterative.solver`).
 Each step is the least-norm solution of the linearised violated rows,
 ``dx = -A^T (A A^T + mu I)^-1 r`` (Levenberg-Marquardt damping ``mu`` relative
 to the mean of ``diag(A A^T)``): every equality row, and every inequality row
-that is violated. A violated row of a band (both bounds finite) aims at the
-band's middle (``_INSIDE`` of its width inside the bound), a one-sided row at
-its bound plus its own tolerance: aiming at the bound itself makes the band's
-two sides take turns being violated (the active set chatters), and on the cup
-grasp a third of the starts then stay infeasible after 20 steps. After each
-step the rotation parameters are put in their canonical form
+that is violated. A violated row of a band (both bounds finite) aims
+``inside`` of the band's width inside the bound (default: its middle), a
+one-sided row at its bound plus its own tolerance: aiming at the bound itself
+makes the band's two sides take turns being violated (the active set chatters),
+and on the cup grasp a third of the starts then stay infeasible after 20 steps.
+Aiming past the middle leaves the linearisation error room before the far side
+is hit: the restoration before the first run
+(:data:`~cstr.solver.iterative.solver.RESTORED_INSIDE`, ``RESTORED_DAMPING``:
+0.7 of the width, ``mu = 0.03`` rather than the middle and 0.01) takes the cup
+grasp from 200 random starts to its optima in 11 evaluations in all (median,
+both parametrisations; axis-angles took 13, quaternions 11), as near as before
+(none farther than the exact solver's by 1e-6, on three seeds). After each step
+the rotation parameters are put in their canonical form
 (:meth:`~cstr.solver.iterative.parametrisation.Parametrisation.canonical`:
 quaternions at their nominal norm, rotation vectors no longer than a half
 turn; the same rotations).
 
-Cup grasp from 200 random starts: feasible after 5-6 steps (median), then 7
-SLSQP evaluations; the direct run took 10 before it stalled, and Algorithm 2's
-runs after it about 27 more. The last steps only shrink a small violation
-(the damping makes them converge linearly), which SLSQP, started within a
-thousand row tolerances, removes as it converges anyway: the solver passes
+Cup grasp from 200 random starts: within a thousand row tolerances after 4-6
+evaluations (most often 5), then 7 SLSQP evaluations (median); the direct run
+took 10 before it stalled, and Algorithm 2's runs after it about 27 more. The
+last steps only shrink a small violation (the damping makes them converge
+linearly), which SLSQP, started within a thousand row tolerances, removes as it
+converges anyway: the solver passes
 ``near`` (:data:`~cstr.solver.iterative.solver.RESTORED_NEAR`) and the restoration stops
 there, one evaluation fewer (median) with the same optima.
 """
@@ -79,6 +87,8 @@ def restore(
     x_start: np.ndarray,
     constraint_tol: float,
     near: float = 1.0,
+    inside: float = _INSIDE,
+    damping: float = _DAMPING,
 ) -> Restored:
     """Damped Gauss-Newton steps from ``x_start`` until the selected rows hold.
 
@@ -90,6 +100,8 @@ def restore(
             tolerance of it (:func:`~cstr.solver.iterative.optimizer.row_tolerances`).
         near: stop once every selected row is within this many of its tolerances (1:
             feasible; the solver stops earlier and lets SLSQP close the rest).
+        inside: share of a band's width inside its violated bound that the row aims at.
+        damping: ``mu``, relative to the mean of ``diag(A A^T)``.
 
     Returns:
         The least violating point visited, in units of the rows' tolerances.
@@ -105,7 +117,7 @@ def restore(
     ineq_inv = (1.0 / ineq_tol).tolist()
     width = ub[ineq] - lb[ineq]
     band = np.isfinite(width)
-    margin = np.where(band, _INSIDE * np.where(band, width, 0.0), ineq_tol).tolist()
+    margin = np.where(band, inside * np.where(band, width, 0.0), ineq_tol).tolist()
     target = lb[eq].tolist()
     rows_ineq = list(zip(ineq, sign, offset, ineq_inv, margin, strict=True))
     rows_eq = list(zip(eq, target, eq_inv, strict=True))
@@ -136,7 +148,7 @@ def restore(
             best_x, best, best_full = x, viol, full
         if viol <= near or evaluations > _MAX_STEPS:
             break
-        step = _least_norm_step(A, r)
+        step = _least_norm_step(A, r, damping)
         if step is None:
             break
         x = [a - d for a, d in zip(x, step, strict=True)]
@@ -145,7 +157,9 @@ def restore(
     return Restored(np.array(best_x), evaluations, best <= near, best_full)
 
 
-def _least_norm_step(A: list[list[float]], r: list[float]) -> list[float] | None:
+def _least_norm_step(
+    A: list[list[float]], r: list[float], damping: float = _DAMPING
+) -> list[float] | None:
     """``A^T (A A^T + mu I)^-1 r`` (n,) for rows ``A`` (k, n) and residuals ``r`` (k,).
 
     ``A A^T + mu I`` is positive definite: LAPACK's Cholesky solve (``dposv``) takes it
@@ -153,7 +167,7 @@ def _least_norm_step(A: list[list[float]], r: list[float]) -> list[float] | None
     """
     a = np.array(A)
     N = a @ a.T
-    N.flat[:: len(N) + 1] += _DAMPING * max(float(N.trace()) / len(N), 1e-300)
+    N.flat[:: len(N) + 1] += damping * max(float(N.trace()) / len(N), 1e-300)
     _, z, info = dposv(N, r)
     if info:  # not positive definite: non-finite rows
         return None

@@ -62,7 +62,14 @@ from cstr.solver.iterative.restoration import restore
 from cstr.solver.problem import Problem
 from cstr.solver.solution import ConstraintReport, ObjectSolution, Solution
 
-__all__ = ["Attempt", "RESTORED_NEAR", "settings_from", "solve"]
+__all__ = [
+    "Attempt",
+    "RESTORED_NEAR",
+    "RESTORED_INSIDE",
+    "RESTORED_DAMPING",
+    "settings_from",
+    "solve",
+]
 
 _RANK_TOL = 1e-7  # singular values below this (relative) do not count in the DoF rank
 _SAME_DISTANCE = 1e-6  # relative: restarts nearer by less than this (+ constraint-tol) tie
@@ -72,6 +79,12 @@ RESTORED_NEAR = 1e3
 """The restoration before the first run stops within this many row tolerances of feasible
 (restoration.py); SLSQP, which never stalls that near (``_STALL_FAR`` of optimizer.py),
 does the rest. After a stalled run the restoration goes all the way."""
+RESTORED_INSIDE = 0.7
+"""Share of a band's width inside its violated bound that the restoration before the first
+run aims at (past the middle; restoration.py). The full restoration after a stalled run
+aims at the middle."""
+RESTORED_DAMPING = 3e-2
+"""Damping of the restoration before the first run (restoration.py; the full one: 0.01)."""
 
 
 class Attempt(NamedTuple):
@@ -128,7 +141,9 @@ def _attempt(
         sel = select_rows(model, everything)
         start, known, restored = x_start, None, None
         if sel.curved_bands:  # SLSQP from a feasible point near the start (restoration.py)
-            restored = restore(model, sel, x_start, ctol, RESTORED_NEAR)
+            restored = restore(
+                model, sel, x_start, ctol, RESTORED_NEAR, RESTORED_INSIDE, RESTORED_DAMPING
+            )
             if restored.feasible:
                 start, known = restored.x, restored.evaluated
         direct = optimise(model, sel, start, settings, evaluated=known)
