@@ -267,6 +267,7 @@ def _compile(
     rotation, rot_redundant = combine_rotations(rot_parts)
     anchor_floats, shared = _anchor(anchor_rows)
     anchor = np.array(anchor_floats)
+    anchor.setflags(write=False)  # shared by every PoseManifold built from this set
 
     ax, ay, az = anchor_floats
     r_minus_q = [(ax - x, ay - y, az - z) for x, y, z in q_floats]
@@ -350,6 +351,7 @@ _new = tuple.__new__
 Python-level ``NT.__new__`` (a frame per part on the cold path)."""
 
 
+_ORIGIN = (0.0, 0.0, 0.0)
 _UNIT_ROWS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
@@ -492,10 +494,22 @@ def _plane_pair(
     n0, n1, n2 = b
     rot_parts.append(_new(Tagged, ((normal, (n0, n1, n2), theta, theta), spec.name)))
     rot_owner.append(spec.index)
+    if spec.type == "distance" and spec.value is None and spec.lower is not None:
+        # a band (offset_plane's slab, written out): lo <= n . x - n . p <= hi
+        hi = spec.upper
+        lo, hi = float(spec.lower), (math.inf if hi is None else float(hi))
+        if lo == hi:
+            shape: TranslationManifold = offset_plane(point, normal, spec)
+        else:
+            p0, p1, p2 = point
+            off = normal[0] * p0 + normal[1] * p1 + normal[2] * p2
+            shape = Polytope.of_floats([], _ORIGIN, [normal], [lo + off], [hi + off])
+    else:
+        shape = offset_plane(point, normal, spec)
     part = _new(
         TranslationPart,
         (
-            offset_plane(point, normal, spec),
+            shape,
             c.point,
             _new(AffineSet, ("plane", c.point, c.axis)),
             _new(AffineSet, ("plane", point, normal)),  # floats: rows() takes them

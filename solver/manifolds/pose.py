@@ -98,8 +98,11 @@ class PoseManifold:
         self.weight = weight
         self._anchors_at = anchors_at
         self._translation_at = translation_at
-        self.anchor = np.array(anchor, dtype=float)
-        self.anchor.setflags(write=False)
+        if type(anchor) is np.ndarray and anchor.dtype == float and not anchor.flags.writeable:
+            self.anchor = anchor  # read-only already (the exact solver's): shared, not copied
+        else:
+            self.anchor = np.array(anchor, dtype=float)
+            self.anchor.setflags(write=False)
         self.translation = translation_at(R_ref) if translation is None else translation
         if rotation_invariant is None:
             rotation_invariant = self.check_invariant()
