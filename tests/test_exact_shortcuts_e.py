@@ -92,3 +92,41 @@ def test_three_slab_names_and_box_params() -> None:
             np.testing.assert_allclose(params["lengths"], hi - lo, atol=1e-15)
             u = rng.normal(size=3)
             np.testing.assert_allclose(box.project_point(tuple(u)), box.project(u), atol=1e-12)
+
+
+def _tray_specs():
+    from cstr.schemas.loader import load_task
+    from cstr.solver.bench.scenarios import TASKS_DIR
+    from cstr.solver.problem import build_problem
+
+    loaded = load_task(TASKS_DIR / "tray_grasp.json")
+    specs = list(build_problem(loaded.task, loaded.path).constraints)
+    band = specs[0]
+    return specs + [
+        band._replace(upper=None),  # half-open band
+        band._replace(lower=0.01, upper=0.01),  # squeezed to a plane
+        band._replace(lower=None, upper=0.02),  # no lower bound: offset_plane's -inf
+        band._replace(type="coincident", lower=None, upper=None),
+    ]
+
+
+@pytest.mark.parametrize("k", range(7))
+def test_plane_pair_band_is_offset_plane(k: int) -> None:
+    from cstr.solver import exact
+    from cstr.solver.constraints import offset_plane
+
+    spec = _tray_specs()[k]
+    rng = np.random.default_rng(k)
+    T = np.eye(4)
+    T[:3, :3] = random_rotations(1, rng)[0]
+    T[:3, 3] = rng.uniform(-1, 1, 3)
+    lists: tuple[list, ...] = ([], [], [], [], [], [])
+    exact._plane_pair(spec, T.tolist(), *lists)
+    shape = lists[2][0].item.part.shape
+    point, normal = exact._point_axis(spec.fixed, T.tolist())  # the fixed plane, moved
+    ref = offset_plane(point, normal, spec)
+    assert type(shape) is type(ref)
+    for u in rng.normal(size=(10, 3)):
+        np.testing.assert_allclose(shape.project(u), ref.project(u), atol=1e-12)
+    if type(ref) is Polytope:
+        assert (shape._lo, shape._hi) == (ref._lo, ref._hi)
