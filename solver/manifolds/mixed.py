@@ -361,9 +361,16 @@ class CoaxialBands:
         self.centre = (fl["px"][0], fl["py"][0])
         zt = list(zip(*z, strict=True))  # zt[k]: column k of R_0
 
+        (z0, z1, z2), (z3, z4, z5), (z6, z7, z8) = z
+        frame = (e1, e2, a)
+
         def turned(v: list[float]) -> tuple[float, float, float]:  # R_0 v along e1, e2, a
-            x = [row[0] * v[0] + row[1] * v[1] + row[2] * v[2] for row in z]
-            return tuple(sum(e[i] * x[i] for i in range(3)) for e in (e1, e2, a))
+            v0, v1, v2 = v
+            x0 = z0 * v0 + z1 * v1 + z2 * v2
+            x1 = z3 * v0 + z4 * v1 + z5 * v2
+            x2 = z6 * v0 + z7 * v1 + z8 * v2
+            # sum()'s order from its start 0 (0.0 + t: a -0.0 becomes 0.0 as in sum())
+            return tuple([0.0 + e[0] * x0 + e[1] * x1 + e[2] * x2 for e in frame])
 
         moved = [turned(v) for v in fl["offsets"]]
         self._mx_1, self._my_1 = [m[0] for m in moved], [m[1] for m in moved]
