@@ -283,3 +283,15 @@ def test_environment_tracking_runs_start_from_each_solvers_previous_solution() -
     assert robot_suites._run_scenario(
         plain, {"hybrid": recording}, 1, 0, None, lambda: None, 0.1, tracking=True
     )["tracking"] is False  # no timeline: random starts
+
+
+def test_sample_blocks_partition_the_starts_warmup_first() -> None:
+    from cstr.solver.bench.stats import sample_blocks
+
+    counted: list[int] = []
+    blocks = list(sample_blocks(60, 3, None, lambda: counted.append(1), size=25))
+    assert blocks[0] == [0, 1, 2]  # the warm-up alone, not counted
+    assert [k for b in blocks for k in b] == list(range(60))
+    assert [len(b) for b in blocks[1:]] == [25, 25, 7] and len(counted) == 57
+    # a spent time budget lets no further block start
+    assert list(sample_blocks(60, 3, 0.0, None, size=25)) == [[0, 1, 2]]

@@ -9,7 +9,8 @@ are solved by
   constraints kept between solves, as a controller re-solving one task);
 - the iterative solver with quaternions, NLopt SLSQP and COBYLA.
 
-The solvers take turns start by start, so all see the same machine load.
+The solvers take turns block by block (:func:`~cstr.solver.bench.stats.sample_blocks`),
+so all see the same machine load while each solves a block of starts in a row.
 Each is warmed up on starts that are not recorded.
 """
 
@@ -20,7 +21,15 @@ from pathlib import Path
 from typing import Any
 
 from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, random_starts
-from cstr.solver.bench.stats import Progress, Step, ratio, sample_starts, summarize, timed
+from cstr.solver.bench.stats import (
+    BLOCK,
+    Progress,
+    Step,
+    ratio,
+    sample_blocks,
+    summarize,
+    timed,
+)
 from cstr.solver.bench.thesis import TABLE_4_5
 
 __all__ = ["SOLVERS", "WARMUP", "run"]
@@ -82,14 +91,15 @@ def run(
         times: dict[str, list[float]] = {s: [] for s in SOLVERS}
         status: dict[str, list[str]] = {s: [] for s in SOLVERS}
         dof = None
-        for k in sample_starts(n, WARMUP, max_seconds, progress.step):
+        for block in sample_blocks(n, WARMUP, max_seconds, progress.step):
             for name, fn in solvers.items():
-                solution, dt = timed(fn, slsqp[k], cobyla[k])
-                if k >= WARMUP:
-                    times[name].append(dt)
-                    status[name].append(solution.status)
-                if name == "exact cold" and dof is None and solution.status == "solved":
-                    dof = solution.dof
+                for k in block:
+                    solution, dt = timed(fn, slsqp[k], cobyla[k])
+                    if k >= WARMUP:
+                        times[name].append(dt)
+                        status[name].append(solution.status)
+                    if name == "exact cold" and dof is None and solution.status == "solved":
+                        dof = solution.dof
         progress.done += samples - len(times["SLSQP"])
         progress.report()
         cells = {name: summarize(times[name]) for name in SOLVERS}
@@ -130,7 +140,8 @@ def run(
         "skipped": skipped,
         "notes": [
             "Time cells: median (p25-p75) in ms per solve from random initial poses "
-            "(uniform rotation, position in [-1, 1]^3 m); the solvers take turns start by start.",
+            "(uniform rotation, position in [-1, 1]^3 m); the solvers take turns in blocks of "
+            f"{BLOCK} starts (each solves a block in a row).",
             "Ratios: of medians measured in this run (ours), of the thesis' means (thesis).",
             "Iterative solver: quaternions; thesis figures are mean ± spread, C++ on an "
             "i7-6700K (Section 4.7.2).",

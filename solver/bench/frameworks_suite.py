@@ -38,7 +38,7 @@ from cstr.solver.bench.scenarios import (
     load_robot_problem,
     plane_task,
 )
-from cstr.solver.bench.stats import Progress, Step, sample_starts, summarize, timed
+from cstr.solver.bench.stats import BLOCK, Progress, Step, sample_blocks, summarize, timed
 from cstr.solver.bench.thesis import TABLE_4_8
 
 __all__ = ["TOLERANCE", "WARMUP", "SOLVERS", "task_error", "run"]
@@ -203,13 +203,14 @@ def run(
     for constraints in (1, 2):
         functions = _case(constraints, starts, why is None, seed)
         record = {name: {"times_ms": [], "errors": []} for name in functions}
-        for k in sample_starts(n, WARMUP, max_seconds, progress.step):
+        for block in sample_blocks(n, WARMUP, max_seconds, progress.step):
             for name, (solve, pose_of) in functions.items():
-                result, dt = timed(solve, k)
-                if k < WARMUP:
-                    continue
-                record[name]["times_ms"].append(dt * 1e3)
-                record[name]["errors"].append(task_error(pose_of(result), constraints))
+                for k in block:
+                    result, dt = timed(solve, k)
+                    if k < WARMUP:
+                        continue
+                    record[name]["times_ms"].append(dt * 1e3)
+                    record[name]["errors"].append(task_error(pose_of(result), constraints))
         progress.done = constraints * samples
         raw[str(constraints)] = record
     thesis = {r.ours: r for r in TABLE_4_8 if r.ours}
@@ -258,7 +259,8 @@ def run(
         "skipped": skipped,
         "notes": [
             "Time cells: median (p25-p75) in ms per solve; the same start configurations "
-            f"(task start + N(0, {_START_SPREAD} rad) per joint) for every solver, taking turns.",
+            f"(task start + N(0, {_START_SPREAD} rad) per joint) for every solver, taking turns in "
+            f"blocks of {BLOCK} starts.",
             f"max error: largest plane distance (m) or normal angle (rad) over the samples, "
             f"measured by forward kinematics; solved: error <= {TOLERANCE:g}.",
             "Our hybrid outputs joints (q); the thesis' hybrid row is a Cartesian pose (x). "

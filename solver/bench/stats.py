@@ -8,7 +8,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Step", "Progress", "timed", "sample_starts", "summarize", "ratio"]
+__all__ = [
+    "Step",
+    "Progress",
+    "BLOCK",
+    "timed",
+    "sample_starts",
+    "sample_blocks",
+    "summarize",
+    "ratio",
+]
 
 Step = Callable[[int, int], None]
 """A suite's progress callback: ``on_step(done, total)`` in timed starts."""
@@ -68,6 +77,51 @@ def sample_starts(
         yield k
         if k >= warmup and on_sample is not None:
             on_sample()
+        if max_seconds is not None and time.perf_counter() - began > max_seconds:
+            return
+
+
+BLOCK = 25
+"""Starts per block of :func:`sample_blocks`."""
+
+
+def sample_blocks(
+    n: int,
+    warmup: int,
+    max_seconds: float | None,
+    on_sample: Callable[[], None] | None,
+    size: int = BLOCK,
+) -> Iterator[list[int]]:
+    """Blocks of start indices ``0 .. n-1`` for solvers that take turns block by block.
+
+    The caller runs every solver on all starts of a block before the next
+    block: the solvers still share the machine's load over the run, while each
+    solves ``size`` starts in a row, as in a loop of one solver (the thesis
+    averaged 10,000 solves per solver). Taking turns start by start instead
+    lets every call find the caches filled by the other solvers: a 0.05 ms
+    exact solve after an SLSQP solve takes about twice as long here.
+
+    The first block is the ``warmup`` starts (when there are any), the others
+    have ``size`` starts; ``on_sample()`` is called once per counted start of
+    a block after the caller is done with it, and no block starts once
+    ``max_seconds`` have passed since the first.
+
+    Args:
+        n: Starts, warm-up included.
+        warmup: Leading starts that are not counted.
+        max_seconds: Time budget of the loop (s); None: no limit.
+        on_sample: Called after each counted start; None: nothing.
+        size: Counted starts per block.
+    """
+    began = time.perf_counter()
+    bounds = ([0, warmup] if warmup > 0 else [0]) + list(range(warmup + size, n, size)) + [n]
+    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+        if lo >= hi:
+            continue
+        yield list(range(lo, hi))
+        if on_sample is not None:
+            for _ in range(max(lo, warmup), hi):
+                on_sample()
         if max_seconds is not None and time.perf_counter() - began > max_seconds:
             return
 
