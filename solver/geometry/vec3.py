@@ -29,6 +29,7 @@ __all__ = [
     "angle",
     "matvec",
     "matmul",
+    "transpose_matmul",
     "any_perpendicular",
     "perpendicular_basis",
     "axis_angle",
@@ -152,6 +153,29 @@ def matmul(A: Mat, B: Mat) -> Mat:
             d0 * b00 + d1 * b10 + d2 * b20,
             d0 * b01 + d1 * b11 + d2 * b21,
             d0 * b02 + d1 * b12 + d2 * b22,
+        ],
+    ]
+
+
+def transpose_matmul(A: Mat, B: Mat) -> Mat:
+    """``A^T B`` for 3 x 3 nested lists (entry ``ij``: ``A0i B0j + A1i B1j + A2i B2j``)."""
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = A
+    (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = B
+    return [
+        [
+            a0 * g00 + b0 * g10 + c0 * g20,
+            a0 * g01 + b0 * g11 + c0 * g21,
+            a0 * g02 + b0 * g12 + c0 * g22,
+        ],
+        [
+            a1 * g00 + b1 * g10 + c1 * g20,
+            a1 * g01 + b1 * g11 + c1 * g21,
+            a1 * g02 + b1 * g12 + c1 * g22,
+        ],
+        [
+            a2 * g00 + b2 * g10 + c2 * g20,
+            a2 * g01 + b2 * g11 + c2 * g21,
+            a2 * g02 + b2 * g12 + c2 * g22,
         ],
     ]
 

@@ -66,7 +66,9 @@ from cstr.solver.geometry.vec3 import Vec
 from cstr.solver.geometry.vec3 import add as _add
 from cstr.solver.geometry.vec3 import cross as _cross
 from cstr.solver.geometry.vec3 import dot as _dot
+from cstr.solver.geometry.vec3 import matmul as _mm
 from cstr.solver.geometry.vec3 import sub as _sub
+from cstr.solver.geometry.vec3 import transpose_matmul as _mtm
 from cstr.solver.robot.model import frame_index
 
 __all__ = [
@@ -280,12 +282,6 @@ def _mat_rot(k: Vec, theta: float) -> Mat:
     """The rotation matrix about ``k`` by ``theta`` (rows)."""
     cols = (_rot(k, theta, (1.0, 0.0, 0.0)), _rot(k, theta, (0.0, 1.0, 0.0)))
     cols += (_cross(cols[0], cols[1]),)
-    return tuple(zip(*cols, strict=True))  # type: ignore[return-value]
-
-
-def _mtm(A: Mat, B: Mat) -> Mat:
-    """``A^T B``."""
-    cols = tuple(_mtv(A, c) for c in zip(*B, strict=True))
     return tuple(zip(*cols, strict=True))  # type: ignore[return-value]
 
 
@@ -962,30 +958,7 @@ class _SRS7(AnalyticIK):
     ) -> list[tuple[float, float, float]]:
         """Joints 5-7 within the limits for an elbow and its shoulder rotation ``R123``."""
         h, qs, into = self._h, state.qs, self._in
-        # R567 = (R123 R4)^T RG, written out (the sums in _mv's and _mtm's order)
-        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = elbow[4]
-        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = (
-            (x * a0 + y * b0 + z * c0, x * a1 + y * b1 + z * c1, x * a2 + y * b2 + z * c2)
-            for x, y, z in R123
-        )
-        (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = state.RG
-        R567 = (
-            (
-                m00 * g00 + m10 * g10 + m20 * g20,
-                m00 * g01 + m10 * g11 + m20 * g21,
-                m00 * g02 + m10 * g12 + m20 * g22,
-            ),
-            (
-                m01 * g00 + m11 * g10 + m21 * g20,
-                m01 * g01 + m11 * g11 + m21 * g21,
-                m01 * g02 + m11 * g12 + m21 * g22,
-            ),
-            (
-                m02 * g00 + m12 * g10 + m22 * g20,
-                m02 * g01 + m12 * g11 + m22 * g21,
-                m02 * g02 + m12 * g12 + m22 * g22,
-            ),
-        )
+        R567 = _mtm(_mm(R123, elbow[4]), state.RG)  # (R123 R4)^T RG
         wrist, _ = _split_rotation(h[4], h[5], h[6], R567, qs[4])
         out = []
         for a, b, c in wrist:
