@@ -10,31 +10,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from exact_tasks import bundled_problem, random_pose
 
-from cstr.schemas.loader import load_task
 from cstr.solver import exact
-from cstr.solver.bench.scenarios import TASKS_DIR
 from cstr.solver.combination import combine_slabs, combine_translations
 from cstr.solver.constraints import decompose
-from cstr.solver.geometry.rotations import make_pose, random_rotations
-from cstr.solver.problem import build_problem
-
-
-def _problem(name: str):
-    loaded = load_task(TASKS_DIR / name)
-    return build_problem(loaded.task, loaded.path)
-
-
-def _pose(rng: np.random.Generator) -> np.ndarray:
-    return make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
+from cstr.solver.geometry.rotations import random_rotations
 
 
 @pytest.mark.parametrize("name", ["tray_grasp.json", "woodworking_panel.json"])
 def test_plane_pair_parts_are_the_decomposition(name: str) -> None:
     rng = np.random.default_rng(7)
-    for spec in _problem(name).constraints:
+    for spec in bundled_problem(name).constraints:
         for _ in range(5):
-            T = _pose(rng)
+            T = random_pose(rng)
             rot, rot_owner, terms, term_owner, rows, qs = [], [], [], [], [], []
             exact._plane_pair(spec, T.tolist(), rot, rot_owner, terms, term_owner, rows, qs)
             ref = decompose(spec, spec.fixed.transformed(T), spec.constrained)
@@ -57,9 +46,9 @@ def test_plane_pair_parts_are_the_decomposition(name: str) -> None:
 
 def test_direction_parts_are_the_decomposition() -> None:
     rng = np.random.default_rng(8)
-    problem = _problem("cylinder_grasp.json")
+    problem = bundled_problem("cylinder_grasp.json")
     for _ in range(5):
-        T = _pose(rng)
+        T = random_pose(rng)
         poses = {0: T}
         k = exact._compile(1, problem.constraints, poses)
         rot = [p.item for p in k.rot_parts]
@@ -76,9 +65,9 @@ def test_direction_parts_are_the_decomposition() -> None:
 
 def test_slab_combination_is_the_general_one() -> None:
     rng = np.random.default_rng(9)
-    problem = _problem("tray_grasp.json")
+    problem = bundled_problem("tray_grasp.json")
     for _ in range(5):
-        k = exact._compile(1, problem.constraints, {0: _pose(rng)})
+        k = exact._compile(1, problem.constraints, {0: random_pose(rng)})
         assert exact._all_slabs(k.terms)
         R = random_rotations(1, rng)[0]
         r_minus_q = [tuple(k.anchor - t.item.part.q) for t in k.terms]

@@ -11,32 +11,22 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from exact_tasks import bundled_problem, random_pose
 
-from cstr.schemas.loader import load_task
 from cstr.solver import exact
 from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, random_starts
 from cstr.solver.combination import Tagged, combine_affine, combine_translations
 from cstr.solver.constraints import DECOMPOSITIONS, decompose
 from cstr.solver.errors import InconsistentConstraints
 from cstr.solver.geometry import vec3 as v3
-from cstr.solver.geometry.rotations import make_pose, random_rotations, two_vector_pair_rotation
+from cstr.solver.geometry.rotations import random_rotations, two_vector_pair_rotation
 from cstr.solver.manifolds.rotation import SO3, FixedRotation, OneAngle, OneParallel
 from cstr.solver.manifolds.translation import Plane
-from cstr.solver.problem import build_problem
-
-
-def _problem(name: str):
-    loaded = load_task(TASKS_DIR / name)
-    return build_problem(loaded.task, loaded.path)
-
-
-def _pose(rng: np.random.Generator) -> np.ndarray:
-    return make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
 
 
 def _float_specs():
-    specs = [s for s in _problem("assembly.json").constraints if s.type == "concentric"]
-    specs += list(_problem("cylinder_grasp.json").constraints[:2])  # line_point, plane_point
+    specs = [s for s in bundled_problem("assembly.json").constraints if s.type == "concentric"]
+    specs += list(bundled_problem("cylinder_grasp.json").constraints[:2])  # line_point, plane_point
     plane_point = specs[-1]
     specs.append(plane_point._replace(type="distance", value=0.03))
     specs.append(plane_point._replace(type="distance", lower=-0.02, upper=0.05))
@@ -48,7 +38,7 @@ def test_float_parts_are_the_decomposition(spec) -> None:
     rng = np.random.default_rng(11)
     rule = DECOMPOSITIONS[(spec.geometries, spec.type)]
     for _ in range(5):
-        T = _pose(rng)
+        T = random_pose(rng)
         rot, rot_owner, terms, term_owner, rows, qs = [], [], [], [], [], []
         exact._float_part(spec, rule, T.tolist(), rot, rot_owner, terms, term_owner, rows, qs)
         ref = decompose(spec, spec.fixed.transformed(T), spec.constrained)
@@ -77,10 +67,10 @@ def test_float_parts_are_the_decomposition(spec) -> None:
 )
 def test_affine_combination_is_the_general_one(name: str) -> None:
     rng = np.random.default_rng(12)
-    problem = _problem(name)
+    problem = bundled_problem(name)
     oid, specs = exact.solve_order(problem)[0]
     for _ in range(5):
-        poses = {problem.fixed_id: _pose(rng)}
+        poses = {problem.fixed_id: random_pose(rng)}
         k = exact._compile(oid, specs, poses)
         affine = exact._affine_rows(k.terms)
         assert affine is not None
@@ -118,7 +108,7 @@ def test_rotation_rows_are_the_projection() -> None:
     ]
     for m in manifolds:
         for _ in range(5):
-            T = _pose(rng)
+            T = random_pose(rng)
             rows = exact._project_rows(m, T, T.tolist())
             assert rows == m.project(T[:3, :3]).tolist()  # the same floats
 
