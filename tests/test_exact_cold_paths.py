@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from exact_tasks import bundled_problem, random_pose
+from exact_tasks import assert_parts_match, bundled_problem, random_pose
 
 from cstr.solver import exact
 from cstr.solver.combination import combine_slabs, combine_translations
@@ -27,20 +27,8 @@ def test_plane_pair_parts_are_the_decomposition(name: str) -> None:
             rot, rot_owner, terms, term_owner, rows, qs = [], [], [], [], [], []
             exact._plane_pair(spec, T.tolist(), rot, rot_owner, terms, term_owner, rows, qs)
             ref = decompose(spec, spec.fixed.transformed(T), spec.constrained)
-            (w, b, lo, hi) = rot[0].item
-            (r,) = ref.rotation
-            np.testing.assert_allclose(w, r.v_fixed, atol=1e-12)
-            np.testing.assert_allclose(b, r.v_constrained, atol=0)
-            assert (lo, hi) == (r.lo, r.hi)
-            (t,) = ref.translation
-            part = terms[0].item.part
-            assert part.shape.name == t.shape.name
-            x = rng.normal(size=(20, 3))
-            np.testing.assert_allclose(part.shape.project(x), t.shape.project(x), atol=1e-12)
-            np.testing.assert_allclose(qs[0], t.q, atol=0)
-            (n, v), (n_ref, v_ref) = rows[0][0], t.slide.rows()[0]
-            np.testing.assert_allclose(n, n_ref, atol=1e-12)
-            assert v == pytest.approx(v_ref, abs=1e-12)
+            assert len(ref.rotation) == 1
+            assert_parts_match(rot, terms, rows, qs, ref, rng)
             assert rot_owner == term_owner == [spec.index]
 
 

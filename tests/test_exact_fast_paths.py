@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from exact_tasks import bundled_problem, random_pose
+from exact_tasks import assert_parts_match, bundled_problem, random_pose
 
 from cstr.solver import exact
 from cstr.solver.bench.scenarios import TABLE_4_5_FILES, TASKS_DIR, random_starts
@@ -42,23 +42,7 @@ def test_float_parts_are_the_decomposition(spec) -> None:
         rot, rot_owner, terms, term_owner, rows, qs = [], [], [], [], [], []
         exact._float_part(spec, rule, T.tolist(), rot, rot_owner, terms, term_owner, rows, qs)
         ref = decompose(spec, spec.fixed.transformed(T), spec.constrained)
-        assert len(rot) == len(ref.rotation)
-        for tagged, r in zip(rot, ref.rotation, strict=True):
-            w, b, lo, hi = tagged.item
-            np.testing.assert_allclose(w, r.v_fixed, atol=1e-12)
-            np.testing.assert_allclose(b, r.v_constrained, atol=0)
-            assert (lo, hi) == (r.lo, r.hi)
-        (t,) = ref.translation
-        part = terms[0].item.part
-        assert part.shape.name == t.shape.name
-        x = rng.normal(size=(20, 3))
-        np.testing.assert_allclose(part.shape.project(x), t.shape.project(x), atol=1e-12)
-        np.testing.assert_allclose(qs[0], t.q, atol=0)
-        ref_rows = t.slide.rows()
-        assert len(rows[0]) == len(ref_rows)
-        for (n, v), (n_ref, v_ref) in zip(rows[0], ref_rows, strict=True):
-            np.testing.assert_allclose(n, n_ref, atol=1e-12)
-            assert v == pytest.approx(v_ref, abs=1e-12)
+        assert_parts_match(rot, terms, rows, qs, ref, rng)
         assert set(rot_owner) <= {spec.index} and term_owner == [spec.index]
 
 
