@@ -147,9 +147,7 @@ def test_robot_suites_and_missing_scenario_files(tasks_dir: Path, tmp_path: Path
     assert meta["samples"] == {"environment": 2, "convergence": 2}
 
 
-def test_parallel_suites_match_serial_and_state_the_limits(
-    tasks_dir: Path, tmp_path: Path
-) -> None:
+def test_parallel_suites_match_serial_and_state_the_limits(tasks_dir: Path, tmp_path: Path) -> None:
     def rows(reports: list[dict[str, Any]]) -> list[list[tuple[Any, ...]]]:
         return [
             [(r.get("scenario"), r.get("framework"), r.get("convergence (%)")) for r in rep["rows"]]
@@ -280,9 +278,12 @@ def test_environment_tracking_runs_start_from_each_solvers_previous_solution() -
     slack = result["solvers"]["hybrid"]["collision_slack_m"]
     assert len(slack) == 4 and min(slack) >= -1e-6  # the 30 mm clearance holds along the path
     plain = next(s for s in scenarios if s.path.name == "table46_plane_distance.json")
-    assert robot_suites._run_scenario(
-        plain, {"hybrid": recording}, 1, 0, None, lambda: None, 0.1, tracking=True
-    )["tracking"] is False  # no timeline: random starts
+    assert (
+        robot_suites._run_scenario(
+            plain, {"hybrid": recording}, 1, 0, None, lambda: None, 0.1, tracking=True
+        )["tracking"]
+        is False
+    )  # no timeline: random starts
 
 
 def test_sample_blocks_partition_the_starts_warmup_first() -> None:
@@ -295,3 +296,22 @@ def test_sample_blocks_partition_the_starts_warmup_first() -> None:
     assert [len(b) for b in blocks[1:]] == [25, 25, 7] and len(counted) == 57
     # a spent time budget lets no further block start
     assert list(sample_blocks(60, 3, 0.0, None, size=25)) == [[0, 1, 2]]
+
+
+@pytest.mark.parametrize("table, tracking", [("4.6", True), ("4.7", False)])
+@pytest.mark.parametrize("count", [2, 3])
+def test_parts_partition_the_scenarios_with_balanced_work(
+    table: str, tracking: bool, count: int
+) -> None:
+    from cstr.solver.bench import robot_suites
+
+    scenarios, _ = find_robot_scenarios(table)
+    parts = [robot_suites._part(scenarios, i, count, tracking) for i in range(count)]
+    labels = [s.label for p in parts for s in p]
+    assert sorted(labels) == sorted(s.label for s in scenarios)  # each scenario once
+    for p in parts:  # table order within a part
+        assert [s.label for s in p] == [s.label for s in scenarios if s in p]
+    weight = {s.label: robot_suites._weight(s, tracking) for s in scenarios}
+    work = [sum(weight[s.label] for s in p) for p in parts]
+    # longest-first greedy: no part exceeds the mean by more than the heaviest scenario
+    assert max(work) <= sum(work) / count + max(weight.values()) + 1e-9

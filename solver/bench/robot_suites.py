@@ -185,6 +185,38 @@ def _subset(raw: dict[str, Any], active: bool) -> dict[str, Any]:
     return summarize(np.asarray(picked) * 1e-3)
 
 
+def _weight(scenario: RobotScenario, tracking: bool) -> float:
+    """Expected work of a scenario's samples, for splitting a suite into parts.
+
+    A random-start sample costs about its constraint rows times its priority
+    levels (each level is one NLopt run over every row); a tracking sample
+    starts next to its solution and counts as one row.
+    """
+    task, cp = load_robot_problem(scenario.path)
+    if tracking and any(o.timeline for o in task.obstacles) and cp.start is not None:
+        return 1.0
+    rows = sum(r.term.size for r in cp.rows)
+    levels = len({r.priority for r in cp.rows} | {g.priority for g in cp.goals})
+    return float(max(rows, 1) * max(levels, 1))
+
+
+def _part(
+    scenarios: list[RobotScenario], index: int, count: int, tracking: bool
+) -> list[RobotScenario]:
+    """Part ``index`` of ``count`` parts of about equal expected work, in table order.
+
+    Longest first, each scenario goes to the part with the least work so far
+    (ties to the lower index), so the parts of one suite finish near together.
+    """
+    weights = [_weight(s, tracking) for s in scenarios]
+    load = [0.0] * count
+    owner = [0] * len(scenarios)
+    for i in sorted(range(len(scenarios)), key=lambda i: (-weights[i], i)):
+        owner[i] = min(range(count), key=lambda k: (load[k], k))
+        load[owner[i]] += weights[i]
+    return [s for s, k in zip(scenarios, owner, strict=True) if k == index]
+
+
 def _loop(
     table: str,
     algorithms: dict[str, str | None],
@@ -199,9 +231,9 @@ def _loop(
 ) -> tuple[list[tuple[RobotScenario, dict]], list[str]]:
     """Measure the scenarios of ``table`` (or of one ``part`` of them); results, skip lines."""
     scenarios, skipped = find_robot_scenarios(table, tasks_dir)
-    if part is not None:  # scenarios i, i + n, ...; part 0 carries the skip lines
+    if part is not None:  # part 0 carries the skip lines
         index, count = part
-        scenarios, skipped = scenarios[index::count], skipped if index == 0 else []
+        scenarios, skipped = _part(scenarios, index, count, tracking), skipped if index == 0 else []
     solvers = _solver_functions(algorithms)
     progress = Progress(max(len(scenarios) * samples, 1), on_step)
     results = []
@@ -238,8 +270,9 @@ def run_environment(
 ) -> dict[str, Any]:
     """Run the Table 4.6 suite (arguments as :func:`cstr.solver.bench.exact_suite.run`).
 
-    ``part=(i, n)`` measures scenarios ``i, i + n, ...`` only; :func:`merge`
-    joins the parts' reports into the whole table.
+    ``part=(i, n)`` measures part ``i`` of ``n`` parts of about equal expected
+    work only (:func:`_part`); :func:`merge` joins the parts' reports into the
+    whole table.
     """
     algorithms = {"SLSQP": "slsqp", "COBYLA": "cobyla", "hybrid": None}
     results, skipped = _loop(

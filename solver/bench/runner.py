@@ -171,7 +171,7 @@ class _Plan(NamedTuple):
     max_seconds: float | None
     tasks_dir: str | Path | None
     solve_max_time: float | None
-    part: tuple[int, int] | None = None  # (i, n): scenarios i, i + n, ... of the suite
+    part: tuple[int, int] | None = None  # (i, n): part i of n (robot_suites._part)
 
 
 def _run_plan(
