@@ -143,5 +143,5 @@ def build_problem(task: Task, task_file: Path | None = None, scene: Scene | None
         solver=task.solver,
         constraint_tol=params.constraint_tol,
         task_file=task_file,
-        params=params.model_dump(by_alias=True),
+        params=params.model_dump(by_alias=True, exclude_unset=True),  # unset: the defaults
     )

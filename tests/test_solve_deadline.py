@@ -47,3 +47,27 @@ def test_generous_deadline_changes_nothing() -> None:
         assert bounded.status == plain.status
         assert bounded.message == plain.message
         np.testing.assert_array_equal(_q(bounded), _q(plain))
+
+
+def test_max_time_is_the_tasks_own_when_set_and_the_default_when_not(monkeypatch) -> None:
+    import json
+
+    from cstr.solver.robot import configuration
+
+    limits: list[float] = []
+
+    def record(cp, q0, settings, ctol, clock):
+        limits.append(settings.max_time)
+        return q0, False
+
+    monkeypatch.setattr(configuration, "_attempt", record)
+    raw = json.loads(TRAY.read_text())
+    for given, expected in ((0.05, 0.05), (0.3, 0.3), (None, configuration._DEFAULT_MAX_TIME)):
+        task = json.loads(json.dumps(raw))
+        params = task.setdefault("solver-params", {})
+        params.pop("max-time", None)
+        if given is not None:  # 0.05 is the schema default: set explicitly, it still counts
+            params["max-time"] = given
+        _, cp = load_robot_problem(task)
+        solve(cp.advanced(np.array(cp.start, dtype=float)))
+        assert limits[-1] == expected

@@ -927,7 +927,7 @@ def solve(
     start_time = time.perf_counter()
     params = dict(cp.problem.params or {})
     settings = settings_from(params)
-    if "max-time" not in params or params.get("max-time") == 0.05:
+    if "max-time" not in params:  # the task did not set it
         settings = settings._replace(max_time=_DEFAULT_MAX_TIME)
     ctol = settings.constraint_tol
     if initial is None:
