@@ -68,6 +68,8 @@ _COMPILED_ATTRS = (
     "selections",
     "_goals",
     "_fixed_sides",
+    "equality_rows",
+    "free_dof",
 )
 """What :meth:`Model._compiled` shares between models of one constraint set (read-only)."""
 
@@ -124,6 +126,8 @@ class Model:
         size: length of ``x``.
         lb, ub: (M,) row bounds (``-inf``/``inf`` where a side is open).
         row_constraint: (M,) position in ``problem.constraints`` of each row's constraint.
+        equality_rows: the rows with ``lb == ub``, in order (a list).
+        free_dof: 6 per object that is not fixed (the DoF before any constraint).
         tol_lb, tol_ub: (M,) the rows' slopes against their violation in m/rad at the lower
             and upper bound; ``constraint-tol`` times these are NLopt's row tolerances.
     """
@@ -187,6 +191,8 @@ class Model:
         self._inst_constraint_list = self.inst_constraint.tolist()
         self._inst_block = [BLOCKS[inst.block] for inst in self.instances]
         self._row0 = [int(rows[0]) for rows in self.instance_rows]
+        self.equality_rows = np.flatnonzero(self.lb == self.ub).tolist()
+        self.free_dof = 6 * sum(1 for o in problem.objects.values() if not o.fixed)
         self.selections: dict = {}
         self._goals: dict[int, np.ndarray] = {}
         self._fixed_sides: dict[tuple, list] = {}

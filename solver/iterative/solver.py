@@ -318,15 +318,15 @@ def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | No
     alignments they replace, which then span the same relative rotations), so the rank
     is that of the run's own equality rows; otherwise the missing rows are evaluated.
     """
-    free = 6 * sum(1 for o in model.problem.objects.values() if not o.fixed)
-    equal = model.lb == model.ub
+    free = model.free_dof
     if jacobian is not None and satisfied.all():
-        J = np.array(jacobian)[equal]
-        J = J[np.any(J, axis=1)]
-        if not len(J):
+        J = [row for row in map(jacobian.__getitem__, model.equality_rows) if any(row)]
+        if not J:
             return free
-        s = _singular_values(J)
-        return free - int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
+        s = _singular_values(np.array(J)).tolist()
+        floor = _RANK_TOL * max(1.0, s[0])
+        return free - sum(1 for v in s if v > floor)
+    equal = model.lb == model.ub
     rows = np.flatnonzero(
         equal & (model.row_constraint >= 0) & satisfied[np.maximum(model.row_constraint, 0)]
     )
