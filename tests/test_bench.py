@@ -315,3 +315,27 @@ def test_parts_partition_the_scenarios_with_balanced_work(
     work = [sum(weight[s.label] for s in p) for p in parts]
     # longest-first greedy: no part exceeds the mean by more than the heaviest scenario
     assert max(work) <= sum(work) / count + max(weight.values()) + 1e-9
+
+
+def test_report_states_the_runs_notes_and_each_table(tmp_path: Path) -> None:
+    from cstr.solver.bench.machine import machine_info
+    from cstr.solver.bench.report import write_markdown
+
+    report = {
+        "suite": "exact",
+        "table": "Table 4.5",
+        "title": "t",
+        "columns": ["scenario", "ms"],
+        "rows": [{"scenario": "A", "ms": 0.5}],
+        "notes": ["a table note"],
+    }
+    meta = {
+        "seed": 3,
+        "samples": {"exact": 7},
+        "seconds": {"exact": 1.0},
+        "machine": machine_info(),
+        "notes": ["the exact suite ran alone"],
+    }
+    text = write_markdown(tmp_path / "report.md", [report], meta).read_text()
+    assert "- the exact suite ran alone" in text and "- a table note" in text
+    assert "| A | 0.500 |" in text and "Seed 3; samples per suite: exact 7" in text

@@ -79,7 +79,8 @@ def write_markdown(
         reports: the suites' reports, in run order.
         meta: ``seed``, ``samples`` (suite -> count), ``seconds`` (suite -> wall time),
             ``machine`` (:func:`cstr.solver.bench.machine.machine_info`), ``plots`` (names),
-            ``skipped`` (lines).
+            ``skipped`` (lines), and optionally ``notes`` (lines about the run, e.g. how a
+            report was joined from separate runs).
     """
     from cstr.solver.bench.thesis import THESIS_MACHINE, THESIS_SAMPLES
 
@@ -121,6 +122,8 @@ def write_markdown(
     out.append(
         "- Wall time per suite: " + ", ".join(f"{k} {v:.0f} s" for k, v in meta["seconds"].items())
     )
+    for line in meta.get("notes", []):
+        out.append(f"- {line}")
     for line in meta.get("skipped", []):
         out.append(f"- skipped: {line}")
     out.append("")
