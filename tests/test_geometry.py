@@ -171,3 +171,14 @@ def test_float_twins_match_the_numpy_rotations(seed: int) -> None:
     np.testing.assert_allclose(
         v3.minimal_rotation(v3.vec(a), v3.vec(-a)), minimal_rotation(a, -a), atol=1e-13
     )
+
+
+def test_rank_counts_directions_above_the_relative_floor() -> None:
+    from cstr.solver.geometry.rank import RANK_TOL, rank, singular_values
+
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(4, 2)) @ rng.normal(size=(2, 7))  # rank 2 by construction
+    assert rank(J) == 2
+    assert rank(J + 1e-3 * RANK_TOL * rng.normal(size=J.shape)) == 2  # noise under the floor
+    assert rank(np.eye(6)) == 6 and rank(np.zeros((3, 5))) == 0
+    np.testing.assert_allclose(singular_values(J), np.linalg.svd(J, compute_uv=False), atol=1e-12)

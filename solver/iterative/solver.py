@@ -49,9 +49,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.linalg.lapack import dgesdd
 
 from cstr.solver.errors import UnsupportedCombination
+from cstr.solver.geometry.rank import rank
 from cstr.solver.geometry.rotations import matrix_to_rotvec, random_rotations
 from cstr.solver.iterative.functions import OWN_MEASURE
 from cstr.solver.iterative.model import Model
@@ -71,7 +71,6 @@ __all__ = [
     "solve",
 ]
 
-_RANK_TOL = 1e-7  # singular values below this (relative) do not count in the DoF rank
 _SAME_DISTANCE = 1e-6  # relative: restarts nearer by less than this (+ constraint-tol) tie
 _REFINE_TOL = 1e-10  # relative f and x tolerances of the run that refines a winning restart
 _MIN_SPREAD = 0.1  # m, least translation spread of the restarts' random starts
@@ -323,9 +322,7 @@ def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | No
         J = [row for row in map(jacobian.__getitem__, model.equality_rows) if any(row)]
         if not J:
             return free
-        s = _singular_values(np.array(J)).tolist()
-        floor = _RANK_TOL * max(1.0, s[0])
-        return free - sum(1 for v in s if v > floor)
+        return free - rank(np.array(J))
     equal = model.lb == model.ub
     rows = np.flatnonzero(
         equal & (model.row_constraint >= 0) & satisfied[np.maximum(model.row_constraint, 0)]
@@ -340,18 +337,7 @@ def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | No
             J[missing] = model.evaluate_full(x, True, active)[3][rows[missing]]
     else:
         J = model.evaluate_full(x)[3][rows]
-    s = _singular_values(J)
-    rank = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
-    return free - rank
-
-
-def _singular_values(J: np.ndarray) -> np.ndarray:
-    """Singular values of ``J`` (k, n), largest first: LAPACK's ``gesdd`` as numpy calls it.
-
-    Called directly, it costs a third of :func:`numpy.linalg.svd` on the few rows here.
-    """
-    _, s, _, info = dgesdd(J, compute_uv=0)
-    return s if info == 0 else np.linalg.svd(J, compute_uv=False)
+    return free - rank(J)
 
 
 def _describe(problem: Problem, which: Sequence[int], res: np.ndarray, units: Sequence[str]) -> str:

@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from cstr.solver.geometry.rank import rank
 from cstr.solver.iterative.solver import settings_from
 from cstr.solver.problem import Problem
 from cstr.solver.robot.joint_rows import (
@@ -81,7 +82,6 @@ _STALL_EVALS = 150  # SLSQP evaluations without a tenth less violation: the run 
 _STALL_FAR = 1e-3  # m or rad: a stalled run this far from feasible is stopped
 _GOAL_SLACK = 1e-6  # relative slack of a goal frozen at its optimum for the next goal
 _DEFAULT_MAX_TIME = 2.0  # s per NLopt run when the task does not set max-time
-_RANK_TOL = 1e-7
 
 
 class ConfigurationProblem(NamedTuple):
@@ -1119,6 +1119,4 @@ def _dof(cp: ConfigurationProblem, q: np.ndarray) -> int:
         J.append(cp.geometry.rows(q)[1][np.concatenate(geometric)])
     if not J:
         return cp.scene.n
-    s = np.linalg.svd(np.concatenate(J), compute_uv=False)
-    rank = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
-    return cp.scene.n - rank
+    return cp.scene.n - rank(np.concatenate(J) if len(J) > 1 else J[0])
