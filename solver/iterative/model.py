@@ -69,7 +69,6 @@ _COMPILED_ATTRS = (
     "_goals",
     "_fixed_sides",
     "equality_rows",
-    "free_dof",
 )
 """What :meth:`Model._compiled` shares between models of one constraint set (read-only)."""
 
@@ -166,6 +165,7 @@ class Model:
         self._R = self.R0.copy()
         self._u = self.u0.copy()
         self._compiled(problem, slot)
+        self.free_dof = 6 * sum(1 for o in problem.objects.values() if not o.fixed)
         self._D_body = self._D_body.copy()  # the combined-rotation goals are per model
         for i, goal in self._goals.items():  # the last ones set on this constraint set
             self._D_body[i] = goal
@@ -192,7 +192,6 @@ class Model:
         self._inst_block = [BLOCKS[inst.block] for inst in self.instances]
         self._row0 = [int(rows[0]) for rows in self.instance_rows]
         self.equality_rows = np.flatnonzero(self.lb == self.ub).tolist()
-        self.free_dof = 6 * sum(1 for o in problem.objects.values() if not o.fixed)
         self.selections: dict = {}
         self._goals: dict[int, np.ndarray] = {}
         self._fixed_sides: dict[tuple, list] = {}
