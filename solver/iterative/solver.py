@@ -319,7 +319,7 @@ def _dof(model: Model, x: np.ndarray, satisfied: np.ndarray, jacobian: list | No
     """
     free = model.free_dof
     if jacobian is not None and satisfied.all():
-        J = [row for row in map(jacobian.__getitem__, model.equality_rows) if any(row)]
+        J = [jacobian[r] for r in model.equality_rows if any(jacobian[r])]
         if not J:
             return free
         return free - rank(np.array(J))

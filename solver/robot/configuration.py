@@ -1119,4 +1119,4 @@ def _dof(cp: ConfigurationProblem, q: np.ndarray) -> int:
         J.append(cp.geometry.rows(q)[1][np.concatenate(geometric)])
     if not J:
         return cp.scene.n
-    return cp.scene.n - rank(np.concatenate(J) if len(J) > 1 else J[0])
+    return cp.scene.n - rank(np.concatenate(J))
