@@ -146,6 +146,22 @@ def test_hybrid_converges_from_random_starts_where_the_solution_holds() -> None:
     assert solved_hybrid >= 11
 
 
+def test_hybrid_without_details_is_the_same_solution_without_dof_and_nullspaces() -> None:
+    """``details=False`` (the controller's ticks, the benchmarks) changes only the reports."""
+    cp = _problem(_robot_task())
+    rng = np.random.default_rng(3)
+    for k in range(4):
+        cpk = cp._replace(start=cp.scene.robots[0].robot.random_configuration(rng))
+        full = solve_hybrid(cpk, seed_value=k)
+        lean = solve_hybrid(cpk, seed_value=k, details=False)
+        assert lean.status == full.status == "solved"
+        np.testing.assert_array_equal(lean.robots[0].configuration, full.robots[0].configuration)
+        assert [c.residual for c in lean.constraints] == [c.residual for c in full.constraints]
+        # the TCP height and the approach axis fix 3 of the tool's 6 pose DoF
+        assert full.dof == 3 and lean.dof == 0
+        assert full.objects[1].nullspace is not None and lean.objects[1].nullspace is None
+
+
 def test_unreachable_task_is_infeasible_after_the_samples(tmp_path: Path) -> None:
     data = copy.deepcopy(_robot_task(height=5.0))  # 5 m above the table: out of reach
     path = tmp_path / "far.json"

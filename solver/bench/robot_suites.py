@@ -23,6 +23,12 @@ turns start by start; each is warmed up on starts that are not recorded.
   solver; convergence is the share of starts whose solution is ``solved``
   (every priority-1 constraint within its tolerance), the runtime the mean
   over all starts, as in the thesis.
+
+A sample's time is the solver's runtime to its configuration, status and
+per-constraint residuals (what thesis Section 4.7.2.2 times per solution,
+exact stage and inverse kinematics included); the result's local DoF rank and nullspace
+descriptions, which ``cstr solve`` adds once to the result it writes, are
+left out (``details=False``), for every solver alike.
 """
 
 from __future__ import annotations
@@ -43,6 +49,11 @@ ACTIVE_MARGIN = 1e-3
 
 WARMUP = 1
 """Unrecorded solves per solver and scenario before the timed ones."""
+
+_RUNTIME_NOTE = (
+    "Times are solver runtime to the configuration, status and residuals; the result's DoF "
+    "rank and nullspaces (which cstr solve adds once per result) are not computed."
+)
 
 
 def _collision_slack(task: Any, solution: Any) -> float | None:
@@ -153,21 +164,25 @@ def _run_scenario(
 
 
 def _solver_functions(algorithms: dict[str, str | None]) -> dict[str, Callable[[Any, int], Any]]:
-    """Name -> ``fn(cp, seed)``: the configuration-space solver per algorithm, or the hybrid."""
+    """Name -> ``fn(cp, seed)``: the configuration-space solver per algorithm, or the hybrid.
+
+    Each returns the solution without its DoF rank and nullspaces (module docstring).
+    """
     from cstr.solver.robot.configuration import solve as solve_configuration
     from cstr.solver.robot.hybrid import solve as solve_hybrid
 
     def configuration(algorithm: str) -> Callable[[Any, int], Any]:
         def fn(cp: Any, s: int) -> Any:
             params = {**(cp.problem.params or {}), "algorithm": algorithm}
-            return solve_configuration(cp._replace(problem=cp.problem._replace(params=params)))
+            cp = cp._replace(problem=cp.problem._replace(params=params))
+            return solve_configuration(cp, details=False)
 
         return fn
 
-    return {
-        name: configuration(a) if a else (lambda cp, s: solve_hybrid(cp, seed_value=s))
-        for name, a in algorithms.items()
-    }
+    def hybrid(cp: Any, s: int) -> Any:
+        return solve_hybrid(cp, seed_value=s, details=False)
+
+    return {name: configuration(a) if a else hybrid for name, a in algorithms.items()}
 
 
 def _solved(raw: dict[str, Any]) -> float:
@@ -350,6 +365,7 @@ def _environment_report(
         "notes": [
             "Time cells: median (p25-p75) in ms per solve from random start configurations "
             "(uniform within the joint limits); the solvers take turns start by start.",
+            _RUNTIME_NOTE,
             "Scenarios with a moving obstacle (the collision ones) are tracking runs instead, as "
             "the thesis' (Section 4.7.2.1): sample k puts the obstacle at k/(n-1) of its "
             "timeline, and each solver starts from its own previous solution (the first from "
@@ -443,6 +459,7 @@ def _convergence_report(
             "constraint within tolerance). Runtime: mean over all starts, as the thesis; the "
             "median (p25-p75) beside it. Iterative: configuration-space SLSQP from the start; "
             "hybrid: exact seed + IK, then the same solver.",
+            _RUNTIME_NOTE,
             "A row named after a bundled example file stands in for its missing table47_ file.",
         ],
         "raw": raw,

@@ -909,7 +909,8 @@ def solve(
     ``initial`` is where the optimisation starts (default: the start
     configuration ``cp.start``); the goals and velocity limits still refer to
     ``cp.start`` (the hybrid solver passes its seed here). ``details=False``
-    skips what a control loop does not read (the DoF rank, reported as 0).
+    skips what a control loop does not read (the DoF rank, reported as 0, and
+    the objects' nullspaces, None).
     ``manifolds`` (object id -> PoseManifold) are the tools' nullspaces when the
     caller built them already (the hybrid seed); others are built here.
     ``deadline`` (a ``time.perf_counter()`` value) bounds the whole solve: each
@@ -1037,7 +1038,7 @@ def _solution(
         status = "infeasible"
         message = "no configuration satisfies constraints " + desc
     nullspaces: dict = {}
-    if manifolds:
+    if manifolds and details:
         from cstr.solver.exact import _nullspace
 
         nullspaces = {obj: _nullspace(m) for obj, m in manifolds.items()}

@@ -472,7 +472,9 @@ def _tick_solver(
             hybrid = None
         solve = getattr(hybrid, "solve", None)
         if solve is not None and "seed_value" in inspect.signature(solve).parameters:
-            return (lambda cp, deadline=None: solve(cp, seed_value=seed)), "hybrid"
+            return (
+                lambda cp, deadline=None: solve(cp, seed_value=seed, details=False)
+            ), "hybrid"
         notes.append(
             "the hybrid solver has no per-tick solve here (cstr.solver.robot.hybrid.solve); "
             "each tick ran the configuration-space iterative solver (quaternions)"

@@ -281,8 +281,14 @@ def _unreached(cp: ConfigurationProblem, s: Seed) -> str:
     return "; ".join(f"{labels.get(o, 'seed')}: {text}" for o, text in s.unreached.items())
 
 
-def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solution:
+def solve(
+    cp: ConfigurationProblem, *, seed_value: int | None = None, details: bool = True
+) -> Solution:
     """Hybrid solve (Algorithms 3 and 4, then the configuration-space solver).
+
+    ``details=False`` leaves out of the result what a control loop or a
+    benchmark of the solver's runtime does not read: the DoF rank (reported
+    as 0) and the objects' nullspaces (see :func:`configuration.solve`).
 
     Returns:
         The configuration-space solution started from the seed, with solver
@@ -308,11 +314,16 @@ def solve(cp: ConfigurationProblem, *, seed_value: int | None = None) -> Solutio
         if only_default and all(v <= ctol for v in checks):
             # the seed meets everything and is the goal's optimum: nothing left to iterate
             solution = _solution(
-                cp, s.q, "hybrid", False, ctol, manifolds=s.manifolds, violations=checks
+                cp, s.q, "hybrid", False, ctol, details, s.manifolds, violations=checks
             )
         else:
             solution = solve_configuration(
-                cp, solver="hybrid", seed=seed_value, initial=s.q, manifolds=s.manifolds
+                cp,
+                solver="hybrid",
+                seed=seed_value,
+                initial=s.q,
+                details=details,
+                manifolds=s.manifolds,
             )
     finally:
         for goal in default:
