@@ -28,11 +28,15 @@ A sample's time is the solver's runtime to its configuration, status and
 per-constraint residuals (what thesis Section 4.7.2.2 times per solution,
 exact stage and inverse kinematics included); the result's local DoF rank and nullspace
 descriptions, which ``cstr solve`` adds once to the result it writes, are
-left out (``details=False``), for every solver alike.
+left out (``details=False``), for every solver alike. As the controller
+does before its loop, the heap built before a scenario's samples (models,
+task, starts) is frozen (``gc.freeze``): the collector's passes during the
+solves do not traverse it.
 """
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -52,7 +56,9 @@ WARMUP = 1
 
 _RUNTIME_NOTE = (
     "Times are solver runtime to the configuration, status and residuals; the result's DoF "
-    "rank and nullspaces (which cstr solve adds once per result) are not computed."
+    "rank and nullspaces (which cstr solve adds once per result) are not computed. The "
+    "heap built before a scenario's samples is frozen (gc.freeze), as cstr control does "
+    "before its loop."
 )
 
 
@@ -136,19 +142,23 @@ def _run_scenario(
     raw: dict[str, Any] = {
         name: {"times_ms": [], "status": [], "collision_slack_m": []} for name in solvers
     }
-    for k in sample_starts(len(starts), WARMUP, max_seconds, tick):
-        cpk = None if tracking else cp.advanced(*starts[k])
-        for name, fn in solvers.items():
-            if tracking:  # advanced() moves the shared terms: once per solver, before its solve
-                cpk = cp.advanced(previous[name], starts[k][1])
-            solution, dt = timed(fn, cpk, seed + k)
-            if tracking and solution.robots:
-                previous[name] = _configuration(solution)
-            if k < WARMUP:
-                continue
-            raw[name]["times_ms"].append(dt * 1e3)
-            raw[name]["status"].append(solution.status)
-            raw[name]["collision_slack_m"].append(_collision_slack(task, solution))
+    gc.freeze()  # as the controller's loop: collections in the solves skip the loaded models
+    try:
+        for k in sample_starts(len(starts), WARMUP, max_seconds, tick):
+            cpk = None if tracking else cp.advanced(*starts[k])
+            for name, fn in solvers.items():
+                if tracking:  # advanced() moves the shared terms: once per solver, before it
+                    cpk = cp.advanced(previous[name], starts[k][1])
+                solution, dt = timed(fn, cpk, seed + k)
+                if tracking and solution.robots:
+                    previous[name] = _configuration(solution)
+                if k < WARMUP:
+                    continue
+                raw[name]["times_ms"].append(dt * 1e3)
+                raw[name]["status"].append(solution.status)
+                raw[name]["collision_slack_m"].append(_collision_slack(task, solution))
+    finally:
+        gc.unfreeze()
     dims = int(sum(r.term.size for r in cp.rows))
     levels = len({r.priority for r in cp.rows} | {g.priority for g in cp.goals})
     collision = any(e.type == "collision" for e in task.environment)

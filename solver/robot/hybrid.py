@@ -41,6 +41,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cstr.solver.errors import NoSolution
+from cstr.solver.exact import _compiled_for, object_manifold, solve_order
 from cstr.solver.robot.configuration import (
     ConfigurationProblem,
     _retarget,
@@ -140,26 +141,33 @@ class _IK:
     def __call__(
         self, mount: Any, T_flange: np.ndarray, q: np.ndarray, locked: np.ndarray
     ) -> tuple[np.ndarray, bool]:
-        from cstr.solver.robot.ik import IKSolver
-
         entry = self.cp.scene.robots[mount.robot]
         where = entry.slice
-        lo, hi = self.cp.lower[where].copy(), self.cp.upper[where].copy()
+        lo, hi = self.cp.lower[where], self.cp.upper[where]
         q_r = q[where]
         lock = locked[where]
-        lo[lock] = hi[lock] = q_r[lock]
+        if lock.any():
+            lo, hi = lo.copy(), hi.copy()
+            lo[lock] = hi[lock] = q_r[lock]
         key = (id(entry.robot.model), mount.frame_id, lo.tobytes(), hi.tobytes())
         solver = self._solvers.get(key)
         if solver is None or solver.model is not entry.robot.model:
-            solver = IKSolver(entry.robot.model, mount.frame_id, lo, hi)
+            from cstr.solver.robot.ik import IKSolver
+
+            solver = IKSolver(entry.robot.model, mount.frame_id, lo, hi)  # copies them
             if len(self._solvers) >= _SOLVERS_SIZE:
                 self._solvers.pop(next(iter(self._solvers)))
             self._solvers[key] = solver
         self.calls += 1
         out = q.copy()
-        if solver.analytic is not None:
-            # a closed form that finds no solution ends the solve: the caller draws another pose
-            found = solver.closed_form(T_flange, q_r)  # clipped into lo, hi there
+        analytic = solver.analytic
+        if analytic is not None:
+            # IKSolver.closed_form without its input checks: the pose is a manifold member
+            # (a rotation) times the fixed flange offset. A closed form that finds no
+            # solution ends the solve: the caller draws another pose.
+            found = analytic.nearest(
+                T_flange, np.minimum(np.maximum(q_r, solver.lower), solver.upper)
+            )
             if found is not None:
                 out[where] = found
             return out, found is not None
@@ -205,8 +213,6 @@ def seed(
         rng: random generator of the samples and of the IK restarts, or its seed
             (made when first needed; None: fresh entropy).
     """
-    from cstr.solver.exact import _compiled_for, object_manifold, solve_order
-
     rng = _LazyRng(rng)
     problem, scene = cp.problem, cp.scene
     q = np.asarray(q_start, dtype=float).copy()
