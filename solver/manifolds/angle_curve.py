@@ -25,6 +25,7 @@ part of the curve inside other angle bands is kept (arcs with ends), for the Min
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 
 import numpy as np
@@ -50,6 +51,7 @@ _BLOCK = 1 << 16  # entries per block of the coarse search (stays in cache)
 _END_STEPS = (1, 2, 4, 8, 16)  # extra coarse points this far from the ends of open arcs
 _REFINE_ROWS = 8192  # rows per block of the refinement (its arrays stay in cache)
 _SMALL_TURN = 0.05  # rad: turns up to this use the series of cos and sin
+_SPARSE = 64  # table points between two points of the sparse table (:attr:`sparse`)
 
 
 def _rotation_parts(u: np.ndarray) -> np.ndarray:
@@ -80,7 +82,7 @@ def _wrap(x: np.ndarray) -> np.ndarray:
 
 def _cols_matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``A @ B`` for a short ``A`` (p, q) and a wide ``B`` (q, n), by blocks of columns."""
-    out = np.empty((A.shape[0], B.shape[1]))
+    out = np.empty((A.shape[0], B.shape[1]), np.result_type(A, B))
     step = max(64, _MNK // A.size)
     for s in range(0, B.shape[1], step):
         np.matmul(A, B[:, s : s + step], out=out[:, s : s + step])
@@ -365,6 +367,81 @@ class TwoAngleCurve:
         E, length = self._exact_ends(c[ends], sign, keep)
         self._end_E = np.ascontiguousarray(E.reshape(-1, 9).T)  # (9, E)
         self._end_margin = K * length**2 / 8
+        self._K = K
+        self.sparse = self._sparse_columns(c[ends], E.reshape(-1, 9), self._end_margin)
+
+    def _sparse_columns(self, end_k: np.ndarray, end_E: np.ndarray, end_m: np.ndarray) -> dict:
+        """A sparse table for a cheap upper bound on the trace over the whole curve.
+
+        Points every :data:`_SPARSE` table points and at the ends of every arc. Between two
+        of them at distance ``H`` the trace stays below the larger of the two plus
+        ``K H^2 / 8`` (``K`` bounds its second derivative, as in :meth:`scan`): each point
+        carries the larger margin of its two intervals (``pm``, ``-inf`` where it has none
+        of these). The first interval of an open arc is bounded by the smaller of that and
+        the Taylor bound from the end, ``f0 + g s + K s^2 / 2`` (``g`` the slope inwards,
+        largest at one end of the interval since convex); beyond the end, to the exact end
+        ``E`` (``end_k``: the end table points, ``end_E`` (E, 9) their exact ends,
+        ``end_m`` the margins), the parabola top of :meth:`_top`. Returns the points
+        ``R`` (L, 9), ``pm`` (L,) and per open end: ``end`` / ``next`` (indices into
+        ``R``), ``slope`` (rows of ``dR/ds`` inwards, (e, 9)), ``length``, ``m_next`` and
+        ``K_next`` (the interval's margin and curvature bound), ``E`` (e, 9) and ``m_E``.
+        """
+        # the curvature bound per interval: sqrt(3) |R''| largest over its table points and
+        # one more on each side (the global bound of :meth:`scan` is the largest of all)
+        r2 = np.sqrt(3.0) * np.linalg.norm(self._R2, axis=1)
+        rows, pm = [], []
+        keys = ("end", "next", "slope", "length", "m_next", "K_next", "E", "m_E")
+        ends: dict = {key: [] for key in keys}
+        # exact ends by (table point, direction): first points go back (-1), last on (+1)
+        n_first = len(end_k) // 2
+        exact = {(int(k), -1.0 if e < n_first else 1.0): e for e, k in enumerate(end_k)}
+        for off in np.unique(self._off):
+            n, h, periodic = int(self._len[off]), float(self._h[off]), bool(self._periodic[off])
+            pos = np.unique(np.r_[np.arange(0, n, _SPARSE), n - 1])
+            base = len(rows)
+            rows += list(off + pos)
+            gaps = np.diff(pos).astype(float)  # intervals i: pos[i] .. pos[i + 1]
+            seg = r2[off : off + n]
+            K = np.array(
+                [seg[max(a - 1, 0) : min(b + 2, n)].max() for a, b in itertools.pairwise(pos)]
+            )
+            m = K * (gaps * h) ** 2 / 8
+            generic = np.ones(len(m), bool)
+            if periodic:  # the wrap: pos[-1] = n - 1 .. pos[0] = 0
+                k_wrap = max(seg[-2:].max(), seg[:2].max())
+                K = np.r_[K, k_wrap]
+                m = np.r_[m, k_wrap * h**2 / 8]
+                generic = np.r_[generic, True]
+            elif len(m):  # the first and last intervals: bounded from the ends
+                generic[0] = generic[-1] = False
+            p = np.full(len(pos), -np.inf)
+            for i in np.flatnonzero(generic):
+                a, b = i, (i + 1) % len(pos)
+                p[a], p[b] = max(p[a], m[i]), max(p[b], m[i])
+            pm += list(p)
+            if periodic:
+                continue
+            last = len(pos) - 1
+            for e, nx, sign in ((0, min(1, last), 1.0), (last, max(last - 1, 0), -1.0)):
+                k = off + int(pos[e])
+                ends["end"].append(base + e)
+                ends["next"].append(base + nx)
+                ends["slope"].append(sign * self._R1[k])
+                gap = abs(float(pos[nx] - pos[e])) * h
+                k_next = float(K[min(e, nx)]) if len(K) else float(seg.max())
+                ends["length"].append(gap)
+                ends["m_next"].append(k_next * gap**2 / 8)
+                ends["K_next"].append(k_next)
+                j = exact.get((k, -sign))
+                ends["E"].append(self._R[k] if j is None else end_E[j])
+                ends["m_E"].append(0.0 if j is None else float(end_m[j]))
+        out = {key: np.array(v, dtype=float) for key, v in ends.items()}
+        out["end"], out["next"] = out["end"].astype(np.intp), out["next"].astype(np.intp)
+        out["slope"] = out["slope"].reshape(-1, 9)
+        out["E"] = out["E"].reshape(-1, 9)
+        out["R"] = self._R[np.array(rows, dtype=np.intp)]
+        out["pm"] = np.array(pm)
+        return out
 
     def _exact_ends(
         self,

@@ -55,6 +55,7 @@ __all__ = ["AngleSet", "two_angle_curve"]
 _FEASIBLE = 1e-9  # rad: a part holds when its angle is this close to its bounds
 _GRID = 720
 _TIE = 1e-14  # trace(Q^T R): a face set is evaluated only if it can beat the best by more
+_F32_SLACK = 1e-5  # trace: added to bounds computed in float32
 
 
 def two_angle_curve(
@@ -125,6 +126,7 @@ class AngleSet(RotationManifold):
         for i in range(3):
             self._spread[3 * i : 3 * i + 3, i * k : (i + 1) * k] = self.b.T
         self._points: dict = {}  # ((i, j, k), angles) -> ThreeAngle points
+        self._sparse_cache: dict = {}  # curves -> their sparse tables, stacked
 
     # --- feasibility ----------------------------------------------------------------------
 
@@ -282,26 +284,24 @@ class AngleSet(RotationManifold):
                 np.maximum(gap, np.abs(angles[p] - t), out=gap)
             return gap
 
-        def open_rows(ub: np.ndarray) -> np.ndarray:
-            return np.flatnonzero(ub > best + _TIE)
-
-        curves, turns = [], []
+        curves, turns, points = [], [], []
         for idx, ts in faces:
+            if len(idx) == 3:  # every input against every ThreeAngle point: one product
+                points.append(self._triples(idx, ts).reshape(-1, 9))
+                continue
             gap = bound(idx, ts)
             ub = 1.0 + 2.0 * np.cos(np.maximum(gap, lower))
-            if len(idx) == 3:
-                P = self._triples(idx, ts)
-                rows = open_rows(ub)
-                if len(P) and len(rows):
-                    T = _rows_matmul(Qf[rows], P.reshape(-1, 9).T)
-                    j = np.argmax(T, axis=1)
-                    offer(rows, P.reshape(-1, 9)[j], T[np.arange(len(j)), j])
-            elif len(idx) == 2:
+            if len(idx) == 2:
                 curve = self._curve(idx[0], ts[0], idx[1], ts[1])
                 if not curve.empty:
                     curves.append((curve, ub))
             else:
                 turns.append((idx, ts, gap, ub))
+        P = np.vstack(points) if points else np.zeros((0, 9))
+        if len(P):
+            T = _rows_matmul(Qf, np.ascontiguousarray(P.T))
+            j = np.argmax(T, axis=1)
+            offer(np.arange(n), P[j], T[np.arange(n), j])
 
         def turn(near: bool) -> None:
             """OneAngle turns: by the largest violation (``near``) or farther.
@@ -388,16 +388,104 @@ class AngleSet(RotationManifold):
             out_val.append(np.einsum("ni,ni->n", Qf[r[good]], Cf[good]))
         return tuple(np.concatenate(x) for x in (out_rows, out_C, out_val))
 
+    def _sparse_layout(self, curves: list) -> dict:
+        """The sparse tables of ``curves`` stacked for :meth:`_sparse_bounds` (cached).
+
+        Rows of one matrix (., 9): every curve's points one after the other, then the end
+        points of the open arcs and their exact ends (in the same order, by curve).
+        """
+        key = tuple(id(c) for c in curves)
+        hit = self._sparse_cache.get(key)
+        if hit is not None:
+            return hit
+        sp = [c.sparse for c in curves]
+        sizes = np.array([len(x["R"]) for x in sp])
+        n_ends = np.array([len(x["end"]) for x in sp])
+        hit = {
+            "rows32": np.vstack([x["R"] for x in sp]).astype(np.float32),
+            "pm32": np.concatenate([x["pm"] for x in sp]).astype(np.float32)[:, None],
+            "starts": np.r_[0, np.cumsum(sizes)[:-1]],
+            "L": int(sizes.sum()),
+            "E": int(n_ends.sum()),
+            "ends": np.vstack(
+                [x["R"][x["end"]] for x in sp]
+                + [x["E"] for x in sp]
+                + [x["R"][x["next"]] for x in sp]
+                + [x["slope"] for x in sp]
+            ),
+            "m_E": np.concatenate([x["m_E"] for x in sp])[:, None],
+            "m_next": np.concatenate([x["m_next"] for x in sp])[:, None],
+            "length": np.concatenate([x["length"] for x in sp])[:, None],
+            "taylor": np.concatenate([x["K_next"] * x["length"] ** 2 / 2 for x in sp])[:, None],
+            "with_ends": np.flatnonzero(n_ends),
+            "end_starts": np.r_[0, np.cumsum(n_ends)[:-1]][n_ends > 0],
+            "E_rows": np.vstack([x["E"] for x in sp]),
+        }
+        self._sparse_cache[key] = hit
+        return hit
+
+    def _sparse_bounds(
+        self, Qf: np.ndarray, curves: list
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Upper bounds (n, C) on ``trace(Q^T R)`` over each curve from their sparse tables.
+
+        One product with the sparse points of every curve (:attr:`TwoAngleCurve.sparse`,
+        stacked by :meth:`_sparse_layout`), by blocks of inputs: the largest trace plus
+        margin over each curve's points, and past the end of an open arc the parabola top
+        up to its exact end. Returns the bounds, and the trace (n,) and row of ``E_rows``
+        of the nearest exact end (a member; trace ``-inf`` without open ends).
+        """
+        lay = self._sparse_layout(curves)
+        rows, pm, L, E = lay["rows32"], lay["pm32"], lay["L"], lay["E"]
+        n = len(Qf)
+        out = np.empty((len(curves), n))
+        Qt = np.ascontiguousarray(Qf.T)
+        Qt32 = Qt.astype(np.float32)
+        step = 2048
+        spans = list(itertools.pairwise([*lay["starts"], L]))
+        B = np.empty((len(curves), step), np.float32)
+        for s in range(0, n, step):
+            T = _cols_matmul(rows, Qt32[:, s : s + step])  # (L, m) float32: a row per point
+            T += pm
+            m = T.shape[1]
+            for c, (a, b) in enumerate(spans):
+                np.maximum.reduce(T[a:b], axis=0, out=B[c, :m])
+            out[:, s : s + m] = B[:, :m]
+        out += _F32_SLACK  # the float32 rounding of traces and margins (below 1e-6)
+        e_val = np.full(n, -np.inf)
+        e_idx = np.zeros(n, np.intp)
+        if E:  # past the ends, in full precision (ties with the ThreeAngle points matter)
+            F = _cols_matmul(lay["ends"], Qt)  # (4 E, n): end point, exact end, next, slope
+            fa, fe, fb, g = F[:E], F[E : 2 * E], F[2 * E : 3 * E], F[3 * E :]
+            top = TwoAngleCurve._top(np.maximum(fe, fa), np.minimum(fe, fa), lay["m_E"])
+            # the interval inwards: the smaller of its parabola bound and the Taylor bound
+            # from the end, f0 + g s + K s^2 / 2 (convex: largest at one end of it)
+            chord = np.maximum(fa, fb)
+            chord += lay["m_next"]
+            g *= lay["length"]
+            g += lay["taylor"]
+            np.maximum(g, 0.0, out=g)
+            g += fa
+            np.minimum(chord, g, out=chord)
+            np.maximum(top, chord, out=top)
+            end_spans = itertools.pairwise([*lay["end_starts"], E])
+            for c, (a, b) in zip(lay["with_ends"], end_spans, strict=True):
+                np.maximum(out[c], top[a:b].max(axis=0), out=out[c])
+            e_idx = np.argmax(fe, axis=0)
+            e_val = fe[e_idx, np.arange(n)]
+        return out.T, e_val, e_idx
+
     def _curve_candidates(self, Qf: np.ndarray, curves: list, best: np.ndarray, offer) -> None:
         """Offer the members of the curves that can beat ``best`` (n,) (a trace).
 
         ``curves`` holds ``(curve, ub)`` with ``ub`` (n,) a bound on the trace of its
         members, sharpened here by the distance to the ball that holds the curve
-        (:attr:`TwoAngleCurve.radius`). Each input scans its curves in the order of their
-        bounds, as long as
-        they can win (a scan offers its best coarse point, a member, and sharpens the
-        bound); then each input refines its curve of the best coarse point, then the other
-        curves whose bound still beats the best candidate.
+        (:attr:`TwoAngleCurve.radius`) and by the sparse tables (:meth:`_sparse_bounds`,
+        which also offers the nearest exact end of an open arc). Each input takes its
+        curves in the order of their bounds, as long as they can win: the coarse search
+        (:meth:`TwoAngleCurve.scan`) offers its best coarse point, a member, and
+        sharpens the bound; where that still beats the best candidate, the refinement
+        (:meth:`TwoAngleCurve.closest`) offers the curve's nearest member.
         """
         n = len(Qf)
         ub = np.stack([u for _, u in curves], 1)  # (n, C)
@@ -406,9 +494,13 @@ class AngleSet(RotationManifold):
         radius = np.array([curve.radius for curve, _ in curves])
         d = np.arccos(np.clip((_rows_matmul(Qf, centres) - 1.0) / 2.0, -1.0, 1.0))
         np.minimum(ub, 1.0 + 2.0 * np.cos(np.clip(d - radius, 0.0, np.pi)), out=ub)
+        sparse, e_val, e_idx = self._sparse_bounds(Qf, [c for c, _ in curves])
+        np.minimum(ub, sparse, out=ub)
+        if np.isfinite(e_val).any():  # the exact ends of open arcs are members
+            E_rows = self._sparse_layout([c for c, _ in curves])["E_rows"]
+            offer(np.arange(n), E_rows[e_idx], e_val)
         order = np.argsort(-ub, axis=1, kind="stable")
         every = np.arange(n)
-        found: list[list] = [[] for _ in curves]
         for rank in range(len(curves)):
             face = order[:, rank]
             active = np.flatnonzero(ub[every, face] > best + _TIE)
@@ -423,28 +515,10 @@ class AngleSet(RotationManifold):
                 Qr = Qf[rows]
                 j1, v1, j2, top = curve.scan(Qr, bound=True)
                 offer(rows, curve._R[curve._coarse[j1]], v1)
-                if curve._end_E.shape[1]:  # the exact ends of open arcs are members too
-                    fe = _rows_matmul(Qr, curve._end_E)
-                    e = np.argmax(fe, axis=1)
-                    offer(rows, curve._end_E.T[e], fe[np.arange(len(e)), e])
-                ub[rows, c] = np.minimum(ub[rows, c], top)
-                found[c].append((rows, j1, v1, j2))
-        scanned = []
-        coarse = np.full((n, len(curves)), -np.inf)
-        for c, parts in enumerate(found):
-            if parts:
-                rows, j1, v1, j2 = (np.concatenate(x) for x in zip(*parts, strict=True))
-                coarse[rows, c] = v1
-                scanned.append((c, rows, j1, j2))
-        first = np.argmax(coarse, axis=1)
-        for again in (False, True):  # each input's best coarse curve, then the others
-            for c, rows, j1, j2 in scanned:
-                can_win = ub[rows, c] > best[rows] + _TIE
-                sel = np.flatnonzero(((first[rows] != c) == again) & can_win)
+                sel = np.flatnonzero(np.minimum(ub[rows, c], top) > best[rows] + _TIE)
                 if len(sel) == 0:
                     continue
-                curve = curves[c][0]
-                C, val = curve.closest(Qf[rows[sel]], (j1[sel], j2[sel]))
+                C, val = curve.closest(Qr[sel], (j1[sel], j2[sel]))
                 Cf = C.reshape(-1, 9)
                 if len(self.w) > 2:  # on the curve: only the other parts can be violated
                     ok = self._violation_t(self._angles_t(Cf)) <= 1e-8
