@@ -51,7 +51,8 @@ _BLOCK = 1 << 16  # entries per block of the coarse search (stays in cache)
 _END_STEPS = (1, 2, 4, 8, 16)  # extra coarse points this far from the ends of open arcs
 _REFINE_ROWS = 8192  # rows per block of the refinement (its arrays stay in cache)
 _SMALL_TURN = 0.05  # rad: turns up to this use the series of cos and sin
-_SPARSE = 64  # table points between two points of the sparse table (:attr:`sparse`)
+_SPARSE_LOOP = 64  # table points between two points of the sparse table (:attr:`sparse`)
+_SPARSE_ARC = 16  # the same on open arcs (short, and their ends are often nearest)
 
 
 def _rotation_parts(u: np.ndarray) -> np.ndarray:
@@ -373,18 +374,24 @@ class TwoAngleCurve:
     def _sparse_columns(self, end_k: np.ndarray, end_E: np.ndarray, end_m: np.ndarray) -> dict:
         """A sparse table for a cheap upper bound on the trace over the whole curve.
 
-        Points every :data:`_SPARSE` table points and at the ends of every arc. Between two
-        of them at distance ``H`` the trace stays below the larger of the two plus
-        ``K H^2 / 8`` (``K`` bounds its second derivative, as in :meth:`scan`): each point
-        carries the larger margin of its two intervals (``pm``, ``-inf`` where it has none
-        of these). The first interval of an open arc is bounded by the smaller of that and
-        the Taylor bound from the end, ``f0 + g s + K s^2 / 2`` (``g`` the slope inwards,
-        largest at one end of the interval since convex); beyond the end, to the exact end
-        ``E`` (``end_k``: the end table points, ``end_E`` (E, 9) their exact ends,
-        ``end_m`` the margins), the parabola top of :meth:`_top`. Returns the points
-        ``R`` (L, 9), ``pm`` (L,) and per open end: ``end`` / ``next`` (indices into
-        ``R``), ``slope`` (rows of ``dR/ds`` inwards, (e, 9)), ``length``, ``m_next`` and
-        ``K_next`` (the interval's margin and curvature bound), ``E`` (e, 9) and ``m_E``.
+        Points every :data:`_SPARSE_LOOP` table points on closed loops and every
+        :data:`_SPARSE_ARC` on open arcs, and at the ends of every arc. Between two of them
+        at distance ``H`` the trace stays below the larger of the two plus ``K H^2 / 8``,
+        with ``K`` the bound on its second derivative over the interval (``sqrt(3)
+        |R''|``, largest over the interval's table points and one more on each side; the
+        global bound of :meth:`scan` is the largest of all): each point carries the larger
+        margin of its two intervals (``pm``; ``-inf`` where it has none). The first and
+        last intervals of an open arc are bounded from its ends instead: the smaller of
+        that parabola bound and the Taylor bound ``f0 + g s + K s^2 / 2`` (``g`` the slope
+        inwards; convex, so largest at one end of the interval); past the end, up to the
+        exact end ``E`` (``end_k``: the end table points, ``end_E`` (E, 9) their exact
+        ends, ``end_m`` the margins), the parabola top of :meth:`_top`.
+
+        Returns:
+            A dict: ``R`` (L, 9) the points, ``pm`` (L,) and per open end ``end`` / ``next``
+            (indices into ``R``), ``slope`` (rows of ``dR/ds`` inwards, (e, 9)),
+            ``length`` (rad), ``m_next`` / ``K_next`` (the interval's margin and curvature
+            bound), ``E`` (e, 9) and ``m_E``.
         """
         # the curvature bound per interval: sqrt(3) |R''| largest over its table points and
         # one more on each side (the global bound of :meth:`scan` is the largest of all)
@@ -397,7 +404,8 @@ class TwoAngleCurve:
         exact = {(int(k), -1.0 if e < n_first else 1.0): e for e, k in enumerate(end_k)}
         for off in np.unique(self._off):
             n, h, periodic = int(self._len[off]), float(self._h[off]), bool(self._periodic[off])
-            pos = np.unique(np.r_[np.arange(0, n, _SPARSE), n - 1])
+            stride = _SPARSE_LOOP if periodic else _SPARSE_ARC
+            pos = np.unique(np.r_[np.arange(0, n, stride), n - 1])
             base = len(rows)
             rows += list(off + pos)
             gaps = np.diff(pos).astype(float)  # intervals i: pos[i] .. pos[i + 1]

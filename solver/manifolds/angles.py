@@ -289,12 +289,17 @@ class AngleSet(RotationManifold):
             if len(idx) == 3:  # every input against every ThreeAngle point: one product
                 points.append(self._triples(idx, ts).reshape(-1, 9))
                 continue
+            curve = self._curve(idx[0], ts[0], idx[1], ts[1]) if len(idx) == 2 else None
+            if curve is not None and curve.empty:
+                continue
             gap = bound(idx, ts)
-            ub = 1.0 + 2.0 * np.cos(np.maximum(gap, lower))
-            if len(idx) == 2:
-                curve = self._curve(idx[0], ts[0], idx[1], ts[1])
-                if not curve.empty:
-                    curves.append((curve, ub))
+            # in full precision: a turn by the largest violation has this trace exactly,
+            # and it prunes the other face sets where they ask for no more
+            ub = np.cos(np.maximum(gap, lower))
+            ub *= 2.0
+            ub += 1.0
+            if curve is not None:
+                curves.append((curve, ub))
             else:
                 turns.append((idx, ts, gap, ub))
         P = np.vstack(points) if points else np.zeros((0, 9))
@@ -401,22 +406,26 @@ class AngleSet(RotationManifold):
         sp = [c.sparse for c in curves]
         sizes = np.array([len(x["R"]) for x in sp])
         n_ends = np.array([len(x["end"]) for x in sp])
+        ends = [x["R"][x["end"]] for x in sp] + [x["R"][x["next"]] for x in sp]
+        ends += [x["slope"] for x in sp] + [x["E"] for x in sp]
+
+        def column(name: str) -> np.ndarray:
+            return np.concatenate([x[name] for x in sp]).astype(np.float32)[:, None]
+
         hit = {
-            "rows32": np.vstack([x["R"] for x in sp]).astype(np.float32),
-            "pm32": np.concatenate([x["pm"] for x in sp]).astype(np.float32)[:, None],
+            # float32 rows: the points, then per open end its point, the next point, the
+            # slope inwards and the exact end
+            "rows32": np.vstack([x["R"] for x in sp] + ends).astype(np.float32),
+            "pm32": column("pm"),
             "starts": np.r_[0, np.cumsum(sizes)[:-1]],
             "L": int(sizes.sum()),
             "E": int(n_ends.sum()),
-            "ends": np.vstack(
-                [x["R"][x["end"]] for x in sp]
-                + [x["E"] for x in sp]
-                + [x["R"][x["next"]] for x in sp]
-                + [x["slope"] for x in sp]
-            ),
-            "m_E": np.concatenate([x["m_E"] for x in sp])[:, None],
-            "m_next": np.concatenate([x["m_next"] for x in sp])[:, None],
-            "length": np.concatenate([x["length"] for x in sp])[:, None],
-            "taylor": np.concatenate([x["K_next"] * x["length"] ** 2 / 2 for x in sp])[:, None],
+            "m_E": column("m_E"),
+            "m_next": column("m_next"),
+            "length": column("length"),
+            "taylor": np.concatenate([x["K_next"] * x["length"] ** 2 / 2 for x in sp]).astype(
+                np.float32
+            )[:, None],
             "with_ends": np.flatnonzero(n_ends),
             "end_starts": np.r_[0, np.cumsum(n_ends)[:-1]][n_ends > 0],
             "E_rows": np.vstack([x["E"] for x in sp]),
@@ -439,40 +448,48 @@ class AngleSet(RotationManifold):
         rows, pm, L, E = lay["rows32"], lay["pm32"], lay["L"], lay["E"]
         n = len(Qf)
         out = np.empty((len(curves), n))
-        Qt = np.ascontiguousarray(Qf.T)
-        Qt32 = Qt.astype(np.float32)
+        Qt32 = np.ascontiguousarray(Qf.T, dtype=np.float32)
         step = 2048
         spans = list(itertools.pairwise([*lay["starts"], L]))
+        end_spans = list(
+            zip(lay["with_ends"], itertools.pairwise([*lay["end_starts"], E]), strict=True)
+        )
         B = np.empty((len(curves), step), np.float32)
         for s in range(0, n, step):
-            T = _cols_matmul(rows, Qt32[:, s : s + step])  # (L, m) float32: a row per point
-            T += pm
+            T = _cols_matmul(rows, Qt32[:, s : s + step])  # (L + 4 E, m) float32
             m = T.shape[1]
+            G = T[:L]
+            G += pm
             for c, (a, b) in enumerate(spans):
-                np.maximum.reduce(T[a:b], axis=0, out=B[c, :m])
+                np.maximum.reduce(G[a:b], axis=0, out=B[c, :m])
+            if E:
+                fa, fb = T[L : L + E], T[L + E : L + 2 * E]
+                g, fe = T[L + 2 * E : L + 3 * E], T[L + 3 * E :]
+                # the interval inwards from the end: the smaller of its parabola bound
+                # and the Taylor bound f0 + g s + K s^2 / 2 (convex: largest at an end)
+                np.maximum(fb, fa, out=fb)
+                fb += lay["m_next"]
+                g *= lay["length"]
+                g += lay["taylor"]
+                np.maximum(g, 0.0, out=g)
+                g += fa
+                np.minimum(fb, g, out=fb)
+                # past the end: the parabola top up to the exact end; where that is the
+                # exact end itself (the trace rises to it by more than 4 m), no more than
+                # the nearest exact end, which is offered
+                top = TwoAngleCurve._top(np.maximum(fe, fa), np.minimum(fe, fa), lay["m_E"])
+                top[fe - fa >= 4 * lay["m_E"] + _F32_SLACK] = -np.inf
+                np.maximum(fb, top, out=fb)
+                for c, (a, b) in end_spans:
+                    np.maximum(B[c, :m], fb[a:b].max(axis=0), out=B[c, :m])
             out[:, s : s + m] = B[:, :m]
         out += _F32_SLACK  # the float32 rounding of traces and margins (below 1e-6)
         e_val = np.full(n, -np.inf)
         e_idx = np.zeros(n, np.intp)
-        if E:  # past the ends, in full precision (ties with the ThreeAngle points matter)
-            F = _cols_matmul(lay["ends"], Qt)  # (4 E, n): end point, exact end, next, slope
-            fa, fe, fb, g = F[:E], F[E : 2 * E], F[2 * E : 3 * E], F[3 * E :]
-            top = TwoAngleCurve._top(np.maximum(fe, fa), np.minimum(fe, fa), lay["m_E"])
-            # the interval inwards: the smaller of its parabola bound and the Taylor bound
-            # from the end, f0 + g s + K s^2 / 2 (convex: largest at one end of it)
-            chord = np.maximum(fa, fb)
-            chord += lay["m_next"]
-            g *= lay["length"]
-            g += lay["taylor"]
-            np.maximum(g, 0.0, out=g)
-            g += fa
-            np.minimum(chord, g, out=chord)
-            np.maximum(top, chord, out=top)
-            end_spans = itertools.pairwise([*lay["end_starts"], E])
-            for c, (a, b) in zip(lay["with_ends"], end_spans, strict=True):
-                np.maximum(out[c], top[a:b].max(axis=0), out=out[c])
-            e_idx = np.argmax(fe, axis=0)
-            e_val = fe[e_idx, np.arange(n)]
+        if E:  # the exact ends in full precision (equal to the bound where it is theirs)
+            fe = _rows_matmul(Qf, np.ascontiguousarray(lay["E_rows"].T))
+            e_idx = np.argmax(fe, axis=1)
+            e_val = fe[np.arange(n), e_idx]
         return out.T, e_val, e_idx
 
     def _curve_candidates(self, Qf: np.ndarray, curves: list, best: np.ndarray, offer) -> None:
@@ -489,11 +506,6 @@ class AngleSet(RotationManifold):
         """
         n = len(Qf)
         ub = np.stack([u for _, u in curves], 1)  # (n, C)
-        # no member of a curve is nearer than the distance to its ball
-        centres = np.stack([curve.centre for curve, _ in curves], 1)  # (9, C)
-        radius = np.array([curve.radius for curve, _ in curves])
-        d = np.arccos(np.clip((_rows_matmul(Qf, centres) - 1.0) / 2.0, -1.0, 1.0))
-        np.minimum(ub, 1.0 + 2.0 * np.cos(np.clip(d - radius, 0.0, np.pi)), out=ub)
         sparse, e_val, e_idx = self._sparse_bounds(Qf, [c for c, _ in curves])
         np.minimum(ub, sparse, out=ub)
         if np.isfinite(e_val).any():  # the exact ends of open arcs are members
