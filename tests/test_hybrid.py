@@ -162,6 +162,40 @@ def test_hybrid_without_details_is_the_same_solution_without_dof_and_nullspaces(
         assert full.objects[1].nullspace is not None and lean.objects[1].nullspace is None
 
 
+@pytest.mark.parametrize(
+    "name", ["table47_tray_grasp.json", "table47_tray_grasp_iiwa14.json", "table46_cup_grasp.json"]
+)
+def test_seed_residuals_are_the_rows_residuals(name: str) -> None:
+    """The exact solver's residuals at the seed's FK poses equal the joint-space rows' ones."""
+    from cstr.solver.bench.scenarios import load_robot_problem
+    from cstr.solver.robot.hybrid import _seed_residuals
+
+    _, cp = load_robot_problem(Path(__file__).parents[1] / "tasks" / "robots" / name)
+    rng = np.random.default_rng(5)
+    lo, hi = cp.limits
+    for k in range(5):
+        q = rng.uniform(lo, hi)
+        s = seed(cp.advanced(q, {}), q, rng=k)
+        got = _seed_residuals(cp, s)
+        assert got is not None
+        residuals, poses = got
+        np.testing.assert_allclose(residuals, cp.geometry.residuals(s.q), rtol=0, atol=1e-12)
+        for obj, T in cp.geometry.poses(s.q).items():
+            np.testing.assert_allclose(poses[obj], T, rtol=0, atol=1e-12)
+
+
+def test_seed_residuals_need_every_constraint_on_a_seeded_object() -> None:
+    """An object the seed could not reach leaves its constraints to the rows (None)."""
+    from cstr.solver.robot.hybrid import _seed_residuals
+
+    reached = seed(_problem(_robot_task()), _problem(_robot_task()).scene.start, rng=1)
+    assert reached.reached == (1,)
+    assert _seed_residuals(_problem(_robot_task()), reached) is not None
+    cp = _problem(_robot_task(height=5.0))  # out of reach
+    far = seed(cp, cp.scene.start, samples=3, rng=1)
+    assert far.unreached and _seed_residuals(cp, far) is None
+
+
 def test_unreachable_task_is_infeasible_after_the_samples(tmp_path: Path) -> None:
     data = copy.deepcopy(_robot_task(height=5.0))  # 5 m above the table: out of reach
     path = tmp_path / "far.json"

@@ -264,8 +264,33 @@ def _rot(k: Vec, theta: float, p: Vec) -> Vec:
     )
 
 
+def _rot2(k: Vec, theta: float, p: Vec, r: Vec) -> tuple[Vec, Vec]:
+    """``Rot(k, theta)`` applied to ``p`` and to ``r``: :func:`_rot` twice, the same floats."""
+    c, s = math.cos(theta), math.sin(theta)
+    kx, ky, kz = k
+    px, py, pz = p
+    rx, ry, rz = r
+    t = (kx * px + ky * py + kz * pz) * (1.0 - c)
+    v = (kx * rx + ky * ry + kz * rz) * (1.0 - c)
+    return (
+        (
+            px * c + (ky * pz - kz * py) * s + kx * t,
+            py * c + (kz * px - kx * pz) * s + ky * t,
+            pz * c + (kx * py - ky * px) * s + kz * t,
+        ),
+        (
+            rx * c + (ky * rz - kz * ry) * s + kx * v,
+            ry * c + (kz * rx - kx * rz) * s + ky * v,
+            rz * c + (kx * ry - ky * rx) * s + kz * v,
+        ),
+    )
+
+
 def _mv(R: Mat, x: Vec) -> Vec:
-    return (_dot(R[0], x), _dot(R[1], x), _dot(R[2], x))
+    """``R x`` (:func:`_dot` of each row, written out)."""
+    (a, b, c), (d, e, f), (g, h, i) = R
+    x0, x1, x2 = x
+    return (a * x0 + b * x1 + c * x2, d * x0 + e * x1 + f * x2, g * x0 + h * x1 + i * x2)
 
 
 def _mtv(R: Mat, x: Vec) -> Vec:
@@ -339,29 +364,63 @@ def _sp4(h: Vec, k: Vec, p: Vec, d: float) -> tuple[tuple[float, ...], bool]:
     return (phi + a, phi - a), marginal
 
 
-def _split_rotation(
-    h1: Vec, h2: Vec, h3: Vec, R: Mat, a_free: float
-) -> tuple[list[tuple[float, float, float]], bool]:
-    """The angles of ``Rot(h1, a) Rot(h2, b) Rot(h3, c) = R``: up to two triples.
+Sp4Fixed = tuple[float, float, float]  # what subproblem 4 computes from h, k, p alone
 
-    ``a_free`` is used for ``a`` where the first and third axes line up (only
-    ``a + c`` is then defined).
 
-    Returns:
-        ``(triples, marginal)``.
+def _sp4_fixed(h: Vec, k: Vec, p: Vec) -> Sp4Fixed:
+    """The part of :func:`_sp4` that does not depend on ``d``: ``(kp hk, r, phi)``."""
+    kp = _dot(k, p)
+    hk = _dot(h, k)
+    A = _dot(h, p) - kp * hk
+    B = _dot(h, _cross(k, p))
+    return kp * hk, math.hypot(A, B), math.atan2(B, A)
+
+
+def _sp4_at(fixed: Sp4Fixed, d: float) -> tuple[tuple[float, ...], bool]:
+    """:func:`_sp4` for fixed ``h``, ``k`` and ``p`` (:func:`_sp4_fixed`): the same floats."""
+    khk, r, phi = fixed
+    C = d - khk
+    if r <= _DEGENERATE:
+        return (), True
+    x = C / r
+    marginal = abs(abs(x) - 1.0) <= _MARGINAL
+    if abs(x) > 1.0 + _CLIP:
+        return (), marginal
+    a = math.acos(-1.0 if x < -1.0 else 1.0 if x > 1.0 else x)
+    return (phi + a, phi - a), marginal
+
+
+class _EulerSplit:
+    """The angles of ``Rot(h1, a) Rot(h2, b) Rot(h3, c) = R`` for fixed axes (a spherical joint).
+
+    What depends on the axes alone (subproblem 4's amplitude and phase, a normal of
+    ``h3``) is computed once.
     """
-    Rh3 = _mv(R, h3)
-    bs, marginal = _sp4(h1, h2, h3, _dot(h1, Rh3))
-    w = _normal(h3)
-    Rw = _mv(R, w)
-    out = []
-    for b in bs:
-        a, degenerate = _sp1(h1, _rot(h2, b, h3), Rh3)
-        if degenerate:
-            a, marginal = a_free, True
-        c, _ = _sp1(h3, w, _rot(h2, -b, _rot(h1, -a, Rw)))
-        out.append((a, b, c))
-    return out, marginal
+
+    def __init__(self, h1: Vec, h2: Vec, h3: Vec) -> None:
+        self.h1, self.h2, self.h3 = h1, h2, h3
+        self._sp4 = _sp4_fixed(h1, h2, h3)
+        self._w = _normal(h3)
+
+    def split(self, R: Mat, a_free: float) -> tuple[list[tuple[float, float, float]], bool]:
+        """Up to two triples ``(a, b, c)`` and whether the split was marginal.
+
+        ``a_free`` is used for ``a`` where the first and third axes line up (only
+        ``a + c`` is then defined).
+        """
+        h1, h2, h3 = self.h1, self.h2, self.h3
+        Rh3 = _mv(R, h3)
+        bs, marginal = _sp4_at(self._sp4, _dot(h1, Rh3))
+        w = self._w
+        Rw = _mv(R, w)
+        out = []
+        for b in bs:
+            a, degenerate = _sp1(h1, _rot(h2, b, h3), Rh3)
+            if degenerate:
+                a, marginal = a_free, True
+            c, _ = _sp1(h3, w, _rot(h2, -b, _rot(h1, -a, Rw)))
+            out.append((a, b, c))
+        return out, marginal
 
 
 # ----------------------------------------------------------------- solvers
@@ -498,7 +557,7 @@ class AnalyticIK:
                     break
             else:
                 return None
-        return min(max(t, lo), hi)
+        return lo if t < lo else hi if t > hi else t  # min(max(t, lo), hi)
 
     def _base(self, seed: np.ndarray) -> np.ndarray:
         """The seed with the locked joints at their values."""
@@ -591,6 +650,12 @@ class _UR6(AnalyticIK):
         self._a3 = _sub(P[3], P[2])  # axis-4 point about axis 3
         self._b3 = _sub(P[1], P[2])  # axis-2 point about axis 3
         self._ab = _dot(self._a3, self._a3) + _dot(self._b3, self._b3)
+        h = self._h
+        self._sp4_q5 = _sp4_fixed(h[1], h[4], h[5])  # joint 5: u . Rot(h5, q5) h6 = d
+        self._sp4_q3 = _sp4_fixed(self._b3, h[2], self._a3)  # joint 3: the elbow distance
+        self._neg_h1 = _scale(h[0], -1.0)  # joint 1's subproblem: its axis, reversed ...
+        self._uW = _dot(h[1], _sub(self._W, P[0]))  # ... and its right-hand side
+        self._p43 = _sub(P[3], P[4])  # the axis-4 point from axis 5's
 
     def solve(self, T_world_frame, seed, limit=None) -> AnalyticSolutions:  # noqa: D102
         T = np.asarray(T_world_frame, dtype=float)
@@ -648,7 +713,7 @@ class _UR6(AnalyticIK):
         W_d = _add(_mv(RG, W), tG)
         RGh6 = _mv(RG, h[5])
         # joint 1: u . (e1^-1 W_d) = u . W (joints 2-4 keep u-coordinates, 5-6 keep W)
-        q1s, marginal = _sp4(u, _scale(h[0], -1.0), _sub(W_d, P[0]), _dot(u, _sub(W, P[0])))
+        q1s, marginal = _sp4(u, self._neg_h1, _sub(W_d, P[0]), self._uW)
         out = []
         for q1 in q1s:
             r1 = into(0, q1, sd[0])
@@ -656,7 +721,7 @@ class _UR6(AnalyticIK):
                 continue
             R1u = _rot(h[0], q1, u)
             # joint 5: u^T R1^T RG h6 = u^T R5 h6
-            q5s, m = _sp4(u, h[4], h[5], _dot(R1u, RGh6))
+            q5s, m = _sp4_at(self._sp4_q5, _dot(R1u, RGh6))
             marginal |= m
             v = _mtv(RG, R1u)
             for q5 in q5s:
@@ -689,18 +754,19 @@ class _UR6(AnalyticIK):
         u = h[1]
         into = self._in
         s2, s3, s4 = self._signs
-        # sum of the parallel rotations: Rot(u, t) = R1^T RG R6^T R5^T
-        y = _rot(h[0], -q1, _mv(RG, _rot(h[5], -q6, _rot(h[4], -q5, x))))
+        # y: the sum of the parallel rotations, Rot(u, t) = R1^T RG R6^T R5^T applied to x;
+        # p: a point of axis 4 after joints 2 and 3, e2 e3 p4 = e1^-1 G e6^-1 e5^-1 p4
+        # (each turn applied to both at once)
+        y, p = _rot2(h[4], -q5, x, self._p43)
+        y, p = _rot2(h[5], -q6, y, _sub(_add(P[4], p), P[5]))
+        p = _add(_mv(RG, _add(P[5], p)), tG)
+        y, p = _rot2(h[0], -q1, _mv(RG, y), _sub(p, P[0]))
         t234, _ = _sp1(u, x, y)
-        # a point of axis 4 after joints 2 and 3: e2 e3 p4 = e1^-1 G e6^-1 e5^-1 p4
-        p = _add(P[4], _rot(h[4], -q5, _sub(P[3], P[4])))
-        p = _add(P[5], _rot(h[5], -q6, _sub(p, P[5])))
-        p = _add(_mv(RG, p), tG)
-        p4_d = _add(P[0], _rot(h[0], -q1, _sub(p, P[0])))
+        p4_d = _add(P[0], p)
         # joint 3: |e3 p4 - p2| = |p4_d - p2|
-        a3, b3 = self._a3, self._b3
+        a3 = self._a3
         e = _sub(p4_d, P[1])
-        q3s, marginal = _sp4(b3, h[2], a3, 0.5 * (self._ab - _dot(e, e)))
+        q3s, marginal = _sp4_at(self._sp4_q3, 0.5 * (self._ab - _dot(e, e)))
         for q3 in q3s:
             r3 = into(2, q3, sd[2])
             if r3 is None:
@@ -728,6 +794,11 @@ class _SRS7(AnalyticIK):
         h, P = geometry.axes, geometry.points
         d = shoulder - P[3]
         self._E = _v(P[3] + (d @ h[3]) * h[3])  # elbow point: the axis-4 point nearest S
+        hv, Pv = self._h, self._p
+        self._a4, self._c4 = _sub(self._W, Pv[3]), _sub(self._S, Pv[3])
+        self._sp4_q4 = _sp4_fixed(self._c4, hv[3], self._a4)  # joint 4: |e4 W - S|
+        self._shoulder_split = _EulerSplit(hv[0], hv[1], hv[2])
+        self._wrist_split = _EulerSplit(hv[4], hv[5], hv[6])
 
     def _frame(self, b: Vec) -> tuple[Vec, Vec]:
         """A reference direction ``r`` normal to the unit ``b`` and ``b x r`` (psi = 0, pi/2)."""
@@ -892,13 +963,13 @@ class _SRS7(AnalyticIK):
         """
         base = self._base(seed)
         h, P = self._h, self._p
-        S, W, E0 = self._S, self._W, self._E
+        S, E0 = self._S, self._E
         qs = base[self.geometry.joints].tolist()
         into = self._in
         RG, _, bvec, blen = self._wrist_line(T)
         # joint 4: |e4 W - S| = |W_d - S|
-        a4, c4 = _sub(W, P[3]), _sub(S, P[3])
-        q4s, m4 = _sp4(c4, h[3], a4, 0.5 * (_dot(a4, a4) + _dot(c4, c4) - blen * blen))
+        a4, c4 = self._a4, self._c4
+        q4s, m4 = _sp4_at(self._sp4_q4, 0.5 * (_dot(a4, a4) + _dot(c4, c4) - blen * blen))
         if not q4s or blen < _DEGENERATE:
             return _SRSState(base, qs, RG, None, None, None, None, not m4)
         bh = _scale(bvec, 1.0 / blen)
@@ -930,7 +1001,6 @@ class _SRS7(AnalyticIK):
     ) -> tuple[Mat, list[tuple[float, float, float]]]:
         """The shoulder rotation at arm angle ``p`` and its joint triples within the limits."""
         bh, qs, into = state.bh, state.qs, self._in
-        h = self._h
         d = _add(_scale(state.r, math.cos(p)), _scale(state.rs, math.sin(p)))
         bd = _cross(bh, d)
         _, A, cy, az, _ = elbow
@@ -943,7 +1013,7 @@ class _SRS7(AnalyticIK):
             )
             for b, e, f in zip(bh, d, bd, strict=True)
         )
-        shoulder, _ = _split_rotation(h[0], h[1], h[2], R123, qs[0])
+        shoulder, _ = self._shoulder_split.split(R123, qs[0])
         inside = [
             (r1, r2, r3)
             for r1, r2, r3 in (
@@ -957,9 +1027,9 @@ class _SRS7(AnalyticIK):
         self, state: _SRSState, elbow: tuple, R123: Mat
     ) -> list[tuple[float, float, float]]:
         """Joints 5-7 within the limits for an elbow and its shoulder rotation ``R123``."""
-        h, qs, into = self._h, state.qs, self._in
+        qs, into = state.qs, self._in
         R567 = _mtm(_mm(R123, elbow[4]), state.RG)  # (R123 R4)^T RG
-        wrist, _ = _split_rotation(h[4], h[5], h[6], R567, qs[4])
+        wrist, _ = self._wrist_split.split(R567, qs[4])
         out = []
         for a, b, c in wrist:
             r5, r6, r7 = into(4, a, qs[4]), into(5, b, qs[5]), into(6, c, qs[6])

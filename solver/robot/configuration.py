@@ -972,23 +972,29 @@ def _solution(
     manifolds: Mapping[int, Any] | None = None,
     violations: Sequence[float] | None = None,
     cut: bool = False,
+    geometric: np.ndarray | None = None,
+    poses: Mapping[int, np.ndarray] | None = None,
 ) -> Solution:
     """The :class:`Solution` at ``q`` (its reports, poses, nullspaces and DoF).
 
     ``violations`` are the rows' :func:`violation` at ``q`` when the caller
-    computed them already (one per row of ``cp.rows``), reused for the reports.
+    computed them already (one per row of ``cp.rows``), reused for the
+    environment reports; ``geometric`` (each geometric constraint's residual)
+    and ``poses`` (every object's world pose) likewise.
     ``cut``: the solve's deadline shortened or skipped runs (said in the message).
     """
     scene, problem = cp.scene, cp.problem
-    geometric = cp.geometry.residuals(q) if cp.geometry is not None else np.zeros(0)
-    poses = (
-        cp.geometry.poses(q)
-        if cp.geometry is not None
-        else {
-            **{o: s.T_world_object for o, s in problem.objects.items()},
-            **scene.object_poses(q),
-        }
-    )
+    if geometric is None:
+        geometric = cp.geometry.residuals(q) if cp.geometry is not None else np.zeros(0)
+    if poses is None:
+        poses = (
+            cp.geometry.poses(q)
+            if cp.geometry is not None
+            else {
+                **{o: s.T_world_object for o, s in problem.objects.items()},
+                **scene.object_poses(q),
+            }
+        )
     reports, env_reports = [], []
     violated: list[tuple[Row, float]] = []
     for i, row in enumerate(cp.rows):

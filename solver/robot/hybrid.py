@@ -41,7 +41,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cstr.solver.errors import NoSolution
-from cstr.solver.exact import _compiled_for, object_manifold, solve_order
+from cstr.solver.exact import _compiled_for, _residuals, object_manifold, solve_order
 from cstr.solver.robot.configuration import (
     ConfigurationProblem,
     _retarget,
@@ -70,6 +70,7 @@ class Seed(NamedTuple):
         samples: direct samples drawn in all.
         ik_calls: inverse-kinematics solves run.
         manifolds: object id -> its nullspace :class:`~cstr.solver.manifolds.pose.PoseManifold`.
+        specs: object id -> the constraints that place it, for each reached object.
     """
 
     q: np.ndarray
@@ -78,6 +79,7 @@ class Seed(NamedTuple):
     samples: int
     ik_calls: int
     manifolds: Mapping[int, Any] = {}  # object id -> its PoseManifold (reported as nullspace)
+    specs: Mapping[int, Any] = {}  # object id -> its constraint specs (reached objects)
 
 
 def _driver(cp: ConfigurationProblem, obj: int) -> tuple[Any, np.ndarray] | None:
@@ -226,6 +228,7 @@ def seed(
         return Seed(q, (), {-1: str(err)}, 0, 0)
     ik = _IK(cp, budget, rng)
     manifolds: dict[int, Any] = {}
+    placed: dict[int, Any] = {}
     locked = np.zeros(scene.n, dtype=bool)
     drawn = 0
     for obj, specs in order:
@@ -263,9 +266,10 @@ def seed(
             continue
         q = q_new
         reached.append(obj)
+        placed[obj] = specs
         entry = scene.robots[mount.robot]
         locked[entry.slice] |= _moving_joints(entry.robot, mount.frame_id)
-    return Seed(q, tuple(reached), unreached, drawn, ik.calls, manifolds)
+    return Seed(q, tuple(reached), unreached, drawn, ik.calls, manifolds, placed)
 
 
 def _seed_from_params(
@@ -279,6 +283,35 @@ def _seed_from_params(
         budget=float(params.get("ik-budget", 0.005)),
         rng=seed_value,
     )
+
+
+def _seed_residuals(
+    cp: ConfigurationProblem, s: Seed
+) -> tuple[np.ndarray, dict[int, np.ndarray]] | None:
+    """Every geometric constraint's residual at the seed, and the objects' poses there.
+
+    Each constraint that places a reached object is evaluated on the parts the
+    exact solver separated for that object (:func:`cstr.solver.exact._residuals`)
+    at the object's pose by forward kinematics at ``s.q``: the same quantities as
+    the configuration-space rows' residuals (``GeometricRows.residuals``, equal
+    to round-off), without evaluating the rows. None when some constraint places
+    no reached object (a static object's, or an unreached one's).
+    """
+    problem = cp.problem
+    if not s.specs:
+        return None
+    poses = {o: spec.T_world_object for o, spec in problem.objects.items()}
+    poses.update(cp.scene.object_poses(s.q))
+    values: list[float | None] = [None] * len(problem.constraints)
+    for obj, specs in s.specs.items():
+        k = _compiled_for(obj, specs, poses)  # the seed's (memoised) unless a reference moved
+        for i, v in _residuals(
+            poses[obj], k.rot_parts, k.rot_owner, k.terms, k.term_owner, k.term_points
+        ).items():
+            values[i] = v
+    if any(v is None for v in values):
+        return None
+    return np.array(values), poses
 
 
 def _unreached(cp: ConfigurationProblem, s: Seed) -> str:
@@ -316,11 +349,29 @@ def solve(
     try:
         ctol = float(params.get("constraint-tol", 1e-6))
         only_default = len(default) == len(cp.goals)
-        checks = [violation(r, s.q) for r in cp.rows] if only_default else []
+        exact = _seed_residuals(cp, s) if only_default else None
+        if exact is not None:  # geometric rows: their constraint's residual (as reported)
+            geometric, poses = exact
+            checks = [
+                float(geometric[r.index]) if r.kind == "geometric" else violation(r, s.q)
+                for r in cp.rows
+            ]
+        else:
+            geometric = poses = None
+            checks = [violation(r, s.q) for r in cp.rows] if only_default else []
         if only_default and all(v <= ctol for v in checks):
             # the seed meets everything and is the goal's optimum: nothing left to iterate
             solution = _solution(
-                cp, s.q, "hybrid", False, ctol, details, s.manifolds, violations=checks
+                cp,
+                s.q,
+                "hybrid",
+                False,
+                ctol,
+                details,
+                s.manifolds,
+                violations=checks,
+                geometric=geometric,
+                poses=poses,
             )
         else:
             solution = solve_configuration(

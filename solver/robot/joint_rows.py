@@ -258,7 +258,7 @@ class GeometricRows:
         for kernel, r0, fside, cside in model._plan:
             fs = fside[1] if fside[0] >= K else _world_side(fside, states[fside[0]])
             cs = cside[1] if cside[0] >= K else _world_side(cside, states[cside[0]])
-            rows = list(kernel(fs, cs))
+            rows = kernel(fs, cs)  # a new list of the block's rows
             for r, row in enumerate(rows, start=r0):
                 G[r] = row[0]
             out.append((fs, cs, rows))
@@ -474,9 +474,9 @@ class GeometricTerm(Term):
             self._idx_list, self._lower_list, self._upper_list, self._slope_list, strict=True
         ):
             v = g[i]
-            over = max(max(lo - v, v - hi), 0.0) / s
-            if over > worst:
-                worst = over
+            over = lo - v if lo - v >= v - hi else v - hi  # max(lo - v, v - hi)
+            if over > 0.0 and over / s > worst:
+                worst = over / s
         return worst
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
