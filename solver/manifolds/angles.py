@@ -56,6 +56,7 @@ _FEASIBLE = 1e-9  # rad: a part holds when its angle is this close to its bounds
 _GRID = 720
 _TIE = 1e-14  # trace(Q^T R): a face set is evaluated only if it can beat the best by more
 _F32_SLACK = 1e-5  # trace: added to bounds computed in float32
+_CUT = 1e4  # trace: lowers a bound term below any trace (in [-1, 3]) to leave it out
 
 
 def two_angle_curve(
@@ -284,6 +285,18 @@ class AngleSet(RotationManifold):
                 np.maximum(gap, np.abs(angles[p] - t), out=gap)
             return gap
 
+        # cos(max(gap, lower)) = min(cos |a_p - t_p|, cos lower) (all in [0, pi]), with
+        # cos(a - t) = cos a cos t + sin a sin t: no cosine per face set
+        cos_a, sin_a, cos_lower = np.cos(angles), np.sin(angles), np.cos(lower)
+
+        def trace_bound(idx: tuple[int, ...], ts: tuple[float, ...]) -> np.ndarray:
+            ub = cos_lower.copy()
+            for p, t in zip(idx, ts, strict=True):
+                np.minimum(ub, cos_a[p] * np.cos(t) + sin_a[p] * np.sin(t), out=ub)
+            ub *= 2.0
+            ub += 1.0
+            return ub
+
         curves, turns, points = [], [], []
         for idx, ts in faces:
             if len(idx) == 3:  # every input against every ThreeAngle point: one product
@@ -292,21 +305,19 @@ class AngleSet(RotationManifold):
             curve = self._curve(idx[0], ts[0], idx[1], ts[1]) if len(idx) == 2 else None
             if curve is not None and curve.empty:
                 continue
-            gap = bound(idx, ts)
-            # in full precision: a turn by the largest violation has this trace exactly,
-            # and it prunes the other face sets where they ask for no more
-            ub = np.cos(np.maximum(gap, lower))
-            ub *= 2.0
-            ub += 1.0
+            # in full precision: a turn by the largest violation has this trace (to
+            # rounding), and it prunes the other face sets where they ask for no more
+            ub = trace_bound(idx, ts)
             if curve is not None:
                 curves.append((curve, ub))
             else:
-                turns.append((idx, ts, gap, ub))
+                turns.append((idx, ts, bound(idx, ts), ub))
         P = np.vstack(points) if points else np.zeros((0, 9))
         if len(P):
             T = _rows_matmul(Qf, np.ascontiguousarray(P.T))
             j = np.argmax(T, axis=1)
-            offer(np.arange(n), P[j], T[np.arange(n), j])
+            best[:] = T[np.arange(n), j]  # the first candidates
+            chosen[:] = P[j]
 
         def turn(near: bool) -> None:
             """OneAngle turns: by the largest violation (``near``) or farther.
@@ -416,11 +427,13 @@ class AngleSet(RotationManifold):
             # float32 rows: the points, then per open end its point, the next point, the
             # slope inwards and the exact end
             "rows32": np.vstack([x["R"] for x in sp] + ends).astype(np.float32),
-            "pm32": column("pm"),
+            "pm32": np.maximum(column("pm"), np.float32(-_CUT)),
             "starts": np.r_[0, np.cumsum(sizes)[:-1]],
             "L": int(sizes.sum()),
             "E": int(n_ends.sum()),
             "m_E": column("m_E"),
+            "inv_4m_E": 1.0 / np.maximum(4.0 * column("m_E"), np.float32(1e-30)),
+            "past_E": 4.0 * column("m_E") + np.float32(_F32_SLACK),
             "m_next": column("m_next"),
             "length": column("length"),
             "taylor": np.concatenate([x["K_next"] * x["length"] ** 2 / 2 for x in sp]).astype(
@@ -455,9 +468,12 @@ class AngleSet(RotationManifold):
             zip(lay["with_ends"], itertools.pairwise([*lay["end_starts"], E]), strict=True)
         )
         B = np.empty((len(curves), step), np.float32)
+        T_buf = np.empty((len(rows), step), np.float32)
         for s in range(0, n, step):
-            T = _cols_matmul(rows, Qt32[:, s : s + step])  # (L + 4 E, m) float32
-            m = T.shape[1]
+            m = min(step, n - s)
+            T = T_buf[:, :m]  # (L + 4 E, m) float32
+            for k in range(0, m, 256):  # below OpenBLAS' threading threshold
+                np.matmul(rows, Qt32[:, s + k : s + min(k + 256, m)], out=T[:, k : k + 256])
             G = T[:L]
             G += pm
             for c, (a, b) in enumerate(spans):
@@ -476,9 +492,16 @@ class AngleSet(RotationManifold):
                 np.minimum(fb, g, out=fb)
                 # past the end: the parabola top up to the exact end; where that is the
                 # exact end itself (the trace rises to it by more than 4 m), no more than
-                # the nearest exact end, which is offered
-                top = TwoAngleCurve._top(np.maximum(fe, fa), np.minimum(fe, fa), lay["m_E"])
-                top[fe - fa >= 4 * lay["m_E"] + _F32_SLACK] = -np.inf
+                # the nearest exact end, which is offered: left out (lowered by _CUT)
+                rise = fe - fa
+                top = np.abs(rise)
+                top *= lay["inv_4m_E"]
+                np.subtract(1.0, top, out=top)
+                np.maximum(top, 0.0, out=top)
+                top *= top
+                top *= lay["m_E"]
+                top += np.maximum(fe, fa)  # the parabola top (:meth:`TwoAngleCurve._top`)
+                top -= np.greater_equal(rise, lay["past_E"]) * np.float32(_CUT)
                 np.maximum(fb, top, out=fb)
                 for c, (a, b) in end_spans:
                     np.maximum(B[c, :m], fb[a:b].max(axis=0), out=B[c, :m])
@@ -511,31 +534,34 @@ class AngleSet(RotationManifold):
         if np.isfinite(e_val).any():  # the exact ends of open arcs are members
             E_rows = self._sparse_layout([c for c, _ in curves])["E_rows"]
             offer(np.arange(n), E_rows[e_idx], e_val)
-        order = np.argsort(-ub, axis=1, kind="stable")
-        every = np.arange(n)
-        for rank in range(len(curves)):
-            face = order[:, rank]
-            active = np.flatnonzero(ub[every, face] > best + _TIE)
-            if len(active) == 0:  # the bounds only fall with the rank
+        left = ub.copy()  # the bounds of the curves not taken yet
+        active = np.arange(n)
+        for _ in range(len(curves)):
+            face = np.argmax(left[active], axis=1)  # each input's next curve
+            bound = left[active, face]
+            keep = bound > best[active] + _TIE
+            active, face = active[keep], face[keep]  # the others cannot win any more
+            if len(active) == 0:
                 break
-            by_face = active[np.argsort(face[active], kind="stable")]
-            cuts = np.searchsorted(face[by_face], np.arange(len(curves) + 1))
+            left[active, face] = -np.inf
+            order = np.argsort(face, kind="stable")
+            by_face = active[order]
+            cuts = np.searchsorted(face[order], np.arange(len(curves) + 1))
             for c, (curve, _) in enumerate(curves):
                 rows = by_face[cuts[c] : cuts[c + 1]]
                 if len(rows) == 0:
                     continue
                 Qr = Qf[rows]
-                j1, v1, j2, top = curve.scan(Qr, bound=True)
-                offer(rows, curve._R[curve._coarse[j1]], v1)
-                sel = np.flatnonzero(np.minimum(ub[rows, c], top) > best[rows] + _TIE)
-                if len(sel) == 0:
-                    continue
-                C, val = curve.closest(Qr[sel], (j1[sel], j2[sel]))
+                j1, v1, j2, _ = curve.scan(Qr)
+                C, val = curve.closest(Qr, (j1, j2))
                 Cf = C.reshape(-1, 9)
                 if len(self.w) > 2:  # on the curve: only the other parts can be violated
-                    ok = self._violation_t(self._angles_t(Cf)) <= 1e-8
-                    sel, Cf, val = sel[ok], Cf[ok], val[ok]
-                offer(rows[sel], Cf, val)
+                    val[self._violation_t(self._angles_t(Cf)) > 1e-8] = -np.inf
+                # the best coarse point is a member too (where the refinement does no better)
+                coarse = np.flatnonzero(~(val > v1))
+                Cf[coarse] = curve._R[curve._coarse[j1[coarse]]]
+                val[coarse] = v1[coarse]
+                offer(rows, Cf, val)
 
     # --- manifold API ---------------------------------------------------------------------
 
