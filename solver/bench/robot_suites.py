@@ -6,7 +6,12 @@ each (:meth:`ConfigurationProblem.advanced`: velocity limits and goals that
 follow the start refer to it). Obstacles with a timeline are moved along it,
 sample ``k`` of ``N`` at ``t = end k / (N - 1)`` (the thesis moves the colliding
 object along a predefined trajectory, Section 4.7.2.1). The solvers take
-turns start by start; each is warmed up on starts that are not recorded.
+turns block by block (:func:`~cstr.solver.bench.stats.sample_blocks` of
+:data:`ROBOT_BLOCK` starts, as the exact suite): all see the same machine
+load, while each solves a block of starts in a row, as a loop of one solver
+does, instead of finding its caches emptied by the other solvers at every
+start (a 0.15 ms hybrid solve right after a 20 ms SLSQP solve takes 0.35 ms).
+Each is warmed up on starts that are not recorded.
 
 - ``environment``: the configuration-space solver with SLSQP and with COBYLA
   and the hybrid solver (SLSQP stage). Scenarios with a collision entry are
@@ -44,7 +49,14 @@ from typing import Any
 import numpy as np
 
 from cstr.solver.bench.scenarios import RobotScenario, find_robot_scenarios, load_robot_problem
-from cstr.solver.bench.stats import Progress, Step, ratio, sample_starts, summarize, timed
+from cstr.solver.bench.stats import (
+    Progress,
+    Step,
+    ratio,
+    sample_blocks,
+    summarize,
+    timed,
+)
 
 __all__ = ["ACTIVE_MARGIN", "WARMUP", "run_environment", "run_convergence", "merge"]
 
@@ -54,7 +66,12 @@ ACTIVE_MARGIN = 1e-3
 WARMUP = 1
 """Unrecorded solves per solver and scenario before the timed ones."""
 
+ROBOT_BLOCK = 100
+"""Starts per block of turns (:func:`sample_blocks`): a random-start SLSQP solve takes tens of
+ms, after which the first solve of the next solver's block finds its caches cold."""
+
 _RUNTIME_NOTE = (
+    f"The solvers take turns in blocks of {ROBOT_BLOCK} starts (each solves a block in a row). "
     "Times are solver runtime to the configuration, status and residuals; the result's DoF "
     "rank and nullspaces (which cstr solve adds once per result) are not computed. The "
     "heap built before a scenario's samples is frozen (gc.freeze), as cstr control does "
@@ -144,19 +161,19 @@ def _run_scenario(
     }
     gc.freeze()  # as the controller's loop: collections in the solves skip the loaded models
     try:
-        for k in sample_starts(len(starts), WARMUP, max_seconds, tick):
-            cpk = None if tracking else cp.advanced(*starts[k])
+        for block in sample_blocks(len(starts), WARMUP, max_seconds, tick, ROBOT_BLOCK):
             for name, fn in solvers.items():
-                if tracking:  # advanced() moves the shared terms: once per solver, before it
-                    cpk = cp.advanced(previous[name], starts[k][1])
-                solution, dt = timed(fn, cpk, seed + k)
-                if tracking and solution.robots:
-                    previous[name] = _configuration(solution)
-                if k < WARMUP:
-                    continue
-                raw[name]["times_ms"].append(dt * 1e3)
-                raw[name]["status"].append(solution.status)
-                raw[name]["collision_slack_m"].append(_collision_slack(task, solution))
+                for k in block:
+                    # advanced() moves the shared terms: once per solve, right before it
+                    q0 = previous[name] if tracking else starts[k][0]
+                    solution, dt = timed(fn, cp.advanced(q0, starts[k][1]), seed + k)
+                    if tracking and solution.robots:
+                        previous[name] = _configuration(solution)
+                    if k < WARMUP:
+                        continue
+                    raw[name]["times_ms"].append(dt * 1e3)
+                    raw[name]["status"].append(solution.status)
+                    raw[name]["collision_slack_m"].append(_collision_slack(task, solution))
     finally:
         gc.unfreeze()
     dims = int(sum(r.term.size for r in cp.rows))
@@ -374,7 +391,7 @@ def _environment_report(
         "skipped": skipped,
         "notes": [
             "Time cells: median (p25-p75) in ms per solve from random start configurations "
-            "(uniform within the joint limits); the solvers take turns start by start.",
+            "(uniform within the joint limits).",
             _RUNTIME_NOTE,
             "Scenarios with a moving obstacle (the collision ones) are tracking runs instead, as "
             "the thesis' (Section 4.7.2.1): sample k puts the obstacle at k/(n-1) of its "
