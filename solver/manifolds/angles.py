@@ -446,16 +446,15 @@ class AngleSet(RotationManifold):
         self._sparse_cache[key] = hit
         return hit
 
-    def _sparse_bounds(
-        self, Qf: np.ndarray, curves: list
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _sparse_bounds(self, Qf: np.ndarray, curves: list) -> tuple[np.ndarray, np.ndarray | None]:
         """Upper bounds (n, C) on ``trace(Q^T R)`` over each curve from their sparse tables.
 
         One product with the sparse points of every curve (:attr:`TwoAngleCurve.sparse`,
         stacked by :meth:`_sparse_layout`), by blocks of inputs: the largest trace plus
         margin over each curve's points, and past the end of an open arc the parabola top
-        up to its exact end. Returns the bounds, and the trace (n,) and row of ``E_rows``
-        of the nearest exact end (a member; trace ``-inf`` without open ends).
+        up to its exact end (where the trace rises to it, left to the exact end itself,
+        which the caller offers). Returns the bounds and the traces (E, n) of the exact ends
+        (rows of ``E_rows``; None without open ends), in full precision.
         """
         lay = self._sparse_layout(curves)
         rows, pm, L, E = lay["rows32"], lay["pm32"], lay["L"], lay["E"]
@@ -507,13 +506,10 @@ class AngleSet(RotationManifold):
                     np.maximum(B[c, :m], fb[a:b].max(axis=0), out=B[c, :m])
             out[:, s : s + m] = B[:, :m]
         out += _F32_SLACK  # the float32 rounding of traces and margins (below 1e-6)
-        e_val = np.full(n, -np.inf)
-        e_idx = np.zeros(n, np.intp)
-        if E:  # the exact ends in full precision (equal to the bound where it is theirs)
-            fe = _rows_matmul(Qf, np.ascontiguousarray(lay["E_rows"].T))
-            e_idx = np.argmax(fe, axis=1)
-            e_val = fe[np.arange(n), e_idx]
-        return out.T, e_val, e_idx
+        if E == 0:
+            return out.T, None
+        # the exact ends in full precision (equal to the bound where it is theirs)
+        return out.T, _cols_matmul(lay["E_rows"], np.ascontiguousarray(Qf.T))
 
     def _curve_candidates(self, Qf: np.ndarray, curves: list, best: np.ndarray, offer) -> None:
         """Offer the members of the curves that can beat ``best`` (n,) (a trace).
@@ -529,11 +525,13 @@ class AngleSet(RotationManifold):
         """
         n = len(Qf)
         ub = np.stack([u for _, u in curves], 1)  # (n, C)
-        sparse, e_val, e_idx = self._sparse_bounds(Qf, [c for c, _ in curves])
+        sparse, fe = self._sparse_bounds(Qf, [c for c, _ in curves])
         np.minimum(ub, sparse, out=ub)
-        if np.isfinite(e_val).any():  # the exact ends of open arcs are members
+        if fe is not None:  # the exact ends of open arcs are members
+            rows = np.flatnonzero(fe.max(axis=0) > best)
+            e = np.argmax(fe[:, rows], axis=0)
             E_rows = self._sparse_layout([c for c, _ in curves])["E_rows"]
-            offer(np.arange(n), E_rows[e_idx], e_val)
+            offer(rows, E_rows[e], fe[e, rows])
         left = ub.copy()  # the bounds of the curves not taken yet
         active = np.arange(n)
         for _ in range(len(curves)):
