@@ -137,12 +137,23 @@ class AngleSet(RotationManifold):
         As ``atan2(|w x R b|, w . R b)`` (accurate near 0 and pi), from one product by the
         linear map of the constructor; one contiguous row per part.
         """
+        return self._angles_cs(Rf)[0]
+
+    def _angles_cs(self, Rf: np.ndarray, cs: bool = False) -> tuple:
+        """:meth:`_angles_t`, and with ``cs`` their cosines and sines (K, n) (else None)."""
         X = _cols_matmul(self._lin, Rf.T)  # (4 K, n)
-        out = np.empty((len(self.w), len(Rf)))
-        for k in range(len(self.w)):
+        K, n = len(self.w), len(Rf)
+        out = np.empty((K, n))
+        cos, sin = (np.empty((K, n)), np.empty((K, n))) if cs else (None, None)
+        for k in range(K):
             cx, cy, cz, d = X[4 * k : 4 * k + 4]
-            np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), d, out=out[k])
-        return out
+            c = np.sqrt(cx * cx + cy * cy + cz * cz)
+            np.arctan2(c, d, out=out[k])
+            if cs:
+                r = np.hypot(c, d)
+                np.divide(d, r, out=cos[k])
+                np.divide(c, r, out=sin[k])
+        return out, cos, sin
 
     def _violation_t(self, a: np.ndarray) -> np.ndarray:
         """Largest violation (n,) of the bands by angles ``a`` (K, n), 0 inside."""
@@ -245,7 +256,13 @@ class AngleSet(RotationManifold):
                     out += [(idx, ts) for ts in itertools.product(*(bounds(i) for i in idx))]
         return out
 
-    def _project_batch(self, Qf: np.ndarray, angles: np.ndarray, lower: np.ndarray) -> np.ndarray:
+    def _project_batch(
+        self,
+        Qf: np.ndarray,
+        angles: np.ndarray,
+        lower: np.ndarray,
+        cs: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
         """Nearest members (n, 3, 3) to flattened rotations ``Qf`` (n, 9), all outside the set.
 
         ``angles`` (K, n) are the parts' angles at the inputs and ``lower`` (n,) their largest
@@ -271,9 +288,12 @@ class AngleSet(RotationManifold):
                 raise NoSolution("no rotation satisfies the angle constraints together")
             return curve.closest(Qf)[0]
         best = np.full(n, -np.inf)  # trace(Q^T R) of the best candidate
-        chosen = np.full((n, 9), np.nan)
+        chosen = None  # (n, 9): the best candidates, set by the first ones
 
         def offer(rows: np.ndarray, C: np.ndarray, val: np.ndarray) -> None:
+            nonlocal chosen
+            if chosen is None:
+                chosen = np.full((n, 9), np.nan)
             better = val > best[rows]
             where = rows[better]
             best[where] = val[better]
@@ -287,7 +307,8 @@ class AngleSet(RotationManifold):
 
         # cos(max(gap, lower)) = min(cos |a_p - t_p|, cos lower) (all in [0, pi]), with
         # cos(a - t) = cos a cos t + sin a sin t: no cosine per face set
-        cos_a, sin_a, cos_lower = np.cos(angles), np.sin(angles), np.cos(lower)
+        cos_a, sin_a = (np.cos(angles), np.sin(angles)) if cs is None else cs
+        cos_lower = np.cos(lower)
 
         def trace_bound(idx: tuple[int, ...], ts: tuple[float, ...]) -> np.ndarray:
             ub = cos_lower.copy()
@@ -317,7 +338,7 @@ class AngleSet(RotationManifold):
             T = _rows_matmul(Qf, np.ascontiguousarray(P.T))
             j = np.argmax(T, axis=1)
             best[:] = T[np.arange(n), j]  # the first candidates
-            chosen[:] = P[j]
+            chosen = P[j]
 
         def turn(near: bool) -> None:
             """OneAngle turns: by the largest violation (``near``) or farther.
@@ -331,7 +352,11 @@ class AngleSet(RotationManifold):
                     (gap >= lower - 1e-12) & (~far if near else far) & (ub > best + _TIE)
                 )
                 if len(rows):
-                    offer(*self._turns(Qf, rows, idx[0], ts[0], angles[idx[0], rows]))
+                    p, t = idx[0], ts[0]
+                    # cos(t - a), sin(t - a) of the turns by angle addition
+                    c = np.cos(t) * cos_a[p, rows] + np.sin(t) * sin_a[p, rows]
+                    sn = np.sin(t) * cos_a[p, rows] - np.cos(t) * sin_a[p, rows]
+                    offer(*self._turns(Qf, rows, p, t, angles[p, rows], (c, sn)))
 
         turn(near=True)  # a feasible turn by the largest violation is the nearest member
         if curves:
@@ -344,15 +369,22 @@ class AngleSet(RotationManifold):
         return chosen.reshape(n, 3, 3)
 
     def _turns(
-        self, Qf: np.ndarray, rows: np.ndarray, p: int, t: float, a: np.ndarray
+        self,
+        Qf: np.ndarray,
+        rows: np.ndarray,
+        p: int,
+        t: float,
+        a: np.ndarray,
+        cs: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Feasible OneAngle projections of ``Qf[rows]`` onto ``angle(w_p, R b_p) = t``.
 
         The turn by ``t - a`` (``a`` (m,): the angles at the inputs) about ``w_p x Q b_p``
         (Table 2.5), applied to the body axes ``Q b_q`` by Rodrigues' formula to check the
         other bands before any matrix is formed; ``trace(Q^T R_turn Q) = 1 + 2 cos`` of the
-        turn. Inputs with ``Q b_p`` parallel to ``w_p`` take :class:`OneAngle`. Returns the
-        feasible rows, their members (flattened) and traces.
+        turn (``cs``: its cosine and sine (m,) when known). Inputs with ``Q b_p`` parallel
+        to ``w_p`` take :class:`OneAngle`. Returns the feasible rows, their members
+        (flattened) and traces.
         """
         K = len(self.w)
         Q = Qf[rows]
@@ -365,7 +397,7 @@ class AngleSet(RotationManifold):
         inv = 1.0 / np.where(flat, 1.0, norm)
         kx, ky, kz = kx * inv, ky * inv, kz * inv
         theta = t - a
-        c, sn = np.cos(theta), np.sin(theta)
+        c, sn = (np.cos(theta), np.sin(theta)) if cs is None else cs
         ok = ~flat
         for q in range(K):
             if q == p:
@@ -446,21 +478,25 @@ class AngleSet(RotationManifold):
         self._sparse_cache[key] = hit
         return hit
 
-    def _sparse_bounds(self, Qf: np.ndarray, curves: list) -> tuple[np.ndarray, np.ndarray | None]:
+    def _sparse_bounds(
+        self, Qf: np.ndarray, curves: list, best: np.ndarray
+    ) -> tuple[np.ndarray, list]:
         """Upper bounds (n, C) on ``trace(Q^T R)`` over each curve from their sparse tables.
 
         One product with the sparse points of every curve (:attr:`TwoAngleCurve.sparse`,
         stacked by :meth:`_sparse_layout`), by blocks of inputs: the largest trace plus
         margin over each curve's points, and past the end of an open arc the parabola top
         up to its exact end (where the trace rises to it, left to the exact end itself,
-        which the caller offers). Returns the bounds and the traces (E, n) of the exact ends
-        (rows of ``E_rows``; None without open ends), in full precision.
+        which the caller offers). Returns the bounds and the exact ends that beat ``best``
+        (n,), in full precision: ``(rows, e, traces)`` with ``e`` the rows of ``E_rows``.
         """
         lay = self._sparse_layout(curves)
         rows, pm, L, E = lay["rows32"], lay["pm32"], lay["L"], lay["E"]
         n = len(Qf)
         out = np.empty((len(curves), n))
-        Qt32 = np.ascontiguousarray(Qf.T, dtype=np.float32)
+        Qt = np.ascontiguousarray(Qf.T)
+        Qt32 = Qt.astype(np.float32)
+        offers: list = []
         step = 2048
         spans = list(itertools.pairwise([*lay["starts"], L]))
         end_spans = list(
@@ -504,12 +540,15 @@ class AngleSet(RotationManifold):
                 np.maximum(fb, top, out=fb)
                 for c, (a, b) in end_spans:
                     np.maximum(B[c, :m], fb[a:b].max(axis=0), out=B[c, :m])
+                # the exact ends in full precision, where they beat the best candidate
+                fe = lay["E_rows"] @ Qt[:, s : s + m]  # (E, m)
+                win = np.flatnonzero(fe.max(axis=0) > best[s : s + m])
+                if len(win):
+                    e = np.argmax(fe[:, win], axis=0)
+                    offers.append((s + win, e, fe[e, win]))
             out[:, s : s + m] = B[:, :m]
         out += _F32_SLACK  # the float32 rounding of traces and margins (below 1e-6)
-        if E == 0:
-            return out.T, None
-        # the exact ends in full precision (equal to the bound where it is theirs)
-        return out.T, _cols_matmul(lay["E_rows"], np.ascontiguousarray(Qf.T))
+        return out.T, offers
 
     def _curve_candidates(self, Qf: np.ndarray, curves: list, best: np.ndarray, offer) -> None:
         """Offer the members of the curves that can beat ``best`` (n,) (a trace).
@@ -525,13 +564,11 @@ class AngleSet(RotationManifold):
         """
         n = len(Qf)
         ub = np.stack([u for _, u in curves], 1)  # (n, C)
-        sparse, fe = self._sparse_bounds(Qf, [c for c, _ in curves])
+        sparse, ends = self._sparse_bounds(Qf, [c for c, _ in curves], best)
         np.minimum(ub, sparse, out=ub)
-        if fe is not None:  # the exact ends of open arcs are members
-            rows = np.flatnonzero(fe.max(axis=0) > best)
-            e = np.argmax(fe[:, rows], axis=0)
-            E_rows = self._sparse_layout([c for c, _ in curves])["E_rows"]
-            offer(rows, E_rows[e], fe[e, rows])
+        E_rows = self._sparse_layout([c for c, _ in curves])["E_rows"]
+        for rows, e, val in ends:  # the exact ends of open arcs are members
+            offer(rows, E_rows[e], val)
         left = ub.copy()  # the bounds of the curves not taken yet
         active = np.arange(n)
         for _ in range(len(curves)):
@@ -571,14 +608,16 @@ class AngleSet(RotationManifold):
         """
         R = np.asarray(R, dtype=float)
         flat = np.ascontiguousarray(R.reshape(-1, 9))
-        angles = self._angles_t(flat)
+        angles, cos, sin = self._angles_cs(flat, cs=not self.equal.all())
         lower = self._violation_t(angles)
         todo = np.flatnonzero(lower > _FEASIBLE)
         if len(todo) == len(flat):
-            return self._project_batch(flat, angles, lower).reshape(R.shape)
+            cs = None if cos is None else (cos, sin)
+            return self._project_batch(flat, angles, lower, cs).reshape(R.shape)
         out = flat.reshape(-1, 3, 3).copy()
         if len(todo):
-            out[todo] = self._project_batch(flat[todo], angles[:, todo], lower[todo])
+            cs = None if cos is None else (cos[:, todo], sin[:, todo])
+            out[todo] = self._project_batch(flat[todo], angles[:, todo], lower[todo], cs)
         return out.reshape(R.shape)
 
     def contains(self, R: np.ndarray, tol: float = 1e-9) -> np.ndarray:
