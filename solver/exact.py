@@ -701,6 +701,7 @@ def object_manifold(
     poses: dict[int, np.ndarray],
     T_init: np.ndarray,
     compiled: _Compiled | None = None,
+    report: bool = True,
 ) -> ObjectManifold:
     """Build the pose manifold of one moving object and project its initial pose (Algorithm 1).
 
@@ -711,6 +712,8 @@ def object_manifold(
         T_init: (4, 4) the object's initial pose, projected onto the manifold; its
             rotation picks the branch at which the translation manifold is reported.
         compiled: the constraint set already separated and combined for these poses.
+        report: also find the redundant constraints and the residuals at the projection
+            (False: both left empty, for callers that read only the manifold and pose).
 
     Raises:
         InconsistentConstraints, UnsupportedCombination.
@@ -766,6 +769,8 @@ def object_manifold(
             translation,
             anchors_at=batch,
         )
+    if not report:
+        return ObjectManifold(object_id, manifold, frozenset(), T_solved, {})
     redundant = _fully_redundant(
         k.indices, k.rot_owner, k.rot_redundant, k.term_owner, trans_redundant
     )

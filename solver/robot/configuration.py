@@ -1087,7 +1087,7 @@ def task_nullspaces(problem: Problem, scene: Scene, poses: Mapping[int, np.ndarr
             placed = dict(poses)
             compiled = _compiled_for(obj, specs, placed)  # memoised on the other poses
             out[obj] = _nullspace(
-                object_manifold(obj, specs, placed, poses[obj], compiled).manifold
+                object_manifold(obj, specs, placed, poses[obj], compiled, report=False).manifold
             )
         except NoSolution:
             continue

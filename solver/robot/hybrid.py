@@ -242,7 +242,7 @@ def seed(
         poses.update(scene.object_poses(q))
         try:
             compiled = _compiled_for(obj, specs, poses)  # memoised on the static poses
-            om = object_manifold(obj, specs, poses, poses[obj], compiled)
+            om = object_manifold(obj, specs, poses, poses[obj], compiled, report=False)
             manifolds[obj] = om.manifold
         except NoSolution as err:
             unreached[obj] = str(err)
@@ -341,39 +341,39 @@ def solve(
     q_start = cp.scene.start if cp.start is None else cp.start
     s = _seed_from_params(cp, q_start, params, seed_value)
     seed_ms = (time.perf_counter() - start_time) * 1e3
-    # the default goal (eq. 3.8) is the nearest configuration to the seed, which IK found
-    # from the start: the iterative stage then only enforces what the seed does not meet
     default = [g for g in cp.goals if g.index < 0 and g.follows_start]
-    for goal in default:
-        _retarget(goal.objective, s.q)
-    try:
-        ctol = float(params.get("constraint-tol", 1e-6))
-        only_default = len(default) == len(cp.goals)
-        exact = _seed_residuals(cp, s) if only_default else None
-        if exact is not None:  # geometric rows: their constraint's residual (as reported)
-            geometric, poses = exact
-            checks = [
-                float(geometric[r.index]) if r.kind == "geometric" else violation(r, s.q)
-                for r in cp.rows
-            ]
-        else:
-            geometric = poses = None
-            checks = [violation(r, s.q) for r in cp.rows] if only_default else []
-        if only_default and all(v <= ctol for v in checks):
-            # the seed meets everything and is the goal's optimum: nothing left to iterate
-            solution = _solution(
-                cp,
-                s.q,
-                "hybrid",
-                False,
-                ctol,
-                details,
-                s.manifolds,
-                violations=checks,
-                geometric=geometric,
-                poses=poses,
-            )
-        else:
+    ctol = float(params.get("constraint-tol", 1e-6))
+    only_default = len(default) == len(cp.goals)
+    exact = _seed_residuals(cp, s) if only_default else None
+    if exact is not None:  # geometric rows: their constraint's residual (as reported)
+        geometric, poses = exact
+        checks = [
+            float(geometric[r.index]) if r.kind == "geometric" else violation(r, s.q)
+            for r in cp.rows
+        ]
+    else:
+        geometric = poses = None
+        checks = [violation(r, s.q) for r in cp.rows] if only_default else []
+    if only_default and all(v <= ctol for v in checks):
+        # the seed meets everything and is the default goal's optimum: nothing to iterate
+        solution = _solution(
+            cp,
+            s.q,
+            "hybrid",
+            False,
+            ctol,
+            details,
+            s.manifolds,
+            violations=checks,
+            geometric=geometric,
+            poses=poses,
+        )
+    else:
+        # the default goal (eq. 3.8) is the nearest configuration to the seed, which IK
+        # found from the start: the iterative stage then only enforces what the seed misses
+        for goal in default:
+            _retarget(goal.objective, s.q)
+        try:
             solution = solve_configuration(
                 cp,
                 solver="hybrid",
@@ -382,9 +382,9 @@ def solve(
                 details=details,
                 manifolds=s.manifolds,
             )
-    finally:
-        for goal in default:
-            _retarget(goal.objective, q_start)
+        finally:
+            for goal in default:
+                _retarget(goal.objective, q_start)
     message = solution.message
     if s.unreached and solution.status != "solved":
         why = _unreached(cp, s)
