@@ -359,8 +359,20 @@ class AngleSet(RotationManifold):
                     offer(*self._turns(Qf, rows, p, t, angles[p, rows], (c, sn)))
 
         turn(near=True)  # a feasible turn by the largest violation is the nearest member
-        if curves:
+        # no member is nearer than the largest violation: inputs whose best candidate is
+        # that near (a feasible turn by it) are done
+        open_ = np.flatnonzero(1.0 + 2.0 * cos_lower > best + _TIE) if curves else []
+        if len(open_) == n:
             self._curve_candidates(Qf, curves, best, offer)
+        elif len(open_):
+            sub_best = best[open_]
+
+            def sub_offer(rows: np.ndarray, C: np.ndarray, val: np.ndarray) -> None:
+                offer(open_[rows], C, val)
+                sub_best[rows] = best[open_[rows]]
+
+            sub = [(curve, ub[open_]) for curve, ub in curves]
+            self._curve_candidates(Qf[open_], sub, sub_best, sub_offer)
         turn(near=False)
         if not np.all(np.isfinite(best)):
             from cstr.solver.errors import NoSolution
