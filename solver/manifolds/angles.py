@@ -490,24 +490,20 @@ class AngleSet(RotationManifold):
         self._sparse_cache[key] = hit
         return hit
 
-    def _sparse_bounds(
-        self, Qf: np.ndarray, curves: list, best: np.ndarray
-    ) -> tuple[np.ndarray, list]:
+    def _sparse_bounds(self, Qf: np.ndarray, curves: list, best: np.ndarray, U: np.ndarray) -> list:
         """Upper bounds (n, C) on ``trace(Q^T R)`` over each curve from their sparse tables.
 
         One product with the sparse points of every curve (:attr:`TwoAngleCurve.sparse`,
         stacked by :meth:`_sparse_layout`), by blocks of inputs: the largest trace plus
         margin over each curve's points, and past the end of an open arc the parabola top
         up to its exact end (where the trace rises to it, left to the exact end itself,
-        which the caller offers). Returns the bounds and the exact ends that beat ``best``
-        (n,), in full precision: ``(rows, e, traces)`` with ``e`` the rows of ``E_rows``.
+        which the caller offers). The bounds lower ``U`` (C, n) in place. Returns the exact
+        ends that beat ``best`` (n,) by more than the tie, in full precision, as a list of
+        ``(rows, e, traces)`` with ``e`` the rows of ``E_rows``.
         """
         lay = self._sparse_layout(curves)
         rows, pm, L, E = lay["rows32"], lay["pm32"], lay["L"], lay["E"]
         n = len(Qf)
-        out = np.empty((len(curves), n))
-        Qt = np.ascontiguousarray(Qf.T)
-        Qt32 = Qt.astype(np.float32)
         offers: list = []
         step = 2048
         spans = list(itertools.pairwise([*lay["starts"], L]))
@@ -518,9 +514,11 @@ class AngleSet(RotationManifold):
         T_buf = np.empty((len(rows), step), np.float32)
         for s in range(0, n, step):
             m = min(step, n - s)
+            Qt = Qf[s : s + m].T  # (9, m), a view
+            Qt32 = Qt.astype(np.float32)
             T = T_buf[:, :m]  # (L + 4 E, m) float32
             for k in range(0, m, 256):  # below OpenBLAS' threading threshold
-                np.matmul(rows, Qt32[:, s + k : s + min(k + 256, m)], out=T[:, k : k + 256])
+                np.matmul(rows, Qt32[:, k : k + 256], out=T[:, k : k + 256])
             G = T[:L]
             G += pm
             for c, (a, b) in enumerate(spans):
@@ -553,14 +551,15 @@ class AngleSet(RotationManifold):
                 for c, (a, b) in end_spans:
                     np.maximum(B[c, :m], fb[a:b].max(axis=0), out=B[c, :m])
                 # the exact ends in full precision, where they beat the best candidate
-                fe = lay["E_rows"] @ Qt[:, s : s + m]  # (E, m)
-                win = np.flatnonzero(fe.max(axis=0) > best[s : s + m])
+                fe = _cols_matmul(lay["E_rows"], Qt)  # (E, m)
+                win = np.flatnonzero(fe.max(axis=0) > best[s : s + m] + _TIE)
                 if len(win):
                     e = np.argmax(fe[:, win], axis=0)
                     offers.append((s + win, e, fe[e, win]))
-            out[:, s : s + m] = B[:, :m]
-        out += _F32_SLACK  # the float32 rounding of traces and margins (below 1e-6)
-        return out.T, offers
+            Bm = B[:, :m]
+            Bm += np.float32(_F32_SLACK)  # the float32 rounding of traces and margins (< 1e-6)
+            np.minimum(U[:, s : s + m], Bm, out=U[:, s : s + m])
+        return offers
 
     def _curve_candidates(self, Qf: np.ndarray, curves: list, best: np.ndarray, offer) -> None:
         """Offer the members of the curves that can beat ``best`` (n,) (a trace).
@@ -575,22 +574,25 @@ class AngleSet(RotationManifold):
         (:meth:`TwoAngleCurve.closest`) offers the curve's nearest member.
         """
         n = len(Qf)
-        ub = np.stack([u for _, u in curves], 1)  # (n, C)
-        sparse, ends = self._sparse_bounds(Qf, [c for c, _ in curves], best)
-        np.minimum(ub, sparse, out=ub)
+        left = np.stack([u for _, u in curves])  # (C, n): bounds of the curves not taken yet
+        ends = self._sparse_bounds(Qf, [c for c, _ in curves], best, left)
         E_rows = self._sparse_layout([c for c, _ in curves])["E_rows"]
         for rows, e, val in ends:  # the exact ends of open arcs are members
             offer(rows, E_rows[e], val)
-        left = ub.copy()  # the bounds of the curves not taken yet
         active = np.arange(n)
         for _ in range(len(curves)):
-            face = np.argmax(left[active], axis=1)  # each input's next curve
-            bound = left[active, face]
+            sub = left[:, active]
+            face = np.zeros(len(active), np.intp)  # each input's next curve: the first best
+            bound = sub[0].copy()
+            for c in range(1, len(curves)):
+                more = sub[c] > bound
+                face[more] = c
+                np.maximum(bound, sub[c], out=bound)
             keep = bound > best[active] + _TIE
             active, face = active[keep], face[keep]  # the others cannot win any more
             if len(active) == 0:
                 break
-            left[active, face] = -np.inf
+            left[face, active] = -np.inf
             order = np.argsort(face, kind="stable")
             by_face = active[order]
             cuts = np.searchsorted(face[order], np.arange(len(curves) + 1))
