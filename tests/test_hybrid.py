@@ -196,6 +196,17 @@ def test_seed_residuals_need_every_constraint_on_a_seeded_object() -> None:
     assert far.unreached and _seed_residuals(cp, far) is None
 
 
+def test_seed_draws_no_samples_past_its_deadline() -> None:
+    """A controller tick's deadline ends the direct sampling (the iterative stage follows)."""
+    import time
+
+    cp = _problem(_robot_task(height=5.0))  # out of reach: every sample fails
+    late = seed(cp, cp.scene.start, samples=20, rng=1, deadline=time.perf_counter())
+    assert late.samples == 0 and "0 samples" in late.unreached[1]
+    full = seed(cp, cp.scene.start, samples=20, rng=1)
+    assert full.samples == 20
+
+
 def test_unreachable_task_is_infeasible_after_the_samples(tmp_path: Path) -> None:
     data = copy.deepcopy(_robot_task(height=5.0))  # 5 m above the table: out of reach
     path = tmp_path / "far.json"

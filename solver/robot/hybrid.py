@@ -51,8 +51,10 @@ from cstr.solver.robot.configuration import (
 from cstr.solver.robot.configuration import solve as solve_configuration
 from cstr.solver.solution import Solution
 
-__all__ = ["Seed", "seed", "solve", "solve_exact_ik"]
+__all__ = ["SEED_SHARE", "Seed", "seed", "solve", "solve_exact_ik"]
 
+SEED_SHARE = 0.5
+"""Share of the time to a solve's deadline in which the seed may draw samples."""
 _SAMPLE_EXTENT = 1.0  # m: direct samples of unbounded manifolds lie within this of the anchor
 _ON_MANIFOLD = 1e-9  # a current pose this close to its projection is on the manifold already
 _EYE4 = np.eye(4)
@@ -204,6 +206,7 @@ def seed(
     samples: int = 100,
     budget: float = 0.005,
     rng: np.random.Generator | int | None = None,
+    deadline: float | None = None,
 ) -> Seed:
     """Algorithm 4: a configuration whose robot-moved objects lie on their manifolds.
 
@@ -214,6 +217,8 @@ def seed(
         budget: time budget (s) of each inverse-kinematics solve.
         rng: random generator of the samples and of the IK restarts, or its seed
             (made when first needed; None: fresh entropy).
+        deadline: a ``time.perf_counter()`` value after which no further sample is
+            drawn (None: only ``samples`` bounds them).
     """
     rng = _LazyRng(rng)
     problem, scene = cp.problem, cp.scene
@@ -254,6 +259,8 @@ def seed(
             q_new, ok = ik(mount, om.T_solved @ T_obj_flange, q, locked)
         tries = 0
         while not ok and tries < samples:
+            if deadline is not None and time.perf_counter() >= deadline:
+                break
             T = om.manifold.sample(1, rng(), _SAMPLE_EXTENT)[0]
             q_new, ok = ik(mount, T @ T_obj_flange, q, locked)
             tries += 1
@@ -273,7 +280,11 @@ def seed(
 
 
 def _seed_from_params(
-    cp: ConfigurationProblem, q_start: np.ndarray, params: Mapping[str, Any], seed_value: Any
+    cp: ConfigurationProblem,
+    q_start: np.ndarray,
+    params: Mapping[str, Any],
+    seed_value: Any,
+    deadline: float | None = None,
 ) -> Seed:
     """:func:`seed` with ``solver-params.samples`` and ``ik-budget`` (defaults 100, 5 ms)."""
     return seed(
@@ -282,6 +293,7 @@ def _seed_from_params(
         samples=int(params.get("samples", 100)),
         budget=float(params.get("ik-budget", 0.005)),
         rng=seed_value,
+        deadline=deadline,
     )
 
 
@@ -321,13 +333,20 @@ def _unreached(cp: ConfigurationProblem, s: Seed) -> str:
 
 
 def solve(
-    cp: ConfigurationProblem, *, seed_value: int | None = None, details: bool = True
+    cp: ConfigurationProblem,
+    *,
+    seed_value: int | None = None,
+    details: bool = True,
+    deadline: float | None = None,
 ) -> Solution:
     """Hybrid solve (Algorithms 3 and 4, then the configuration-space solver).
 
     ``details=False`` leaves out of the result what a control loop or a
     benchmark of the solver's runtime does not read: the DoF rank (reported
     as 0) and the objects' nullspaces (see :func:`configuration.solve`).
+    ``deadline`` (a ``time.perf_counter()`` value) bounds the whole solve: the
+    seed draws no sample after half the time to it (:data:`SEED_SHARE`), and
+    the iterative stage keeps to it as in :func:`configuration.solve`.
 
     Returns:
         The configuration-space solution started from the seed, with solver
@@ -339,7 +358,8 @@ def solve(
     start_time = time.perf_counter()
     params = dict(cp.problem.params or {})
     q_start = cp.scene.start if cp.start is None else cp.start
-    s = _seed_from_params(cp, q_start, params, seed_value)
+    sampling = None if deadline is None else start_time + SEED_SHARE * (deadline - start_time)
+    s = _seed_from_params(cp, q_start, params, seed_value, sampling)
     seed_ms = (time.perf_counter() - start_time) * 1e3
     default = [g for g in cp.goals if g.index < 0 and g.follows_start]
     ctol = float(params.get("constraint-tol", 1e-6))
@@ -381,6 +401,7 @@ def solve(
                 initial=s.q,
                 details=details,
                 manifolds=s.manifolds,
+                deadline=deadline,
             )
         finally:
             for goal in default:
