@@ -57,6 +57,7 @@ _GRID = 720
 _TIE = 1e-14  # trace(Q^T R): a face set is evaluated only if it can beat the best by more
 _F32_SLACK = 1e-5  # trace: added to bounds computed in float32
 _CUT = 1e4  # trace: lowers a bound term below any trace (in [-1, 3]) to leave it out
+_COS_SAFE = 1e-3  # rad: a band bound this far from 0 and pi is checked by its cosine
 
 
 def two_angle_curve(
@@ -420,9 +421,20 @@ class AngleSet(RotationManifold):
             ry = vy * c + (kz * vx - kx * vz) * sn + ky * kv
             rz = vz * c + (kx * vy - ky * vx) * sn + kz * kv
             wx, wy, wz = self.w[q]
-            cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
-            ang = np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), wx * rx + wy * ry + wz * rz)
-            ok &= (ang >= self.lo[q] - 1e-8) & (ang <= self.hi[q] + 1e-8)
+            d = wx * rx + wy * ry + wz * rz
+            lo, hi = self.lo[q] - 1e-8, self.hi[q] + 1e-8
+            # the band as cosines (r is a unit vector) where the cosine resolves the angle
+            # well; near 0 and pi by the angle itself
+            if _COS_SAFE <= lo <= np.pi - _COS_SAFE:
+                ok &= d <= np.cos(lo)
+                lo = -1.0
+            if _COS_SAFE <= hi <= np.pi - _COS_SAFE:
+                ok &= d >= np.cos(hi)
+                hi = 4.0
+            if lo > 0.0 or hi < np.pi:
+                cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+                ang = np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), d)
+                ok &= (ang >= lo) & (ang <= hi)
         sel = np.flatnonzero(ok)
         kx, ky, kz, c1, sn = kx[sel], ky[sel], kz[sel], c[sel], sn[sel]
         u = 1.0 - c1
