@@ -145,12 +145,13 @@ def _case(constraints: int, starts: list[np.ndarray], with_pink: bool, seed: int
         "exact": (lambda k: exact.solve(problems[k]), tool_of),
         "iterative_x": (lambda k: iterative.solve(problems[k], solver="quaternions"), tool_of),
         "exact_ik": (exact_ik, lambda r: by_fk(r.q)),
+        # the joint-space solves without the DoF rank and nullspaces, as in Tables 4.6/4.7
         "iterative_q": (
-            lambda k: solve_configuration(cp.advanced(starts[k])),
+            lambda k: solve_configuration(cp.advanced(starts[k]), details=False),
             lambda s: by_fk(q_of(s)),
         ),
         "hybrid": (
-            lambda k: solve_hybrid(cp.advanced(starts[k]), seed_value=seed + k),
+            lambda k: solve_hybrid(cp.advanced(starts[k]), seed_value=seed + k, details=False),
             lambda s: by_fk(q_of(s)),
         ),
     }
@@ -263,6 +264,8 @@ def run(
             f"blocks of {BLOCK} starts.",
             f"max error: largest plane distance (m) or normal angle (rad) over the samples, "
             f"measured by forward kinematics; solved: error <= {TOLERANCE:g}.",
+            "The joint-space solves (iterative (q), hybrid) are timed to their configuration "
+            "and residuals, without the result's DoF rank and nullspaces (details=False).",
             "Our hybrid outputs joints (q); the thesis' hybrid row is a Cartesian pose (x). "
             "The thesis' TSID and WBCF rows (torque controllers with a forward-dynamics step) "
             "are the peers of its time; pink plays that role here.",
