@@ -47,7 +47,7 @@ from cstr.solver.geometry.rotations import (
     rotvec_to_matrix,
 )
 from cstr.solver.geometry.tolerances import DEGENERATE_NORM
-from cstr.solver.manifolds.angle_curve import TwoAngleCurve, _cols_matmul, _rows_matmul
+from cstr.solver.manifolds.angle_curve import _MNK, TwoAngleCurve, _cols_matmul, _rows_matmul
 from cstr.solver.manifolds.rotation import OneAngle, RotationManifold
 
 __all__ = ["AngleSet", "two_angle_curve"]
@@ -524,13 +524,14 @@ class AngleSet(RotationManifold):
         )
         B = np.empty((len(curves), step), np.float32)
         T_buf = np.empty((len(rows), step), np.float32)
+        cols = max(8, (2 * _MNK - 1) // rows.size)  # products of fewer than 2^18 multiply-adds
         for s in range(0, n, step):
             m = min(step, n - s)
             Qt = Qf[s : s + m].T  # (9, m), a view
             Qt32 = Qt.astype(np.float32)
             T = T_buf[:, :m]  # (L + 4 E, m) float32
-            for k in range(0, m, 256):  # below OpenBLAS' threading threshold
-                np.matmul(rows, Qt32[:, k : k + 256], out=T[:, k : k + 256])
+            for k in range(0, m, cols):  # below OpenBLAS' threading threshold
+                np.matmul(rows, Qt32[:, k : k + cols], out=T[:, k : k + cols])
             G = T[:L]
             G += pm
             for c, (a, b) in enumerate(spans):
