@@ -473,18 +473,20 @@ class AngleSet(RotationManifold):
         sp = [c.sparse for c in curves]
         sizes = np.array([len(x["R"]) for x in sp])
         n_ends = np.array([len(x["end"]) for x in sp])
-        ends = [x["R"][x["end"]] for x in sp] + [x["R"][x["next"]] for x in sp]
-        ends += [x["slope"] for x in sp] + [x["E"] for x in sp]
+        starts = np.r_[0, np.cumsum(sizes)[:-1]]
+        ends = [x["slope"] for x in sp] + [x["E"] for x in sp]
 
         def column(name: str) -> np.ndarray:
             return np.concatenate([x[name] for x in sp]).astype(np.float32)[:, None]
 
         hit = {
-            # float32 rows: the points, then per open end its point, the next point, the
-            # slope inwards and the exact end
+            # float32 rows: the points, then per open end the slope inwards and the exact
+            # end (its point and the next one are points: ``end_rows``, ``next_rows``)
             "rows32": np.vstack([x["R"] for x in sp] + ends).astype(np.float32),
             "pm32": np.maximum(column("pm"), np.float32(-_CUT)),
-            "starts": np.r_[0, np.cumsum(sizes)[:-1]],
+            "starts": starts,
+            "end_rows": np.concatenate([x["end"] + o for x, o in zip(sp, starts, strict=True)]),
+            "next_rows": np.concatenate([x["next"] + o for x, o in zip(sp, starts, strict=True)]),
             "L": int(sizes.sum()),
             "E": int(n_ends.sum()),
             "m_E": column("m_E"),
@@ -529,16 +531,18 @@ class AngleSet(RotationManifold):
             m = min(step, n - s)
             Qt = Qf[s : s + m].T  # (9, m), a view
             Qt32 = Qt.astype(np.float32)
-            T = T_buf[:, :m]  # (L + 4 E, m) float32
+            T = T_buf[:, :m]  # (L + 2 E, m) float32
             for k in range(0, m, cols):  # below OpenBLAS' threading threshold
                 np.matmul(rows, Qt32[:, k : k + cols], out=T[:, k : k + cols])
             G = T[:L]
+            if E:
+                fa = np.take(G, lay["end_rows"], axis=0)
+                fb = np.take(G, lay["next_rows"], axis=0)
             G += pm
             for c, (a, b) in enumerate(spans):
                 np.maximum.reduce(G[a:b], axis=0, out=B[c, :m])
             if E:
-                fa, fb = T[L : L + E], T[L + E : L + 2 * E]
-                g, fe = T[L + 2 * E : L + 3 * E], T[L + 3 * E :]
+                g, fe = T[L : L + E], T[L + E :]
                 # the interval inwards from the end: the smaller of its parabola bound
                 # and the Taylor bound f0 + g s + K s^2 / 2 (convex: largest at an end)
                 np.maximum(fb, fa, out=fb)
