@@ -207,6 +207,26 @@ def test_seed_draws_no_samples_past_its_deadline() -> None:
     assert full.samples == 20
 
 
+def test_dual_arm_seed_redraws_the_arm_that_set_the_shared_torso() -> None:
+    """The second gripper out of reach from the torso the first one set: the first is redrawn."""
+    from cstr.solver.bench.scenarios import load_robot_problem
+    from cstr.solver.robot.hybrid import _seed_residuals
+
+    path = Path(__file__).parents[1] / "tasks" / "robots" / "table46_tray_grasp_dual.json"
+    _, cp = load_robot_problem(path)
+    rng = np.random.default_rng(11)
+    lo, hi = cp.limits
+    both = 0
+    for k in range(20):
+        q = rng.uniform(lo, hi)
+        s = seed(cp.advanced(q, {}), q, rng=k)
+        if s.reached == (1, 2):
+            both += 1
+            residuals, _ = _seed_residuals(cp, s)
+            assert residuals.max() <= 1e-6  # both grippers on their handles at the seed
+    assert both >= 19  # one pass alone reaches both from about two starts in three
+
+
 def test_unreachable_task_is_infeasible_after_the_samples(tmp_path: Path) -> None:
     data = copy.deepcopy(_robot_task(height=5.0))  # 5 m above the table: out of reach
     path = tmp_path / "far.json"

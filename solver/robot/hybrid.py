@@ -199,6 +199,19 @@ def _flange_from_object(T_flange_obj: np.ndarray) -> np.ndarray:
     return inverse
 
 
+class _Pass(NamedTuple):
+    """One pass of Algorithm 4 over the objects (see :func:`seed`)."""
+
+    q: np.ndarray
+    reached: list[int]
+    unreached: dict[int, str]
+    drawn: int
+    manifolds: dict[int, Any]
+    placed: dict[int, Any]
+    blockers: frozenset[int]  # reached objects whose locked joints an unreached one needs
+    contested: np.ndarray  # (n,) mask of those joints
+
+
 def seed(
     cp: ConfigurationProblem,
     q_start: np.ndarray,
@@ -209,6 +222,17 @@ def seed(
     deadline: float | None = None,
 ) -> Seed:
     """Algorithm 4: a configuration whose robot-moved objects lie on their manifolds.
+
+    Objects are placed in the exact solver's order; the joints that move an
+    object stay locked for the next ones (a dual arm's torso). When a later
+    object is out of reach only because of joints an earlier one locked, the
+    pass is repeated (up to :data:`_RETRIES` times) with those earlier objects
+    at a pose drawn on their manifolds instead of their projection, their
+    inverse kinematics started with the contested joints drawn within their
+    limits (another torso angle, say); each
+    pass then gives such an object ``samples // (_RETRIES + 1)`` draws, so
+    the draws per object stay within ``samples``. The pass that reaches the
+    most objects is returned.
 
     Args:
         cp: the configuration-space problem (its geometric constraints and scene).
@@ -221,21 +245,69 @@ def seed(
             drawn (None: only ``samples`` bounds them).
     """
     rng = _LazyRng(rng)
-    problem, scene = cp.problem, cp.scene
     q = np.asarray(q_start, dtype=float).copy()
-    unreached: dict[int, str] = {}
-    reached: list[int] = []
-    if not problem.constraints:
+    if not cp.problem.constraints:
         return Seed(q, (), {}, 0, 0)
     try:
-        order = solve_order(problem)
+        order = solve_order(cp.problem)
     except NoSolution as err:
         return Seed(q, (), {-1: str(err)}, 0, 0)
     ik = _IK(cp, budget, rng)
+    best = _seed_pass(cp, order, q, ik, rng, samples, deadline, frozenset(), None)
+    drawn = best.drawn
+    for _ in range(_RETRIES):
+        if not best.unreached or not best.blockers:
+            break
+        if deadline is not None and time.perf_counter() >= deadline:
+            break
+        again = _seed_pass(
+            cp, order, q, ik, rng, samples, deadline, best.blockers, best.contested
+        )
+        drawn += again.drawn
+        if len(again.reached) > len(best.reached):
+            best = again
+    return Seed(
+        best.q,
+        tuple(best.reached),
+        best.unreached,
+        drawn,
+        ik.calls,
+        best.manifolds,
+        best.placed,
+    )
+
+
+_RETRIES = 5  # passes after the first when locked joints keep an object out of reach
+
+
+def _seed_pass(
+    cp: ConfigurationProblem,
+    order: list,
+    q_start: np.ndarray,
+    ik: _IK,
+    rng: _LazyRng,
+    samples: int,
+    deadline: float | None,
+    draw: frozenset[int],
+    contested: np.ndarray | None,
+) -> _Pass:
+    """Place every robot-moved object once.
+
+    Objects in ``draw`` start from a manifold sample, with the ``contested``
+    joints of the IK's start configuration drawn uniformly within the limits.
+    """
+    problem, scene = cp.problem, cp.scene
+    q = q_start.copy()
+    unreached: dict[int, str] = {}
+    reached: list[int] = []
     manifolds: dict[int, Any] = {}
     placed: dict[int, Any] = {}
     locked = np.zeros(scene.n, dtype=bool)
+    owner = np.full(scene.n, -1)  # the object whose placement locked each joint
+    blockers: set[int] = set()
+    needed = np.zeros(scene.n, dtype=bool)
     drawn = 0
+    shared_budget = max(1, samples // (_RETRIES + 1))
     for obj, specs in order:
         if not specs:
             continue
@@ -252,17 +324,28 @@ def seed(
         except NoSolution as err:
             unreached[obj] = str(err)
             continue
+        entry = scene.robots[mount.robot]
+        moves = np.zeros(scene.n, dtype=bool)
+        moves[entry.slice] = _moving_joints(entry.robot, mount.frame_id)
+        held = locked & moves  # joints an earlier object set that this one needs too
+        budget = shared_budget if held.any() else samples
         T_obj_flange = _flange_from_object(mount.T_flange_tool @ T_tool_obj)
-        if np.abs(om.T_solved - poses[obj]).max() <= _ON_MANIFOLD:
+        tries = 0
+        q_ik = q
+        if obj in draw:  # drawn on its manifold, from another choice of the shared joints
+            q_new, ok = q, False
+            if contested is not None:
+                q_ik = q.copy()
+                q_ik[contested] = rng().uniform(cp.lower[contested], cp.upper[contested])
+        elif np.abs(om.T_solved - poses[obj]).max() <= _ON_MANIFOLD:
             q_new, ok = q, True  # already on the manifold (a warm start): nothing to seed
         else:
             q_new, ok = ik(mount, om.T_solved @ T_obj_flange, q, locked)
-        tries = 0
-        while not ok and tries < samples:
+        while not ok and tries < budget:
             if deadline is not None and time.perf_counter() >= deadline:
                 break
             T = om.manifold.sample(1, rng(), _SAMPLE_EXTENT)[0]
-            q_new, ok = ik(mount, T @ T_obj_flange, q, locked)
+            q_new, ok = ik(mount, T @ T_obj_flange, q_ik, locked)
             tries += 1
         drawn += tries
         if not ok:
@@ -270,13 +353,15 @@ def seed(
                 f"no pose on its nullspace manifold ({om.manifold.dof} DoF) within the robot's "
                 f"reach after the projection and {tries} samples"
             )
+            blockers.update(int(o) for o in np.unique(owner[held]))
+            needed |= held
             continue
         q = q_new
         reached.append(obj)
         placed[obj] = specs
-        entry = scene.robots[mount.robot]
-        locked[entry.slice] |= _moving_joints(entry.robot, mount.frame_id)
-    return Seed(q, tuple(reached), unreached, drawn, ik.calls, manifolds, placed)
+        owner[moves & ~locked] = obj
+        locked |= moves
+    return _Pass(q, reached, unreached, drawn, manifolds, placed, frozenset(blockers), needed)
 
 
 def _seed_from_params(
@@ -324,6 +409,40 @@ def _seed_residuals(
     if any(v is None for v in values):
         return None
     return np.array(values), poses
+
+
+def _seed_if_it_holds(
+    cp: ConfigurationProblem, s: Seed, ctol: float, details: bool
+) -> Solution | None:
+    """The solution at the seed when it meets every highest-priority row, else None."""
+    exact = _seed_residuals(cp, s)
+    geometric, poses = exact if exact is not None else (None, None)
+    checks = [
+        float(geometric[r.index])
+        if geometric is not None and r.kind == "geometric"
+        else violation(r, s.q)
+        for r in cp.rows
+    ]
+    top = min((r.priority for r in cp.rows), default=1)
+    if any(v > ctol for r, v in zip(cp.rows, checks, strict=True) if r.priority == top):
+        return None
+    solution = _solution(
+        cp,
+        s.q,
+        "hybrid",
+        False,
+        ctol,
+        details,
+        s.manifolds,
+        violations=checks,
+        geometric=geometric,
+        poses=poses,
+    )
+    note = "the iterative stage did not keep the seed's constraints: the seed is returned"
+    if cp.goals:
+        note += " (its goals not optimised)"
+    message = f"{solution.message}; {note}" if solution.message else note
+    return solution._replace(message=message)
 
 
 def _unreached(cp: ConfigurationProblem, s: Seed) -> str:
@@ -406,6 +525,12 @@ def solve(
         finally:
             for goal in default:
                 _retarget(goal.objective, q_start)
+        if solution.status != "solved" and not s.unreached:
+            # the iterative stage lost a highest-priority constraint the seed may meet: the
+            # seed is then the better answer, its goals not optimised
+            kept = _seed_if_it_holds(cp, s, ctol, details)
+            if kept is not None:
+                solution = kept
     message = solution.message
     if s.unreached and solution.status != "solved":
         why = _unreached(cp, s)
