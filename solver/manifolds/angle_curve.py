@@ -20,7 +20,10 @@ along the curve, and finds the nearest member to every input of a batch without 
 over inputs: the best point of a coarse subset of the table (one matrix product, argmax),
 discrete Newton steps on the table using the stored derivatives, one continuous Newton
 step and a Gauss-Newton return onto the curve in the torus parameters. Optionally only the
-part of the curve inside other angle bands is kept (arcs with ends), for the MinMax sets.
+part of the curve inside other angle bands is kept (arcs with ends), for the MinMax sets;
+a sparse subset of the table (:attr:`TwoAngleCurve.sparse`) with curvature margins then
+bounds the trace over the whole curve cheaply, so that the sets skip curves that cannot
+hold the nearest member.
 """
 
 from __future__ import annotations

@@ -20,12 +20,15 @@ one bound, the nearest point of a TwoAngle curve of two bounds within the other 
 and the ThreeAngle points of three bounds (the active-set enumeration of a small
 constrained problem), plus the exact ends of the curves' admissible arcs. A face set
 cannot bring a member closer than the largest change of angle it asks for; a curve, no
-closer than its ball and than the bound of its table's coarse search. Each input
-evaluates a face set only while that bound can beat its best candidate: ThreeAngle
-points, then the OneAngle turn by the largest violation (the nearest member when
-feasible), the coarse searches in the order of the bounds, the refinement of its best
-curve and then of the others that can still win, the farther turns last. Inputs already
-inside are returned unchanged.
+closer than the bound from a sparse subset of its table (traces at a few points plus the
+curvature margin between them, in float32 with a slack, for all curves in one product).
+Each input evaluates a face set only while its bound can beat its best candidate:
+ThreeAngle points (all in one product), then the OneAngle turn by the largest violation
+(the nearest member when feasible: such inputs are done), the sparse bounds and the exact
+ends, then its curves in the order of their bounds, each scanned and refined at once,
+until no bound beats the best candidate; the farther turns last. The result is the
+nearest candidate as if every face set were evaluated (ties within 1e-14 in the trace
+aside). Inputs already inside are returned unchanged.
 """
 
 from __future__ import annotations
@@ -267,16 +270,16 @@ class AngleSet(RotationManifold):
         """Nearest members (n, 3, 3) to flattened rotations ``Qf`` (n, 9), all outside the set.
 
         ``angles`` (K, n) are the parts' angles at the inputs and ``lower`` (n,) their largest
-        violation: no member is closer. Candidates are compared by ``trace(Q^T R)``
-        (``1 + 2 cos`` of the distance, larger is nearer). Every face set has an upper
-        bound on the trace of its candidate: a face set cannot bring a member closer than
-        the largest ``|angle_p(Q) - t_p|`` it asks for, nor than ``lower`` (a turn by ``d``
-        changes an angle by at most ``d``); for a curve, the coarse search of the table
-        also bounds it (best coarse trace + :attr:`TwoAngleCurve.margin`) and gives a member
-        (a coarse point). A face set is evaluated only for the inputs where its bound
-        beats the best candidate so far: first the ThreeAngle points and the OneAngle
-        projections (cheap), then the coarse search of every curve, then the refinement
-        of each input's best curve, then of the other curves that can still win.
+        violation: no member is closer. ``cs`` holds the cosines and sines of ``angles``
+        when known. Candidates are compared by ``trace(Q^T R)`` (``1 + 2 cos`` of the
+        distance, larger is nearer). Every face set has an upper bound on the trace of its
+        candidate: a face set cannot bring a member closer than the largest
+        ``|angle_p(Q) - t_p|`` it asks for, nor than ``lower`` (a turn by ``d`` changes an
+        angle by at most ``d``); a curve has the sharper bounds of
+        :meth:`_curve_candidates`. A face set is evaluated only for the inputs where its
+        bound beats the best candidate so far: first every ThreeAngle point, then the
+        OneAngle turns by the largest violation, then the curves (only for the inputs not
+        yet as near as ``lower``), then the farther turns.
         """
         n = len(Qf)
         faces = self._face_sets()
@@ -463,8 +466,10 @@ class AngleSet(RotationManifold):
     def _sparse_layout(self, curves: list) -> dict:
         """The sparse tables of ``curves`` stacked for :meth:`_sparse_bounds` (cached).
 
-        Rows of one matrix (., 9): every curve's points one after the other, then the end
-        points of the open arcs and their exact ends (in the same order, by curve).
+        Rows of one float32 matrix (., 9): every curve's points one after the other, then
+        per open end (by curve) the slope inwards, then the exact ends; the end points and
+        the next points are indices into the points (``end_rows``, ``next_rows``). Keyed
+        by the curves' ids (they live in :attr:`_curves` as long as the set).
         """
         key = tuple(id(c) for c in curves)
         hit = self._sparse_cache.get(key)
@@ -582,13 +587,12 @@ class AngleSet(RotationManifold):
         """Offer the members of the curves that can beat ``best`` (n,) (a trace).
 
         ``curves`` holds ``(curve, ub)`` with ``ub`` (n,) a bound on the trace of its
-        members, sharpened here by the distance to the ball that holds the curve
-        (:attr:`TwoAngleCurve.radius`) and by the sparse tables (:meth:`_sparse_bounds`,
-        which also offers the nearest exact end of an open arc). Each input takes its
-        curves in the order of their bounds, as long as they can win: the coarse search
-        (:meth:`TwoAngleCurve.scan`) offers its best coarse point, a member, and
-        sharpens the bound; where that still beats the best candidate, the refinement
-        (:meth:`TwoAngleCurve.closest`) offers the curve's nearest member.
+        members, sharpened here by the sparse tables (:meth:`_sparse_bounds`; the exact
+        ends of open arcs it leaves out are offered). Each input takes its curves in the
+        order of their bounds (the first of equal ones first), as long as one can win by
+        more than the tie: the coarse search (:meth:`TwoAngleCurve.scan`) and the
+        refinement from its basins (:meth:`TwoAngleCurve.closest`) offer the curve's
+        nearest member, or its best coarse point where the refinement does no better.
         """
         n = len(Qf)
         left = np.stack([u for _, u in curves])  # (C, n): bounds of the curves not taken yet
