@@ -311,8 +311,9 @@ class AngleSet(RotationManifold):
 
         # cos(max(gap, lower)) = min(cos |a_p - t_p|, cos lower) (all in [0, pi]), with
         # cos(a - t) = cos a cos t + sin a sin t: no cosine per face set
-        cos_a, sin_a = (np.cos(angles), np.sin(angles)) if cs is None else cs
-        cos_lower = np.cos(lower)
+        if any(len(idx) < 3 for idx, _ in faces):  # (ThreeAngle points need none of them)
+            cos_a, sin_a = (np.cos(angles), np.sin(angles)) if cs is None else cs
+            cos_lower = np.cos(lower)
 
         def trace_bound(idx: tuple[int, ...], ts: tuple[float, ...]) -> np.ndarray:
             ub = cos_lower.copy()
