@@ -151,10 +151,11 @@ class AngleSet(RotationManifold):
         cos, sin = (np.empty((K, n)), np.empty((K, n))) if cs else (None, None)
         for k in range(K):
             cx, cy, cz, d = X[4 * k : 4 * k + 4]
-            c = np.sqrt(cx * cx + cy * cy + cz * cz)
+            c2 = cx * cx + cy * cy + cz * cz
+            c = np.sqrt(c2)
             np.arctan2(c, d, out=out[k])
             if cs:
-                r = np.hypot(c, d)
+                r = np.sqrt(c2 + d * d)  # |R b| = 1 to rounding (np.hypot is far slower)
                 np.divide(d, r, out=cos[k])
                 np.divide(c, r, out=sin[k])
         return out, cos, sin
