@@ -543,7 +543,8 @@ class TwoAngleCurve:
             moved = np.flatnonzero(dk)
             if len(moved) == 0:
                 break
-            act, ka, Qa = act[moved], self._move(ka[moved], dk[moved]), Qa[moved]
+            act, ka = act[moved], self._move(ka[moved], dk[moved])
+            Qa = np.take(Qa, moved, axis=0)  # (np.take gathers rows faster than indexing)
             k[act] = ka
         h = self._h[k]
         D = np.take(self._D, k, axis=0).reshape(n, 4, 9)
@@ -697,7 +698,7 @@ class TwoAngleCurve:
         R, val = self._refine(Qf, self._coarse[j1])
         again = np.flatnonzero(j2 >= 0)
         if len(again):
-            R2, val2 = self._refine(Qf[again], self._coarse[j2[again]])
+            R2, val2 = self._refine(np.take(Qf, again, axis=0), self._coarse[j2[again]])
             better = val2 > val[again]
             R[again[better]] = R2[better]
             val[again[better]] = val2[better]

@@ -299,10 +299,10 @@ class AngleSet(RotationManifold):
             nonlocal chosen
             if chosen is None:
                 chosen = np.full((n, 9), np.nan)
-            better = val > best[rows]
+            better = np.flatnonzero(val > best[rows])
             where = rows[better]
             best[where] = val[better]
-            chosen[where] = C[better]
+            chosen[where] = np.take(C, better, axis=0)
 
         def bound(idx: tuple[int, ...], ts: tuple[float, ...]) -> np.ndarray:
             gap = np.abs(angles[idx[0]] - ts[0])
@@ -344,7 +344,7 @@ class AngleSet(RotationManifold):
             T = _rows_matmul(Qf, np.ascontiguousarray(P.T))
             j = np.argmax(T, axis=1)
             best[:] = T[np.arange(n), j]  # the first candidates
-            chosen = P[j]
+            chosen = np.take(P, j, axis=0)
 
         def turn(near: bool) -> None:
             """OneAngle turns: by the largest violation (``near``) or farther.
@@ -378,7 +378,7 @@ class AngleSet(RotationManifold):
                 sub_best[rows] = best[open_[rows]]
 
             sub = [(curve, ub[open_]) for curve, ub in curves]
-            self._curve_candidates(Qf[open_], sub, sub_best, sub_offer)
+            self._curve_candidates(np.take(Qf, open_, axis=0), sub, sub_best, sub_offer)
         turn(near=False)
         if not np.all(np.isfinite(best)):
             from cstr.solver.errors import NoSolution
@@ -405,7 +405,7 @@ class AngleSet(RotationManifold):
         (flattened) and traces.
         """
         K = len(self.w)
-        Q = Qf[rows]
+        Q = np.take(Qf, rows, axis=0)  # (np.take gathers rows faster than indexing)
         V = _rows_matmul(Q, self._spread)  # (m, 3 K): Q b_q, coordinate i of part q at i K + q
         x, y, z = V[:, p], V[:, K + p], V[:, 2 * K + p]
         w = self.w[p]
@@ -448,7 +448,7 @@ class AngleSet(RotationManifold):
             [ky * kx * u + kz * sn, c1 + ky * ky * u, ky * kz * u - kx * sn],
             [kz * kx * u - ky * sn, kz * ky * u + kx * sn, c1 + kz * kz * u],
         ]
-        Qs = Q[sel]
+        Qs = np.take(Q, sel, axis=0)
         C = np.empty((len(sel), 9))
         for i in range(3):
             for j in range(3):
@@ -604,7 +604,7 @@ class AngleSet(RotationManifold):
             offer(rows, E_rows[e], val)
         active = np.arange(n)
         for _ in range(len(curves)):
-            sub = left[:, active]
+            sub = np.take(left, active, axis=1)
             face = np.zeros(len(active), np.intp)  # each input's next curve: the first best
             bound = sub[0].copy()
             for c in range(1, len(curves)):
@@ -623,7 +623,7 @@ class AngleSet(RotationManifold):
                 rows = by_face[cuts[c] : cuts[c + 1]]
                 if len(rows) == 0:
                     continue
-                Qr = Qf[rows]
+                Qr = np.take(Qf, rows, axis=0)
                 j1, v1, j2, _ = curve.scan(Qr)
                 C, val = curve.closest(Qr, (j1, j2))
                 Cf = C.reshape(-1, 9)
