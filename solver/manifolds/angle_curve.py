@@ -611,7 +611,11 @@ class TwoAngleCurve:
             m = len(tr)
             rows = np.arange(m)
             j = np.argmax(tr, axis=1)
-            v = tr[rows, j]
+            # single entries through the flat view (faster than tr[rows, j]); the largest
+            # of a row by argmax (faster than max along short rows)
+            flat = tr.reshape(-1)
+            at = rows * gc
+            v = flat[at + j]
             j1[start : start + m] = j
             v1[start : start + m] = v
             if gc < 3:
@@ -621,13 +625,13 @@ class TwoAngleCurve:
             # a second basin matters only where another coarse point comes within the
             # margin (other than the best one's neighbours, which are on its own slopes)
             jp, jn = prev[j], nxt[j]
-            vp, vn = tr[rows, jp], tr[rows, jn]
+            vp, vn = flat[at + jp], flat[at + jn]
             if bound and len(self._end_cols):
                 tr_ends = tr[:, self._end_cols]
-            tr[rows, j] = -np.inf
-            tr[rows, jp] = -np.inf
-            tr[rows, jn] = -np.inf
-            second = np.max(tr, axis=1)
+            flat[at + j] = -np.inf
+            flat[at + jp] = -np.inf
+            flat[at + jn] = -np.inf
+            second = flat[at + np.argmax(tr, axis=1)]
             if bound:  # elsewhere, the largest trace plus the margin of its intervals
                 tr += self._point_margin
                 self._bound(v, vp, vn, np.max(tr, axis=1), j, jp, ub[start : start + m])
