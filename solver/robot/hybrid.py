@@ -117,6 +117,40 @@ class _LazyRng:
         return self._rng
 
 
+_NO_LOCKS: dict[int, np.ndarray] = {}  # n -> read-only all-False mask
+_SCENE_MOVES: dict[tuple, tuple[Any, np.ndarray]] = {}  # see _scene_moves
+
+
+def _no_locks(n: int) -> np.ndarray:
+    """(n,) read-only mask with no joint locked."""
+    mask = _NO_LOCKS.get(n)
+    if mask is None:
+        mask = _NO_LOCKS[n] = np.zeros(n, dtype=bool)
+        mask.setflags(write=False)
+    return mask
+
+
+def _scene_moves(scene: Any, mount: Any) -> np.ndarray:
+    """(n,) read-only mask of the scene joints that move a mount's flange (memoised).
+
+    Kept by the robot model (held by the entry, so its id is not reused), the
+    frame, the robot's place in the scene vector and the scene's size.
+    """
+    entry = scene.robots[mount.robot]
+    model = entry.robot.model
+    key = (id(model), mount.frame_id, entry.slice.start, scene.n)
+    hit = _SCENE_MOVES.get(key)
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    mask = np.zeros(scene.n, dtype=bool)
+    mask[entry.slice] = _moving_joints(entry.robot, mount.frame_id)
+    mask.setflags(write=False)
+    if len(_SCENE_MOVES) >= _SOLVERS_SIZE:
+        _SCENE_MOVES.pop(next(iter(_SCENE_MOVES)))
+    _SCENE_MOVES[key] = (model, mask)
+    return mask
+
+
 def _moving_joints(robot: Any, frame_id: int) -> np.ndarray:
     """(n_robot,) mask of the joints between the root and a frame (they move it)."""
     key = (id(robot.model), frame_id)
@@ -302,10 +336,10 @@ def _seed_pass(
     reached: list[int] = []
     manifolds: dict[int, Any] = {}
     placed: dict[int, Any] = {}
-    locked = np.zeros(scene.n, dtype=bool)
-    owner = np.full(scene.n, -1)  # the object whose placement locked each joint
+    locked = _no_locks(scene.n)  # joints set by the objects placed so far
+    owner: np.ndarray | None = None  # the object whose placement locked each joint
     blockers: set[int] = set()
-    needed = np.zeros(scene.n, dtype=bool)
+    needed = _no_locks(scene.n)
     drawn = 0
     shared_budget = max(1, samples // (_RETRIES + 1))
     for obj, specs in order:
@@ -324,11 +358,10 @@ def _seed_pass(
         except NoSolution as err:
             unreached[obj] = str(err)
             continue
-        entry = scene.robots[mount.robot]
-        moves = np.zeros(scene.n, dtype=bool)
-        moves[entry.slice] = _moving_joints(entry.robot, mount.frame_id)
-        held = locked & moves  # joints an earlier object set that this one needs too
-        budget = shared_budget if held.any() else samples
+        moves = _scene_moves(scene, mount)
+        held = None if owner is None else locked & moves  # set earlier, needed here too
+        shared = held is not None and bool(held.any())
+        budget = shared_budget if shared else samples
         T_obj_flange = _flange_from_object(mount.T_flange_tool @ T_tool_obj)
         tries = 0
         q_ik = q
@@ -353,14 +386,19 @@ def _seed_pass(
                 f"no pose on its nullspace manifold ({om.manifold.dof} DoF) within the robot's "
                 f"reach after the projection and {tries} samples"
             )
-            blockers.update(int(o) for o in np.unique(owner[held]))
-            needed |= held
+            if shared:
+                assert owner is not None and held is not None  # shared implies both
+                blockers.update(int(o) for o in np.unique(owner[held]))
+                needed = needed | held
             continue
         q = q_new
         reached.append(obj)
         placed[obj] = specs
-        owner[moves & ~locked] = obj
-        locked |= moves
+        if owner is None:
+            owner = np.where(moves, obj, -1)
+        else:
+            owner[moves & ~locked] = obj
+        locked = locked | moves
     return _Pass(q, reached, unreached, drawn, manifolds, placed, frozenset(blockers), needed)
 
 
