@@ -837,10 +837,14 @@ class _SRS7(AnalyticIK):
             return 0.0
         return self._psi(q[g.joints].tolist(), _scale(bvec, 1.0 / blen))
 
-    def _psi(self, qc: list[float], b: Vec) -> float:
+    def _psi(self, qc: list[float], b: Vec, frame: tuple[Vec, Vec] | None = None) -> float:
+        """Arm angle of chain joints ``qc`` about the unit line ``b``.
+
+        ``frame`` is ``self._frame(b)`` when the caller has it.
+        """
         h = self._h
         elbow = _rot(h[0], qc[0], _rot(h[1], qc[1], _rot(h[2], qc[2], _sub(self._E, self._S))))
-        r, rs = self._frame(b)
+        r, rs = self._frame(b) if frame is None else frame
         return math.atan2(_dot(elbow, rs), _dot(elbow, r))
 
     def _seed_psi(self, T: np.ndarray, seed: np.ndarray) -> float:
@@ -870,7 +874,7 @@ class _SRS7(AnalyticIK):
         if state.elbows is None:
             return None  # out of reach or of joint 4's limits: at every arm angle
         qs = state.qs
-        psi = self._psi(qs, state.bh)  # the seed's arm angle (_seed_psi)
+        psi = self._psi(qs, state.bh, (state.r, state.rs))  # the seed's arm angle (_seed_psi)
 
         def expand(e: int, elbow: tuple, R123: Mat, shoulder: list) -> list:
             out = []
