@@ -347,21 +347,7 @@ def _sp4(h: Vec, k: Vec, p: Vec, d: float) -> tuple[tuple[float, ...], bool]:
         when round-off could change their number or the equation does not
         depend on ``theta``.
     """
-    kp = _dot(k, p)
-    hk = _dot(h, k)
-    A = _dot(h, p) - kp * hk
-    B = _dot(h, _cross(k, p))
-    C = d - kp * hk
-    r = math.hypot(A, B)
-    if r <= _DEGENERATE:
-        return (), True
-    x = C / r
-    marginal = abs(abs(x) - 1.0) <= _MARGINAL
-    if abs(x) > 1.0 + _CLIP:
-        return (), marginal
-    phi = math.atan2(B, A)
-    a = math.acos(max(-1.0, min(1.0, x)))
-    return (phi + a, phi - a), marginal
+    return _sp4_at(_sp4_fixed(h, k, p), d)
 
 
 Sp4Fixed = tuple[float, float, float]  # what subproblem 4 computes from h, k, p alone

@@ -449,10 +449,15 @@ def _seed_residuals(
     return np.array(values), poses
 
 
-def _seed_if_it_holds(
-    cp: ConfigurationProblem, s: Seed, ctol: float, details: bool
-) -> Solution | None:
-    """The solution at the seed when it meets every highest-priority row, else None."""
+def _seed_checks(
+    cp: ConfigurationProblem, s: Seed
+) -> tuple[list[float], np.ndarray | None, dict[int, np.ndarray] | None]:
+    """Each row's check at the seed, with the geometric residuals and poses when known.
+
+    A geometric row's check is its constraint's residual from the exact solver's
+    parts (:func:`_seed_residuals`, as the report gives it) where every constraint
+    places a seeded object; any other row's is its :func:`violation`.
+    """
     exact = _seed_residuals(cp, s)
     geometric, poses = exact if exact is not None else (None, None)
     checks = [
@@ -461,10 +466,15 @@ def _seed_if_it_holds(
         else violation(r, s.q)
         for r in cp.rows
     ]
-    top = min((r.priority for r in cp.rows), default=1)
-    if any(v > ctol for r, v in zip(cp.rows, checks, strict=True) if r.priority == top):
-        return None
-    solution = _solution(
+    return checks, geometric, poses
+
+
+def _at_seed(
+    cp: ConfigurationProblem, s: Seed, ctol: float, details: bool, seen: tuple
+) -> Solution:
+    """The solution at the seed from its :func:`_seed_checks`."""
+    checks, geometric, poses = seen
+    return _solution(
         cp,
         s.q,
         "hybrid",
@@ -476,6 +486,17 @@ def _seed_if_it_holds(
         geometric=geometric,
         poses=poses,
     )
+
+
+def _seed_if_it_holds(
+    cp: ConfigurationProblem, s: Seed, ctol: float, details: bool
+) -> Solution | None:
+    """The solution at the seed when it meets every highest-priority row, else None."""
+    seen = _seed_checks(cp, s)
+    top = min((r.priority for r in cp.rows), default=1)
+    if any(v > ctol for r, v in zip(cp.rows, seen[0], strict=True) if r.priority == top):
+        return None
+    solution = _at_seed(cp, s, ctol, details, seen)
     note = "the iterative stage did not keep the seed's constraints: the seed is returned"
     if cp.goals:
         note += " (its goals not optimised)"
@@ -521,30 +542,10 @@ def solve(
     default = [g for g in cp.goals if g.index < 0 and g.follows_start]
     ctol = float(params.get("constraint-tol", 1e-6))
     only_default = len(default) == len(cp.goals)
-    exact = _seed_residuals(cp, s) if only_default else None
-    if exact is not None:  # geometric rows: their constraint's residual (as reported)
-        geometric, poses = exact
-        checks = [
-            float(geometric[r.index]) if r.kind == "geometric" else violation(r, s.q)
-            for r in cp.rows
-        ]
-    else:
-        geometric = poses = None
-        checks = [violation(r, s.q) for r in cp.rows] if only_default else []
-    if only_default and all(v <= ctol for v in checks):
+    seen = _seed_checks(cp, s) if only_default else None
+    if seen is not None and all(v <= ctol for v in seen[0]):
         # the seed meets everything and is the default goal's optimum: nothing to iterate
-        solution = _solution(
-            cp,
-            s.q,
-            "hybrid",
-            False,
-            ctol,
-            details,
-            s.manifolds,
-            violations=checks,
-            geometric=geometric,
-            poses=poses,
-        )
+        solution = _at_seed(cp, s, ctol, details, seen)
     else:
         # the default goal (eq. 3.8) is the nearest configuration to the seed, which IK
         # found from the start: the iterative stage then only enforces what the seed misses
