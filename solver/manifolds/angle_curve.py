@@ -344,15 +344,6 @@ class TwoAngleCurve:
         H = _COARSE * float(self._h.max())
         self.margin = float(np.sqrt(3.0) * np.linalg.norm(self._R2, axis=1).max() * H**2 / 8)
         self._coarse_R = np.ascontiguousarray(self._R[self._coarse].T)  # (9, Gc)
-        # a ball holding the curve: the table point nearest to all others as centre, the
-        # radius its largest geodesic distance to a table point plus a table spacing
-        # (every member is within half a spacing of a table point, past an open end
-        # within one)
-        tr = np.clip((self._R @ self._R.T - 1.0) / 2.0, -1.0, 1.0)
-        far = np.arccos(tr.min(axis=1))
-        centre = int(np.argmin(far))
-        self.centre = self._R[centre].copy()  # (9,) flattened
-        self.radius = float(far[centre] + self._h.max())
         # the same bound per coarse interval (to the next coarse point, empty at the end of
         # an open arc), for the bound on the whole curve in :meth:`scan`
         steps = (self._pos[c[self._coarse_next]] - self._pos[c]) % self._len[c]
