@@ -25,8 +25,8 @@ commanded motion is always executable.
   otherwise;
 - each NLopt run of a tick is limited to ``max_time`` (default
   :data:`MAX_TIME_SHARE` of the period; ``solver-params.max-time`` when the
-  task sets it), without restarts, and the tick's whole solve (the hybrid's
-  iterative stage after its seed) has a deadline, :data:`SOLVE_SHARE` of the period less
+  task sets it), without restarts, and the tick's whole solve has a deadline
+  (a hybrid seed draws no samples past half of it), :data:`SOLVE_SHARE` of the period less
   :data:`LOOKAHEAD_RESERVE` when the look-ahead runs (no shorter than
   ``max_time``): later runs (priority levels, retries, goal levels) are
   shortened to it or skipped, keeping the best configuration reached;
@@ -103,7 +103,7 @@ LOOKAHEAD_SHARE = 0.4
 LOOKAHEAD_MAX_DOF = 1
 """Joint DoF of the task's solution set up to which the look-ahead runs by default."""
 SOLVE_SHARE = 0.6
-"""Share of the period a tick's solve may take in all: its deadline (hybrid: after the seed)."""
+"""Share of the period a tick's solve may take in all: its deadline."""
 LOOKAHEAD_RESERVE = 0.2
 """Share of the period kept from the tick's solve for the look-ahead, when it runs."""
 CONTROL_SOLVERS = ("quaternions", "axis-angles", "hybrid")

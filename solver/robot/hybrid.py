@@ -263,10 +263,9 @@ def seed(
     pass is repeated (up to :data:`_RETRIES` times) with those earlier objects
     at a pose drawn on their manifolds instead of their projection, their
     inverse kinematics started with the contested joints drawn within their
-    limits (another torso angle, say); each
-    pass then gives such an object ``samples // (_RETRIES + 1)`` draws, so
-    the draws per object stay within ``samples``. The pass that reaches the
-    most objects is returned.
+    limits (another torso angle, say). Each pass gives an object that needs
+    such joints ``samples // (_RETRIES + 1)`` draws, so the draws per object
+    stay within ``samples``. The pass that reaches the most objects is returned.
 
     Args:
         cp: the configuration-space problem (its geometric constraints and scene).
